@@ -1,0 +1,31 @@
+"""invoc: inverse optimal control for deterministic continuous-time nonlinear systems.
+
+Learn the weights ``c`` of a cost ``integral c^T phi(t, x, u) dt`` under which
+observed trajectories of ``xdot = f(t, x, u)`` are optimal, then predict and
+plan with that cost.
+"""
+
+from .errors import ForwardSolveError, IdentifiabilityWarning, InvocError, IOCSolveError
+from .forward import Mesh, solve_forward
+from .forward._threads import set_solver_threads
+from .ioc import IOCResult, fit
+from .problem import OptimalControlProblem
+from .trajectory import SolverStats, Trajectory
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "OptimalControlProblem",
+    "Trajectory",
+    "SolverStats",
+    "solve_forward",
+    "fit",
+    "IOCResult",
+    "Mesh",
+    "ForwardSolveError",
+    "IOCSolveError",
+    "InvocError",
+    "IdentifiabilityWarning",
+    "set_solver_threads",
+    "__version__",
+]

@@ -1,0 +1,137 @@
+"""Forward optimal-control solvers: given weights ``c``, find the optimal trajectory.
+
+One entry point, :func:`solve_forward`, with ``method=``:
+
+``"collocation"`` (default)
+    Legendre-Gauss-Radau pseudospectral collocation solved by IPOPT
+    (:mod:`invoc.forward.collocation`).  Any problem; cached NLP; costate from
+    the multipliers.
+``"indirect"``
+    The Pontryagin two-point boundary value problem solved by
+    :func:`scipy.integrate.solve_bvp`, seeded by collocation; near machine
+    precision (:mod:`invoc.forward.indirect`).
+``"riccati"``
+    The exact solution of a linear-quadratic problem by the Riccati
+    differential equation (:mod:`invoc.forward.lqr`).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..trajectory import Trajectory
+from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..problem import OptimalControlProblem
+
+__all__ = ["solve_forward", "Mesh", "DEFAULT_IPOPT_OPTIONS"]
+
+METHODS = ("collocation", "indirect", "riccati")
+
+
+def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
+                  method: str = "collocation", intervals=20, degree: int = 6,
+                  refine: bool = False, refine_tol: float = 1e-9, max_refinements: int = 6,
+                  warm_start: Trajectory | None = None, ipopt_options: dict | None = None,
+                  bvp_tol: float = 1e-10, max_nodes: int = 100_000,
+                  solve_bvp_kwargs: dict | None = None, solve_ivp_kwargs: dict | None = None,
+                  raise_on_failure: bool = True) -> Trajectory:
+    """Solve the forward optimal control problem (1.1) for given weights.
+
+    Parameters
+    ----------
+    problem : OptimalControlProblem
+        The problem; ``problem.terminal`` says whether ``xf`` is imposed.
+    weights : array_like, shape (k,)
+        Cost weights ``c``.
+    x0 : array_like, shape (n,)
+        Initial state.
+    xf : array_like, shape (n,), optional
+        Final state; required when ``problem.terminal == "fixed"``, ignored
+        (must be None) when it is ``"free"``.
+    method : {"collocation", "indirect", "riccati"}
+        See the module docstring.
+    intervals : int or sequence of float
+        Collocation mesh: number of equal intervals, or boundaries as
+        fractions of the horizon.  Default 20.
+    degree : int
+        Collocation points per interval.  Default 6.  With the default mesh
+        the relative cost error on the unicycle of eq. (2.48) is below 1e-8.
+    refine : bool
+        Refine the mesh by splitting intervals whose dynamics defect between
+        the collocation points exceeds ``refine_tol`` (relative), re-solving
+        warm-started, at most ``max_refinements`` times.
+    warm_start : Trajectory, optional
+        Initial guess.  A trajectory returned by a previous collocation solve
+        on the same mesh also supplies its multipliers.
+    ipopt_options : dict, optional
+        Passed to IPOPT, on top of :data:`DEFAULT_IPOPT_OPTIONS`.
+    bvp_tol, max_nodes, solve_bvp_kwargs
+        Options of the indirect method (``solve_bvp``'s ``tol``, ``max_nodes``
+        and any further keyword arguments).
+    solve_ivp_kwargs : dict, optional
+        Options of the Riccati integration (``rtol``, ``atol``, ``method``...).
+    raise_on_failure : bool
+        If True (default) a solve that does not converge raises
+        :class:`~invoc.errors.ForwardSolveError`; if False the trajectory is
+        returned with ``stats.success == False``.
+
+    Returns
+    -------
+    Trajectory
+        With ``costate`` and ``stats`` (:class:`~invoc.trajectory.SolverStats`).
+
+    Raises
+    ------
+    ValueError
+        Bad input, detected before any solver runs.
+    ForwardSolveError
+        The solver did not converge (unless ``raise_on_failure=False``).
+
+    Examples
+    --------
+    >>> from invoc.systems import unicycle
+    >>> problem = unicycle()
+    >>> traj = solve_forward(problem, [1.0, 1.0, 1.0, 1.0], [1.0, -1.0, 0.5])
+    >>> traj.stats.success
+    True
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    c = problem.check_weights(weights)
+    x0 = problem.check_state(x0, "x0")
+    if problem.terminal == "fixed":
+        if xf is None:
+            raise ValueError("xf is required when problem.terminal == 'fixed'")
+        xf = problem.check_state(xf, "xf")
+    elif xf is not None:
+        raise ValueError("xf must be None when problem.terminal == 'free' "
+                         "(the final state is free)")
+    if warm_start is not None:
+        if not isinstance(warm_start, Trajectory):
+            raise ValueError("warm_start must be a Trajectory")
+        warm_start.check_problem(problem, "warm_start")
+    opts = dict(DEFAULT_IPOPT_OPTIONS)
+    opts.update(ipopt_options or {})
+
+    if method == "riccati":
+        from .lqr import solve_lq_problem
+        return solve_lq_problem(problem, c, x0, solve_ivp_kwargs=solve_ivp_kwargs,
+                                raise_on_failure=raise_on_failure)
+
+    mesh = Mesh.make(intervals, degree)
+    traj = solve_collocation(problem, c, x0, xf, mesh=mesh, ipopt_options=opts,
+                             warm_start=warm_start, raise_on_failure=raise_on_failure)
+    if refine:
+        from .mesh_refinement import refine_collocation
+        traj = refine_collocation(problem, c, x0, xf, traj, mesh=mesh, ipopt_options=opts,
+                                  tol=refine_tol, max_refinements=max_refinements,
+                                  raise_on_failure=raise_on_failure)
+    if method == "collocation":
+        return traj
+    from .indirect import solve_indirect
+    return solve_indirect(problem, c, x0, xf, seed=traj, tol=bvp_tol, max_nodes=max_nodes,
+                          solve_bvp_kwargs=solve_bvp_kwargs, raise_on_failure=raise_on_failure)

@@ -1,0 +1,290 @@
+"""Legendre-Gauss-Radau orthogonal collocation (the direct method of GPOPS-II).
+
+The horizon is split into mesh intervals; on each the state is a polynomial of
+degree ``d`` through the interval's start and its ``d`` Radau points (the last
+of which is the interval's end), and the dynamics are imposed at the Radau
+points.  The cost is integrated by the Radau quadrature, exact for
+polynomials of degree ``2d - 2``.  The resulting NLP is solved by IPOPT
+through CasADi with exact second derivatives.
+
+The NLP is built once per problem, mesh and IPOPT options and cached on the
+problem, with the weights as NLP *parameters* and the boundary conditions as
+variable bounds: a new solve with new weights or boundary conditions rebuilds
+nothing, which is what the bi-level IOC methods need.
+
+The costate is recovered from the multipliers ``lambda_ij`` of the defect
+constraints ``(X D)_ij / h_i - f_ij = 0``: stationarity of the Lagrangian
+matches the discretized costate equation when
+``p(t_ij) = -lambda_ij / (h_i w_j)`` (Garg et al. 2010, the costate mapping
+theorem of the Radau pseudospectral method).
+
+References
+----------
+D. Garg, M. Patterson, W. Hager, A. Rao, D. Benson, G. Huntington, "A
+unified framework for the numerical solution of optimal control problems
+using pseudospectral methods", Automatica 46(11), 2010.
+
+M. Patterson, A. Rao, "GPOPS-II: A MATLAB software for solving multiple-phase
+optimal control problems using hp-adaptive Gaussian quadrature collocation
+methods and sparse nonlinear programming", ACM TOMS 41(1), 2014.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import casadi as ca
+import numpy as np
+from scipy.interpolate import PPoly
+
+from ..errors import ForwardSolveError
+from ..trajectory import SolverStats, Trajectory
+from ._threads import apply_solver_threads
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..problem import OptimalControlProblem
+
+__all__ = ["Mesh", "solve_collocation", "DEFAULT_IPOPT_OPTIONS"]
+
+#: IPOPT options used unless the caller overrides them (``ipopt_options=``).
+#: ``tol`` is tight enough for a relative cost accuracy of 1e-8 on the
+#: problems of chapter 2; ``mu_strategy=adaptive`` roughly halves the
+#: iteration count on them.
+DEFAULT_IPOPT_OPTIONS = {
+    "tol": 1e-10,
+    "acceptable_tol": 1e-8,
+    "max_iter": 1000,
+    "mu_strategy": "adaptive",
+    "print_level": 0,
+    "sb": "yes",
+}
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """A collocation mesh: interval boundaries as fractions of the horizon, and a degree.
+
+    Parameters
+    ----------
+    intervals : int or sequence of float
+        Number of equal intervals, or the increasing interval boundaries as
+        fractions of ``[t0, tf]`` from 0 to 1.
+    degree : int
+        Number of Radau collocation points per interval (the state polynomial's
+        degree).
+    """
+
+    fractions: tuple[float, ...]
+    degree: int
+
+    @classmethod
+    def make(cls, intervals=20, degree: int = 6) -> "Mesh":
+        if isinstance(intervals, (int, np.integer)) and not isinstance(intervals, bool):
+            if intervals < 1:
+                raise ValueError(f"intervals must be >= 1, got {intervals}")
+            fr = np.linspace(0.0, 1.0, int(intervals) + 1)
+        else:
+            fr = np.asarray(intervals, dtype=float)
+            if (fr.ndim != 1 or fr.shape[0] < 2 or fr[0] != 0.0 or fr[-1] != 1.0
+                    or np.any(np.diff(fr) <= 0)):
+                raise ValueError("intervals must be an int or increasing fractions from 0 to 1")
+        if isinstance(degree, bool) or not isinstance(degree, (int, np.integer)) or degree < 1:
+            raise ValueError(f"degree must be a positive integer, got {degree!r}")
+        return cls(tuple(float(v) for v in fr), int(degree))
+
+    @property
+    def n_intervals(self) -> int:
+        return len(self.fractions) - 1
+
+
+def _radau_tables(d: int):
+    """Radau points ``tau (d,)``, the differentiation matrix ``C (d+1, d)`` and
+    the quadrature weights ``w (d,)`` on [0, 1]."""
+    tau = np.asarray(ca.collocation_points(d, "radau"), dtype=float)
+    nodes = np.concatenate([[0.0], tau])
+    C = np.empty((d + 1, d))
+    for r in range(d + 1):
+        coef = np.poly1d([1.0])
+        for s in range(d + 1):
+            if s != r:
+                coef *= np.poly1d([1.0, -nodes[s]]) / (nodes[r] - nodes[s])
+        C[r] = np.polyder(coef)(tau)
+    # Weights of the d-point Radau rule: integrate the Lagrange basis through tau.
+    w = np.empty(d)
+    for j in range(d):
+        coef = np.poly1d([1.0])
+        for s in range(d):
+            if s != j:
+                coef *= np.poly1d([1.0, -tau[s]]) / (tau[j] - tau[s])
+        P = np.polyint(coef)
+        w[j] = P(1.0) - P(0.0)
+    return tau, C, w
+
+
+class _Transcription:
+    """The LGR NLP of one problem on one mesh, built once and reused."""
+
+    def __init__(self, problem: "OptimalControlProblem", mesh: Mesh, ipopt_options: dict):
+        start = time.perf_counter()
+        n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
+        d, Ni = mesh.degree, mesh.n_intervals
+        tau, C, w = _radau_tables(d)
+        T0, TF = problem.t0, problem.tf
+        edges = T0 + (TF - T0) * np.asarray(mesh.fractions)
+        h = np.diff(edges)
+        # Times of all nodes: the start, then d Radau points per interval.
+        tc = (edges[:-1, None] + h[:, None] * tau[None, :]).ravel()
+        self.t_nodes = np.concatenate([[T0], tc])
+        self.t_colloc = tc
+        self.edges, self.h, self.tau, self.w = edges, h, tau, w
+        self.n, self.m, self.k, self.d, self.Ni = n, m, k, d, Ni
+        Nc = Ni * d
+
+        # Differentiation of the node values: column block i of D maps the
+        # interval's d+1 node values to the state derivative at its Radau points.
+        rows, cols, vals = [], [], []
+        for i in range(Ni):
+            for r in range(d + 1):
+                for j in range(d):
+                    rows.append(i * d + r)
+                    cols.append(i * d + j)
+                    vals.append(C[r, j] / h[i])
+        D = ca.DM.triplet(rows, cols, ca.DM(vals), Nc + 1, Nc)
+        self.quad_w = (h[:, None] * w[None, :]).ravel()
+
+        X = ca.MX.sym("X", n, Nc + 1)
+        U = ca.MX.sym("U", m, Nc)
+        c = ca.MX.sym("c", k)
+        T = ca.DM(tc).T
+        F = problem._mapped("f", Nc)(T, X[:, 1:], U)
+        Phi = problem._mapped("phi", Nc)(T, X[:, 1:], U)
+        defect = ca.mtimes(X, D) - F
+        J = ca.mtimes(ca.mtimes(c.T, Phi), ca.DM(self.quad_w))
+        nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "p": c, "f": J, "g": ca.vec(defect)}
+        opts = {"expand": True, "print_time": False, "ipopt": dict(ipopt_options)}
+        apply_solver_threads()
+        self.solver = ca.nlpsol("lgr", "ipopt", nlp, opts)
+        self.nx = n * (Nc + 1) + m * Nc
+        self.ng = n * Nc
+        self.Nc = Nc
+        self.build_time = time.perf_counter() - start
+
+    def unpack(self, w: np.ndarray):
+        n, m, Nc = self.n, self.m, self.Nc
+        X = w[: n * (Nc + 1)].reshape(Nc + 1, n)  # CasADi vec() is column-major
+        U = w[n * (Nc + 1):].reshape(Nc, m)
+        return X, U
+
+    def bounds(self, problem, x0, xf):
+        n, m, Nc = self.n, self.m, self.Nc
+        lbX = np.full((Nc + 1, n), -np.inf)
+        ubX = np.full((Nc + 1, n), np.inf)
+        lbX[0] = ubX[0] = x0
+        if xf is not None:
+            lbX[-1] = ubX[-1] = xf
+        lbu, ubu = problem.input_bounds
+        lbU = np.broadcast_to(lbu, (Nc, m))
+        ubU = np.broadcast_to(ubu, (Nc, m))
+        return (np.concatenate([lbX.ravel(), lbU.ravel()]),
+                np.concatenate([ubX.ravel(), ubU.ravel()]))
+
+    def guess(self, problem, x0, xf, warm_start):
+        if warm_start is not None:
+            X = warm_start.state_at(np.clip(self.t_nodes, warm_start.t0, warm_start.tf))
+            U = warm_start.input_at(np.clip(self.t_colloc, warm_start.t0, warm_start.tf))
+        else:
+            s = ((self.t_nodes - problem.t0) / (problem.tf - problem.t0))[:, None]
+            X = x0[None, :] + s * ((xf if xf is not None else x0) - x0)[None, :]
+            lbu, ubu = problem.input_bounds
+            U = np.broadcast_to(np.clip(0.0, lbu, ubu), (self.Nc, self.m))
+        return np.concatenate([np.asarray(X).ravel(), np.asarray(U).ravel()])
+
+    def piecewise(self, values_at, degree_nodes: str) -> PPoly:
+        """Per-interval interpolating polynomials as one PPoly (axis 0 = time).
+
+        ``degree_nodes="state"``: values at the d+1 nodes of each interval
+        (degree d); ``"radau"``: values at the d Radau points (degree d-1).
+        """
+        d, Ni = self.d, self.Ni
+        if degree_nodes == "state":
+            loc = np.concatenate([[0.0], self.tau])
+            idx = np.arange(Ni)[:, None] * d + np.arange(d + 1)[None, :]
+        else:
+            loc = self.tau
+            idx = np.arange(Ni)[:, None] * d + np.arange(d)[None, :]
+        V = np.vander(loc, increasing=False)            # in tau in [0, 1]
+        vals = values_at[idx]                            # (Ni, q, dim)
+        coef_tau = np.linalg.solve(V[None], vals)        # (Ni, q, dim), highest power first
+        q = loc.shape[0]
+        powers = np.arange(q - 1, -1, -1)
+        scale = self.h[:, None] ** (-powers[None, :])    # tau = s / h
+        coef = coef_tau * scale[:, :, None]
+        return PPoly(coef.transpose(1, 0, 2), self.edges)
+
+
+def _cache_key(mesh: Mesh, ipopt_options: dict):
+    return ("collocation", mesh, tuple(sorted((k, repr(v)) for k, v in ipopt_options.items())))
+
+
+def get_transcription(problem, mesh: Mesh, ipopt_options: dict) -> _Transcription:
+    cache = problem.__dict__.setdefault("_forward_cache", {})
+    key = _cache_key(mesh, ipopt_options)
+    tr = cache.get(key)
+    if tr is None:
+        tr = cache[key] = _Transcription(problem, mesh, ipopt_options)
+        tr.fresh = True
+    else:
+        tr.fresh = False
+    return tr
+
+
+def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0: np.ndarray,
+                      xf: np.ndarray | None, *, mesh: Mesh, ipopt_options: dict,
+                      warm_start: Trajectory | None, raise_on_failure: bool) -> Trajectory:
+    """Solve the forward problem by LGR collocation; see :func:`invoc.solve_forward`."""
+    tr = get_transcription(problem, mesh, ipopt_options)
+    lbx, ubx = tr.bounds(problem, x0, xf)
+    args = {"x0": tr.guess(problem, x0, xf, warm_start), "p": weights,
+            "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
+    raw = getattr(warm_start, "_collocation_raw", None)
+    if raw is not None and raw[0] is tr:
+        # Same transcription: start from the previous primal-dual point.
+        args["x0"], args["lam_x0"], args["lam_g0"] = raw[1], raw[2], raw[3]
+    start = time.perf_counter()
+    sol = tr.solver(**args)
+    wall = time.perf_counter() - start
+    st = tr.solver.stats()
+    status = st.get("return_status", "unknown")
+    success = bool(st.get("success", False))
+    w = np.asarray(sol["x"]).ravel()
+    lam_g = np.asarray(sol["lam_g"]).ravel()
+    X, U = tr.unpack(w)
+    # Defect multipliers, column-major (n, Nc) -> costate at Radau points.
+    lam = lam_g.reshape(tr.Nc, tr.n)
+    P = -lam / tr.quad_w[:, None]
+    x_pp = tr.piecewise(X, "state")
+    u_pp = tr.piecewise(U, "radau")
+    # Costate and input polynomials live on the Radau points; their values at
+    # t0 come from the first interval's polynomial.
+    p_pp = tr.piecewise(P, "radau")
+    t = tr.t_nodes
+    u_nodes = np.vstack([u_pp(t[:1]), U])
+    p_nodes = np.vstack([p_pp(t[:1]), P])
+    stats = SolverStats(
+        method="collocation", success=success, status=status,
+        iterations=int(st.get("iter_count", -1)), wall_time=wall,
+        objective=float(sol["f"]),
+        extra={"mesh_intervals": tr.Ni, "degree": tr.d, "n_variables": tr.nx,
+               "build_time": tr.build_time if tr.fresh else 0.0, "cached": not tr.fresh,
+               "warm_started": warm_start is not None})
+    traj = Trajectory._from_interpolants(t, X, u_nodes, p_nodes, x_pp, u_pp, p_pp,
+                                         stats=stats, quad_points=tr.d + 1, breaks=tr.edges)
+    traj._collocation_raw = (tr, w, np.asarray(sol["lam_x"]).ravel(), lam_g)
+    if not success and raise_on_failure:
+        raise ForwardSolveError(
+            f"collocation did not converge: IPOPT status {status!r} after "
+            f"{stats.iterations} iterations", status=status, iterations=stats.iterations,
+            method="collocation", trajectory=traj)
+    return traj

@@ -1,0 +1,80 @@
+"""Inverse optimal control: learn the weights ``c`` from observations.
+
+One entry point, :func:`fit`, with ``method=`` choosing the algorithm (one
+module each), and one result type, :class:`IOCResult`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+from ..trajectory import Trajectory
+from .result import IOCResult
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..problem import OptimalControlProblem
+
+__all__ = ["fit", "IOCResult", "METHODS", "check_observations"]
+
+#: method name -> "module:function"; each function takes
+#: ``(problem, observations, **options)`` and returns an IOCResult.
+METHODS = {
+    "residual": "invoc.ioc.residual:fit_residual",
+    "mombaur": "invoc.ioc.mombaur:fit_mombaur",
+    "abbeel": "invoc.ioc.abbeel:fit_abbeel",
+    "ratliff": "invoc.ioc.ratliff:fit_ratliff",
+}
+
+
+def check_observations(problem: "OptimalControlProblem", observations) -> list[Trajectory]:
+    """Return ``observations`` as a non-empty list of trajectories matching ``problem``.
+
+    Raises ValueError naming the offending observation's index.
+    """
+    if isinstance(observations, Trajectory):
+        observations = [observations]
+    if not isinstance(observations, Sequence) or isinstance(observations, (str, bytes)):
+        raise ValueError("observations must be a Trajectory or a list of Trajectory")
+    if len(observations) == 0:
+        raise ValueError("observations is empty")
+    out = []
+    for i, obs in enumerate(observations):
+        if not isinstance(obs, Trajectory):
+            raise ValueError(f"observation {i} is a {type(obs).__name__}, not a Trajectory")
+        try:
+            obs.check_problem(problem, f"observation {i}")
+        except ValueError:
+            raise
+        out.append(obs)
+    return out
+
+
+def fit(problem: "OptimalControlProblem", observations, method: str = "residual",
+        **options) -> IOCResult:
+    """Learn cost weights under which ``observations`` are optimal for ``problem``.
+
+    Parameters
+    ----------
+    problem : OptimalControlProblem
+        Dynamics and basis functions.
+    observations : Trajectory or list of Trajectory
+        Observed trajectories; each may have its own boundary conditions and
+        time grid.
+    method : str
+        One of :data:`METHODS`: ``"residual"`` (the dissertation's method,
+        no forward solves), ``"mombaur"``, ``"abbeel"``, ``"ratliff"``.
+    **options
+        The chosen method's options, documented in its module
+        (:mod:`invoc.ioc.residual`, ...).  An unknown option raises TypeError.
+
+    Returns
+    -------
+    IOCResult
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+    module, func = METHODS[method].split(":")
+    fn = getattr(importlib.import_module(module), func)
+    return fn(problem, observations, **options)

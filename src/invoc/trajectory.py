@@ -1,0 +1,394 @@
+"""State, input and costate trajectories.
+
+A :class:`Trajectory` holds samples ``t: (N,)``, ``x: (N, n)``, ``u: (N, m)``
+and optionally the costate ``p: (N, n)``, together with a continuous
+interpolant of each, so that it can be evaluated (and differentiated) at any
+time in ``[t0, tf]`` and integrated accurately.  Trajectories built from plain
+arrays are interpolated by not-a-knot cubic splines (C2); trajectories returned
+by a solver keep that solver's own piecewise polynomials (collocation
+polynomials, or Hermite interpolants of matching order).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from scipy.interpolate import make_interp_spline
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .problem import OptimalControlProblem
+
+__all__ = ["Trajectory", "SolverStats"]
+
+
+@dataclass(frozen=True)
+class SolverStats:
+    """What a solver reports about the solve that produced a trajectory.
+
+    Attributes
+    ----------
+    method : str
+        ``"collocation"``, ``"indirect"`` or ``"riccati"``.
+    success : bool
+        Whether the solver reported convergence.
+    status : str
+        The solver's status string (e.g. IPOPT's ``return_status``).
+    iterations : int or None
+        Iterations (IPOPT iterations, BVP mesh iterations).
+    wall_time : float
+        Seconds spent in the solver call, building excluded.
+    objective : float or None
+        The optimal cost as the solver computed it.
+    extra : dict
+        Solver-specific details (mesh, node count, build time, ...).
+    """
+
+    method: str
+    success: bool
+    status: str
+    iterations: int | None
+    wall_time: float
+    objective: float | None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def _as_samples(values, N: int, arg: str) -> np.ndarray:
+    a = np.asarray(values, dtype=float)
+    if a.ndim == 1:
+        a = a[:, None]
+    if a.ndim != 2 or a.shape[0] != N:
+        raise ValueError(f"{arg} must have shape (N, .) with N={N} samples matching t, "
+                         f"got shape {np.shape(values)}")
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise ValueError(f"{arg} has a non-finite value at sample {bad[0]}, "
+                         f"channel {bad[1]}")
+    return a
+
+
+def _spline(t: np.ndarray, values: np.ndarray):
+    k = min(3, t.shape[0] - 1)
+    return make_interp_spline(t, values, k=k, axis=0)
+
+
+class Trajectory:
+    """A state and input trajectory, optionally with its costate.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Strictly increasing, finite sample times (any grid, not necessarily
+        uniform), N >= 2.
+    x : array_like, shape (N, n)
+        States.
+    u : array_like, shape (N, m)
+        Inputs.
+    costate : array_like, shape (N, n), optional
+        Costate ``p(t)`` in the convention ``H = c^T phi + p^T f``.
+    stats : SolverStats, optional
+        Filled in by the solvers.
+
+    Notes
+    -----
+    Between samples, arrays given here are interpolated by not-a-knot cubic
+    splines, which are C2 and fourth-order accurate.  Use
+    :meth:`state_at`, :meth:`input_at` and :meth:`costate_at` to evaluate
+    (``nu=1`` for the derivative).
+    """
+
+    def __init__(self, t, x, u, *, costate=None, stats: SolverStats | None = None):
+        t = np.asarray(t, dtype=float)
+        if t.ndim != 1 or t.shape[0] < 2:
+            raise ValueError(f"t must be a 1-D array of at least 2 times, got shape {t.shape}")
+        if not np.all(np.isfinite(t)):
+            raise ValueError(f"t has a non-finite value at sample "
+                             f"{int(np.argmax(~np.isfinite(t)))}")
+        steps = np.diff(t)
+        if np.any(steps <= 0):
+            i = int(np.argmax(steps <= 0))
+            raise ValueError(f"t must be strictly increasing: t[{i + 1}]={t[i + 1]!r} "
+                             f"<= t[{i}]={t[i]!r}")
+        N = t.shape[0]
+        x = _as_samples(x, N, "x")
+        u = _as_samples(u, N, "u")
+        p = None if costate is None else _as_samples(costate, N, "costate")
+        if p is not None and p.shape[1] != x.shape[1]:
+            raise ValueError(f"costate must have n={x.shape[1]} columns like x, "
+                             f"got {p.shape[1]}")
+        self._set(t, x, u, p, _spline(t, x), _spline(t, u),
+                  None if p is None else _spline(t, p), stats, quad_points=4)
+
+    @classmethod
+    def _from_interpolants(cls, t, x, u, costate, x_interp, u_interp, p_interp, *,
+                           stats=None, quad_points=4, breaks=None) -> "Trajectory":
+        """Build a trajectory that keeps a solver's own interpolants.
+
+        Each interpolant is a callable ``interp(t, nu) -> (len(t), dim)`` (a
+        SciPy ``PPoly`` or ``BSpline`` with ``axis=0``).  ``breaks`` are the
+        times between which the interpolants are smooth (quadrature intervals).
+        """
+        self = cls.__new__(cls)
+        self._set(np.asarray(t, float), np.asarray(x, float), np.asarray(u, float),
+                  None if costate is None else np.asarray(costate, float),
+                  x_interp, u_interp, p_interp, stats, quad_points, breaks)
+        return self
+
+    def _set(self, t, x, u, p, xi, ui, pi, stats, quad_points, breaks=None):
+        self._t, self._x, self._u, self._p = t, x, u, p
+        for a in (t, x, u, p):
+            if a is not None:
+                a.setflags(write=False)
+        self._xi, self._ui, self._pi = xi, ui, pi
+        self.stats = stats
+        self._quad_points = int(quad_points)
+        self._breaks = t if breaks is None else np.asarray(breaks, float)
+
+    # --------------------------------------------------------------- samples
+    @property
+    def t(self) -> np.ndarray:
+        """Sample times, shape (N,)."""
+        return self._t
+
+    @property
+    def x(self) -> np.ndarray:
+        """States at the sample times, shape (N, n)."""
+        return self._x
+
+    @property
+    def u(self) -> np.ndarray:
+        """Inputs at the sample times, shape (N, m)."""
+        return self._u
+
+    @property
+    def costate(self) -> np.ndarray | None:
+        """Costate at the sample times, shape (N, n), or None."""
+        return self._p
+
+    @property
+    def n_states(self) -> int:
+        return self._x.shape[1]
+
+    @property
+    def n_inputs(self) -> int:
+        return self._u.shape[1]
+
+    @property
+    def t0(self) -> float:
+        return float(self._t[0])
+
+    @property
+    def tf(self) -> float:
+        return float(self._t[-1])
+
+    @property
+    def x0(self) -> np.ndarray:
+        """Initial state ``x(t0)``."""
+        return self._x[0].copy()
+
+    @property
+    def xf(self) -> np.ndarray:
+        """Final state ``x(tf)``."""
+        return self._x[-1].copy()
+
+    @property
+    def breaks(self) -> np.ndarray:
+        """Times between which the interpolants are smooth polynomials."""
+        return self._breaks
+
+    def __len__(self) -> int:
+        return self._t.shape[0]
+
+    def __repr__(self) -> str:
+        return (f"Trajectory(N={len(self)}, n={self.n_states}, m={self.n_inputs}, "
+                f"t=[{self.t0:g}, {self.tf:g}], costate={self._p is not None})")
+
+    # ------------------------------------------------------------ evaluation
+    def _eval(self, interp, tq, nu: int, what: str) -> np.ndarray:
+        if interp is None:
+            raise ValueError(f"this trajectory has no {what}")
+        tq_arr = np.asarray(tq, dtype=float)
+        scalar = tq_arr.ndim == 0
+        tq_arr = np.atleast_1d(tq_arr)
+        span = self.tf - self.t0
+        if np.any(tq_arr < self.t0 - 1e-9 * span) or np.any(tq_arr > self.tf + 1e-9 * span):
+            raise ValueError(f"times must lie in [t0, tf] = [{self.t0}, {self.tf}], got "
+                             f"[{tq_arr.min()}, {tq_arr.max()}]")
+        out = np.asarray(interp(np.clip(tq_arr, self.t0, self.tf), nu))
+        return out[0] if scalar else out
+
+    def state_at(self, t, nu: int = 0) -> np.ndarray:
+        """State (or its ``nu``-th time derivative) at times ``t``: (len(t), n)."""
+        return self._eval(self._xi, t, nu, "state")
+
+    def input_at(self, t, nu: int = 0) -> np.ndarray:
+        """Input (or its ``nu``-th derivative) at times ``t``: (len(t), m)."""
+        return self._eval(self._ui, t, nu, "input")
+
+    def costate_at(self, t, nu: int = 0) -> np.ndarray:
+        """Costate (or its ``nu``-th derivative) at times ``t``: (len(t), n)."""
+        return self._eval(self._pi, t, nu, "costate")
+
+    def resample(self, t) -> "Trajectory":
+        """A new trajectory from this one's values at the times ``t``."""
+        t = np.asarray(t, dtype=float)
+        p = None if self._p is None else self.costate_at(t)
+        return Trajectory(t, self.state_at(t), self.input_at(t), costate=p)
+
+    # ------------------------------------------------------------ quadrature
+    def quadrature(self, points: int | None = None, breaks=None) -> tuple[np.ndarray, np.ndarray]:
+        """Gauss-Legendre nodes and weights on each smooth piece of the trajectory.
+
+        Parameters
+        ----------
+        points : int, optional
+            Nodes per piece; default matches the interpolants' order.
+        breaks : array_like, optional
+            Extra break times to merge in (e.g. another trajectory's, when
+            integrating a difference of two trajectories).
+
+        Returns
+        -------
+        nodes, weights : ndarray, shape (P,)
+        """
+        q = self._quad_points if points is None else int(points)
+        b = self._breaks
+        if breaks is not None:
+            extra = np.asarray(breaks, float)
+            extra = extra[(extra > self.t0) & (extra < self.tf)]
+            b = np.unique(np.concatenate([b, extra]))
+        return gauss_legendre_nodes(b, q)
+
+    def integrate(self, values_fn, points: int | None = None) -> np.ndarray:
+        """Integrate ``values_fn(t (P,)) -> (P, ...)`` over ``[t0, tf]``."""
+        nodes, weights = self.quadrature(points)
+        return np.tensordot(weights, np.asarray(values_fn(nodes)), axes=(0, 0))
+
+    def check_problem(self, problem: "OptimalControlProblem", arg: str = "trajectory") -> None:
+        """Raise ValueError if the dimensions disagree with ``problem``."""
+        if self.n_states != problem.n_states or self.n_inputs != problem.n_inputs:
+            raise ValueError(f"{arg} has n={self.n_states} states and m={self.n_inputs} "
+                             f"inputs, but the problem has n={problem.n_states}, "
+                             f"m={problem.n_inputs}")
+
+    def feature_vector(self, problem: "OptimalControlProblem",
+                       points: int | None = None) -> np.ndarray:
+        """The feature vector ``mu = integral phi(t, x, u) dt`` (eq. 1.6), shape (k,)."""
+        self.check_problem(problem)
+        nodes, weights = self.quadrature(points)
+        phi = problem.eval_basis(nodes, self.state_at(nodes), self.input_at(nodes))
+        return weights @ phi
+
+    def cost(self, problem: "OptimalControlProblem", weights,
+             points: int | None = None) -> float:
+        """The cost ``c^T mu`` of this trajectory under ``weights``."""
+        c = problem.check_weights(weights)
+        return float(c @ self.feature_vector(problem, points))
+
+    # ---------------------------------------------------------------- files
+    def _columns(self, state_names=None, input_names=None):
+        n, m = self.n_states, self.n_inputs
+        xs = list(state_names) if state_names else [f"x{i + 1}" for i in range(n)]
+        us = list(input_names) if input_names else [f"u{i + 1}" for i in range(m)]
+        ps = [f"p{i + 1}" for i in range(n)] if self._p is not None else []
+        return ["t"] + xs + us + ps
+
+    def save(self, path: str | os.PathLike, *, state_names=None, input_names=None) -> None:
+        """Write the samples to ``.npz`` (no pickle) or ``.csv`` (header ``t, x1.., u1..``).
+
+        The file is written to a temporary name and moved into place, so an
+        interrupted write never leaves a half-written file.
+        """
+        path = os.fspath(path)
+        ext = os.path.splitext(path)[1].lower()
+        if ext not in (".npz", ".csv"):
+            raise ValueError(f"path must end in .npz or .csv, got {path!r}")
+        tmp = path + ".tmp"
+        try:
+            if ext == ".npz":
+                arrays = {"t": self._t, "x": self._x, "u": self._u}
+                if self._p is not None:
+                    arrays["costate"] = self._p
+                with open(tmp, "wb") as fh:
+                    np.savez(fh, **arrays)
+            else:
+                cols = [self._t[:, None], self._x, self._u]
+                if self._p is not None:
+                    cols.append(self._p)
+                data = np.hstack(cols)
+                buf = io.StringIO()
+                writer = csv.writer(buf, lineterminator="\n")
+                writer.writerow(self._columns(state_names, input_names))
+                writer.writerows([[repr(float(v)) for v in row] for row in data])
+                with open(tmp, "w", encoding="utf-8") as fh:
+                    fh.write(buf.getvalue())
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, n_states: int | None = None) -> "Trajectory":
+        """Read a trajectory written by :meth:`save`.
+
+        For ``.csv`` files the columns are recognised by the header: ``t``,
+        then states, inputs and optional ``p1..pn`` costate columns.  The
+        number of states is taken from ``n_states`` or, when absent, from the
+        ``x``/``u`` column-name prefixes.
+        """
+        path = os.fspath(path)
+        ext = os.path.splitext(path)[1].lower()
+        if ext == ".npz":
+            with np.load(path, allow_pickle=False) as data:
+                missing = {"t", "x", "u"} - set(data.files)
+                if missing:
+                    raise ValueError(f"{path}: missing arrays {sorted(missing)}")
+                p = data["costate"] if "costate" in data.files else None
+                try:
+                    return cls(data["t"], data["x"], data["u"], costate=p)
+                except ValueError as exc:
+                    raise ValueError(f"{path}: {exc}") from None
+        if ext != ".csv":
+            raise ValueError(f"path must end in .npz or .csv, got {path!r}")
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+        if not rows:
+            raise ValueError(f"{path}: empty file")
+        header = [h.strip() for h in rows[0]]
+        if not header or header[0] != "t":
+            raise ValueError(f"{path}, line 1: first column must be 't', got {header[:1]}")
+        values = np.empty((len(rows) - 1, len(header)))
+        for i, row in enumerate(rows[1:], start=2):
+            if len(row) != len(header):
+                raise ValueError(f"{path}, line {i}: {len(row)} fields, expected {len(header)}")
+            for j, cell in enumerate(row):
+                try:
+                    values[i - 2, j] = float(cell)
+                except ValueError:
+                    raise ValueError(f"{path}, line {i}, column {header[j]!r}: "
+                                     f"not a number: {cell!r}") from None
+        pcols = [j for j, h in enumerate(header) if h.startswith("p") and h[1:].isdigit()]
+        rest = [j for j in range(1, len(header)) if j not in pcols]
+        if n_states is None:
+            n_states = sum(1 for j in rest if header[j].startswith("x"))
+        x = values[:, rest[:n_states]]
+        u = values[:, rest[n_states:]]
+        p = values[:, pcols] if pcols else None
+        try:
+            return cls(values[:, 0], x, u, costate=p)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+
+
+def gauss_legendre_nodes(breaks: np.ndarray, points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights with ``points`` nodes on each interval of ``breaks``."""
+    xg, wg = np.polynomial.legendre.leggauss(points)
+    a, b = breaks[:-1, None], breaks[1:, None]
+    half = 0.5 * (b - a)
+    nodes = (a + half * (xg[None, :] + 1.0)).ravel()
+    weights = (half * wg[None, :]).ravel()
+    return nodes, weights
