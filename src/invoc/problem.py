@@ -304,9 +304,8 @@ class OptimalControlProblem:
         outs = self._call_mapped("pontryagin", tt, xx, uu, pp, cc)
         names = self.pontryagin.name_out()
         res = {}
-        for i, (name, o) in enumerate(zip(names, outs)):
-            vector = self.pontryagin.size_out(i)[1] == 1
-            res[name] = o.T if vector else _unstack(o, N)
+        for name, o in zip(names, outs):
+            res[name] = o.T if name in ("xdot", "pdot", "Hu") else _unstack(o, N)
         return res
 
 

@@ -34,7 +34,7 @@ METHODS = ("collocation", "indirect", "riccati")
 
 def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
                   method: str = "collocation", intervals=20, degree: int = 6,
-                  refine: bool = False, refine_tol: float = 1e-9, max_refinements: int = 6,
+                  refine: bool = False, refine_tol: float = 1e-7, max_refinements: int = 6,
                   warm_start: Trajectory | None = None, ipopt_options: dict | None = None,
                   bvp_tol: float = 1e-10, max_nodes: int = 100_000,
                   solve_bvp_kwargs: dict | None = None, solve_ivp_kwargs: dict | None = None,
