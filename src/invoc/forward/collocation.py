@@ -46,7 +46,7 @@ from ._threads import apply_solver_threads
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
 
-__all__ = ["Mesh", "solve_collocation", "DEFAULT_IPOPT_OPTIONS"]
+__all__ = ["Mesh", "LGRGrid", "solve_collocation", "DEFAULT_IPOPT_OPTIONS"]
 
 #: IPOPT options used unless the caller overrides them (``ipopt_options=``).
 #: ``tol`` is tight enough for a relative cost accuracy of 1e-8 on the
@@ -123,52 +123,121 @@ def _radau_tables(d: int):
     return tau, C, w
 
 
+class LGRGrid:
+    """The geometry of an LGR mesh on ``[t0, tf]``: nodes, differentiation, quadrature.
+
+    Node ``0`` is ``t0``; interval ``i`` owns nodes ``i*d + 1 .. i*d + d`` (its
+    Radau points, the last being its right end) and shares node ``i*d`` with
+    the previous interval.  A state-like polynomial has values at all
+    ``Nc + 1`` nodes (degree ``d`` per interval); an input-like one at the
+    ``Nc = Ni * d`` Radau points (degree ``d - 1``).
+
+    Attributes
+    ----------
+    t_nodes : (Nc + 1,)   t_colloc : (Nc,)   edges : (Ni + 1,)   h : (Ni,)
+    D : casadi.DM, (Nc + 1, Nc)
+        ``X @ D`` is the derivative of the state polynomials at the Radau points.
+    quad_w : (Nc,)
+        Radau quadrature weights on ``[t0, tf]``.
+    """
+
+    def __init__(self, t0: float, tf: float, mesh: Mesh):
+        d, Ni = mesh.degree, mesh.n_intervals
+        tau, C, w = _radau_tables(d)
+        edges = t0 + (tf - t0) * np.asarray(mesh.fractions)
+        h = np.diff(edges)
+        tc = (edges[:-1, None] + h[:, None] * tau[None, :]).ravel()
+        self.t_nodes = np.concatenate([[t0], tc])
+        self.t_colloc = tc
+        self.edges, self.h, self.tau, self.w, self.C = edges, h, tau, w, C
+        self.d, self.Ni, self.Nc = d, Ni, Ni * d
+        rows = (np.arange(Ni)[:, None, None] * d + np.arange(d + 1)[None, :, None])
+        cols = (np.arange(Ni)[:, None, None] * d + np.arange(d)[None, None, :])
+        rows, cols = np.broadcast_arrays(rows, cols)
+        vals = C[None, :, :] / h[:, None, None]
+        self.D = ca.DM.triplet(rows.ravel().tolist(), cols.ravel().tolist(),
+                               ca.DM(vals.ravel()), self.Nc + 1, self.Nc)
+        self.quad_w = (h[:, None] * w[None, :]).ravel()
+
+    def interpolation_matrices(self, t) -> tuple[ca.DM, ca.DM]:
+        """Sparse ``(S, Nc+1)`` and ``(S, Nc)`` matrices giving the state-like and
+        input-like polynomials at the times ``t (S,)`` from their node values."""
+        t = np.asarray(t, dtype=float)
+        i = np.clip(np.searchsorted(self.edges, t, side="right") - 1, 0, self.Ni - 1)
+        s = (t - self.edges[i]) / self.h[i]
+        d = self.d
+        nodes_x = np.concatenate([[0.0], self.tau])
+        Lx = _lagrange_weights(nodes_x, s)                   # (S, d+1)
+        Lu = _lagrange_weights(self.tau, s)                  # (S, d)
+        S = t.shape[0]
+        rx = np.repeat(np.arange(S), d + 1)
+        cx = (i[:, None] * d + np.arange(d + 1)[None, :]).ravel()
+        ru = np.repeat(np.arange(S), d)
+        cu = (i[:, None] * d + np.arange(d)[None, :]).ravel()
+        Ex = ca.DM.triplet(rx.tolist(), cx.tolist(), ca.DM(Lx.ravel()), S, self.Nc + 1)
+        Eu = ca.DM.triplet(ru.tolist(), cu.tolist(), ca.DM(Lu.ravel()), S, self.Nc)
+        return Ex, Eu
+
+    def piecewise(self, values_at: np.ndarray, kind: str) -> PPoly:
+        """Per-interval interpolating polynomials as one PPoly (axis 0 = time).
+
+        ``kind="state"``: values ``(Nc + 1, dim)`` at all nodes (degree d);
+        ``"radau"``: values ``(Nc, dim)`` at the Radau points (degree d-1).
+        """
+        d, Ni = self.d, self.Ni
+        if kind == "state":
+            loc = np.concatenate([[0.0], self.tau])
+            idx = np.arange(Ni)[:, None] * d + np.arange(d + 1)[None, :]
+        else:
+            loc = self.tau
+            idx = np.arange(Ni)[:, None] * d + np.arange(d)[None, :]
+        V = np.vander(loc, increasing=False)            # in tau in [0, 1]
+        vals = values_at[idx]                            # (Ni, q, dim)
+        coef_tau = np.linalg.solve(V[None], vals)        # (Ni, q, dim), highest power first
+        q = loc.shape[0]
+        powers = np.arange(q - 1, -1, -1)
+        scale = self.h[:, None] ** (-powers[None, :])    # tau = s / h
+        coef = coef_tau * scale[:, :, None]
+        return PPoly(coef.transpose(1, 0, 2), self.edges)
+
+
+def _lagrange_weights(nodes: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Lagrange basis through ``nodes (q,)`` evaluated at ``s (S,)``: ``(S, q)``."""
+    diff = s[:, None] - nodes[None, :]
+    out = np.ones((s.shape[0], nodes.shape[0]))
+    for r in range(nodes.shape[0]):
+        for j in range(nodes.shape[0]):
+            if j != r:
+                out[:, r] *= diff[:, j] / (nodes[r] - nodes[j])
+    return out
+
+
 class _Transcription:
     """The LGR NLP of one problem on one mesh, built once and reused."""
 
     def __init__(self, problem: "OptimalControlProblem", mesh: Mesh, ipopt_options: dict):
         start = time.perf_counter()
         n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
-        d, Ni = mesh.degree, mesh.n_intervals
-        tau, C, w = _radau_tables(d)
-        T0, TF = problem.t0, problem.tf
-        edges = T0 + (TF - T0) * np.asarray(mesh.fractions)
-        h = np.diff(edges)
-        # Times of all nodes: the start, then d Radau points per interval.
-        tc = (edges[:-1, None] + h[:, None] * tau[None, :]).ravel()
-        self.t_nodes = np.concatenate([[T0], tc])
-        self.t_colloc = tc
-        self.edges, self.h, self.tau, self.w = edges, h, tau, w
-        self.n, self.m, self.k, self.d, self.Ni = n, m, k, d, Ni
-        Nc = Ni * d
-
-        # Differentiation of the node values: column block i of D maps the
-        # interval's d+1 node values to the state derivative at its Radau points.
-        rows, cols, vals = [], [], []
-        for i in range(Ni):
-            for r in range(d + 1):
-                for j in range(d):
-                    rows.append(i * d + r)
-                    cols.append(i * d + j)
-                    vals.append(C[r, j] / h[i])
-        D = ca.DM.triplet(rows, cols, ca.DM(vals), Nc + 1, Nc)
-        self.quad_w = (h[:, None] * w[None, :]).ravel()
+        grid = self.grid = LGRGrid(problem.t0, problem.tf, mesh)
+        self.t_nodes, self.t_colloc = grid.t_nodes, grid.t_colloc
+        self.edges, self.quad_w = grid.edges, grid.quad_w
+        self.n, self.m, self.k, self.d, self.Ni = n, m, k, grid.d, grid.Ni
+        Nc = self.Nc = grid.Nc
 
         X = ca.MX.sym("X", n, Nc + 1)
         U = ca.MX.sym("U", m, Nc)
         c = ca.MX.sym("c", k)
-        T = ca.DM(tc).T
+        T = ca.DM(grid.t_colloc).T
         F = problem._mapped("f", Nc)(T, X[:, 1:], U)
         Phi = problem._mapped("phi", Nc)(T, X[:, 1:], U)
-        defect = ca.mtimes(X, D) - F
-        J = ca.mtimes(ca.mtimes(c.T, Phi), ca.DM(self.quad_w))
+        defect = ca.mtimes(X, grid.D) - F
+        J = ca.mtimes(ca.mtimes(c.T, Phi), ca.DM(grid.quad_w))
         nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "p": c, "f": J, "g": ca.vec(defect)}
         opts = {"expand": True, "print_time": False, "ipopt": dict(ipopt_options)}
         apply_solver_threads()
         self.solver = ca.nlpsol("lgr", "ipopt", nlp, opts)
         self.nx = n * (Nc + 1) + m * Nc
         self.ng = n * Nc
-        self.Nc = Nc
         self.build_time = time.perf_counter() - start
 
     def unpack(self, w: np.ndarray):
@@ -201,27 +270,8 @@ class _Transcription:
             U = np.broadcast_to(np.clip(0.0, lbu, ubu), (self.Nc, self.m))
         return np.concatenate([np.asarray(X).ravel(), np.asarray(U).ravel()])
 
-    def piecewise(self, values_at, degree_nodes: str) -> PPoly:
-        """Per-interval interpolating polynomials as one PPoly (axis 0 = time).
-
-        ``degree_nodes="state"``: values at the d+1 nodes of each interval
-        (degree d); ``"radau"``: values at the d Radau points (degree d-1).
-        """
-        d, Ni = self.d, self.Ni
-        if degree_nodes == "state":
-            loc = np.concatenate([[0.0], self.tau])
-            idx = np.arange(Ni)[:, None] * d + np.arange(d + 1)[None, :]
-        else:
-            loc = self.tau
-            idx = np.arange(Ni)[:, None] * d + np.arange(d)[None, :]
-        V = np.vander(loc, increasing=False)            # in tau in [0, 1]
-        vals = values_at[idx]                            # (Ni, q, dim)
-        coef_tau = np.linalg.solve(V[None], vals)        # (Ni, q, dim), highest power first
-        q = loc.shape[0]
-        powers = np.arange(q - 1, -1, -1)
-        scale = self.h[:, None] ** (-powers[None, :])    # tau = s / h
-        coef = coef_tau * scale[:, :, None]
-        return PPoly(coef.transpose(1, 0, 2), self.edges)
+    def piecewise(self, values_at, kind: str) -> PPoly:
+        return self.grid.piecewise(values_at, kind)
 
 
 def _cache_key(mesh: Mesh, ipopt_options: dict):
