@@ -25,6 +25,7 @@ METHODS = {
     "mombaur": "invoc.ioc.mombaur:fit_mombaur",
     "abbeel": "invoc.ioc.abbeel:fit_abbeel",
     "ratliff": "invoc.ioc.ratliff:fit_ratliff",
+    "eiv": "invoc.ioc.eiv:fit_eiv",
 }
 
 

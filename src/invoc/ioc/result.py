@@ -57,6 +57,15 @@ class IOCResult:
         Wall time of the fit in seconds.
     basis_names : tuple of str
         Names of the basis functions, in the order of ``weights``.
+    trajectories : list of Trajectory, or None
+        Estimated (denoised, completed) trajectories with their costates, for
+        methods that estimate them (``"eiv"``).
+    noise_levels : dict or None
+        Noise standard deviation per measured channel (``"x1"``, ``"u1"``...),
+        given or estimated (``"eiv"``).
+    goodness_of_fit : float or None
+        Mean squared residual normalized by the noise levels (``"eiv"``):
+        about 1 when the model explains the data, much larger when it does not.
     options : dict
         The options the method ran with.
     extra : dict
@@ -80,6 +89,9 @@ class IOCResult:
     history: list = field(default_factory=list)
     elapsed: float = 0.0
     basis_names: tuple = ()
+    trajectories: list | None = None
+    noise_levels: dict | None = None
+    goodness_of_fit: float | None = None
     options: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
 

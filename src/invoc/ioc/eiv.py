@@ -1,0 +1,392 @@
+"""Errors-in-variables IOC: estimate trajectories, costates and weights together.
+
+The residual method needs every state and input along a continuous
+trajectory.  Measured data are samples, noisy, of some channels only.  This
+method makes the necessary conditions of optimality *constraints* and the
+distance to the data the *objective* (the KKT-constraint form of IOC):
+
+.. math::
+
+    \\min_{c,\\, x_i, u_i, p_i} \\frac{1}{R} \\sum_i \\sum_{s, j}
+        \\Big(\\frac{y_{i,j}(t_s) - [x_i; u_i]_j(t_s)}{\\sigma_j}\\Big)^2
+    \\quad\\text{s.t.}\\quad
+    \\dot x_i = f,\\; \\dot p_i = -H_x,\\; H_u = 0,\\;
+    \\text{transversality},\\; \\text{normalization of } c
+
+with ``H = c^T phi + p^T f``, every trajectory and costate discretized by
+Legendre-Gauss-Radau collocation (the forward solver's scheme) and the
+samples matched through the collocation polynomials.  ``R`` is the number of
+measured values and ``sigma_j`` the noise level of channel ``j``, so the
+objective is a mean squared normalized residual: about 1 when the model
+explains the data (the goodness-of-fit statistic), and IPOPT's tolerances
+mean the same thing for any data scale.  The initial state is unknown like
+every other value.  One sparse NLP, exact derivatives, IPOPT through CasADi.
+
+Initialization needs no unobserved truth: (1) a dynamics-constrained fit of
+each observation (the same objective, plus a tiny input regularization,
+subject only to ``xdot = f``) reconstructs the missing channels where the
+dynamics determine them; (2) the residual method on those fits gives
+starting weights and costates; (3) the full problem.  If step (2) fails the
+start falls back to unit weights and zero costates, and the result says so.
+
+References
+----------
+L. Peters, D. Fridovich-Keil, V. Rubies-Royo, C. Tomlin, C. Stachniss,
+"Inferring objectives in continuous dynamic games from noise-corrupted
+partial state observations", RSS 2021.
+
+T. Gasser, L. Sroka, C. Jennen-Steinmetz, "Residual variance and residual
+pattern in nonlinear regression", Biometrika 73(3), 1986; P. Hall, J. Kay,
+D. Titterington, "Asymptotically optimal difference-based estimation of
+variance in nonparametric regression", Biometrika 77(3), 1990 (the noise
+estimate used when noise levels are not given).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..errors import IdentifiabilityWarning, IOCSolveError
+from ..forward._threads import apply_solver_threads
+from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
+from ..trajectory import SolverStats, Trajectory
+from .result import IOCResult
+
+__all__ = ["fit_eiv", "estimate_noise_levels"]
+
+
+@dataclass
+class _Data:
+    """One observation as measured values of some channels of ``[x; u]``."""
+
+    t: np.ndarray          # (S,)
+    values: np.ndarray     # (S, q)
+    channels: np.ndarray   # (q,) indices into [x (0..n-1); u (n..n+m-1)]
+    names: tuple
+
+
+def _as_data(problem, obs, i: int) -> _Data:
+    n, m = problem.n_states, problem.n_inputs
+    names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
+    if isinstance(obs, Trajectory):
+        obs.check_problem(problem, f"observation {i}")
+        return _Data(obs.t, np.hstack([obs.x, obs.u]), np.arange(n + m), names)
+    if hasattr(obs, "channels") and hasattr(obs, "values"):
+        obs.check_problem(problem, f"observation {i}")
+        idx = np.array([names.index(ch) for ch in obs.channels])
+        return _Data(np.asarray(obs.t, float), np.asarray(obs.values, float), idx,
+                     tuple(obs.channels))
+    raise ValueError(f"observation {i} is a {type(obs).__name__}, not a Trajectory or Samples")
+
+
+def estimate_noise_levels(t, values, order: int = 6) -> np.ndarray:
+    """Difference-based noise standard deviation per column.
+
+    For every window of ``order + 1`` consecutive samples, the unit vector
+    ``d`` orthogonal to all polynomials of degree below ``order`` at the
+    window's times gives a pseudo-residual ``d . y`` whose variance is the
+    noise variance, whatever the (smooth) signal, up to a term of order
+    ``h^order y^(order)``: the irregular-grid form of the difference-based
+    estimators of Gasser et al. (1986) and Hall, Kay & Titterington (1990).
+    ``t: (S,)``, ``values: (S, q)`` -> ``(q,)``.
+    """
+    t = np.asarray(t, float)
+    y = np.asarray(values, float)
+    S = t.shape[0]
+    if S < order + 1:
+        raise ValueError(f"at least {order + 1} samples are needed to estimate a noise level, "
+                         f"got {S}")
+    idx = np.arange(S - order)[:, None] + np.arange(order + 1)[None, :]
+    tw = t[idx]
+    s = (tw - tw[:, :1]) / (tw[:, -1:] - tw[:, :1])           # local times in [0, 1]
+    V = s[:, :, None] ** np.arange(order)[None, None, :]       # (W, order+1, order)
+    # The null vector of V^T is the last left singular vector of V.
+    U, _, _ = np.linalg.svd(V, full_matrices=True)
+    d = U[:, :, -1]                                            # (W, order+1), unit norm
+    e = np.einsum("wj,wjq->wq", d, y[idx])
+    return np.sqrt(np.mean(e ** 2, axis=0))
+
+
+def _noise_levels(problem, data: list[_Data], noise_levels) -> np.ndarray:
+    """Per-channel sigma of every channel of [x; u], shape (n + m,)."""
+    nc = problem.n_states + problem.n_inputs
+    if noise_levels is not None:
+        sig = np.broadcast_to(np.asarray(noise_levels, float), (nc,)).copy()
+        if np.any(~np.isfinite(sig)) or np.any(sig <= 0):
+            raise ValueError(f"noise_levels must be positive and finite, got {sig}")
+        return sig
+    # Pool the estimates of all observations measuring a channel; floor them
+    # at 1e-6 of the channel's spread so that noise-free data stay well scaled.
+    acc = np.zeros(nc)
+    cnt = np.zeros(nc)
+    spread = np.zeros(nc)
+    for d in data:
+        est = estimate_noise_levels(d.t, d.values)
+        acc[d.channels] += est ** 2 * len(d.t)
+        cnt[d.channels] += len(d.t)
+        spread[d.channels] = np.maximum(spread[d.channels], np.std(d.values, axis=0))
+    sig = np.sqrt(acc / np.maximum(cnt, 1))
+    floor = 1e-6 * np.where(spread > 0, spread, 1.0)
+    return np.maximum(sig, floor)
+
+
+class _Block:
+    """The collocation variables of one observation and their constraints."""
+
+    def __init__(self, problem, grid: LGRGrid, data: _Data, sigma: np.ndarray, c, *,
+                 transversality: bool, free_final_time: bool, optimality: bool,
+                 input_reg: float):
+        n, m, Nc = problem.n_states, problem.n_inputs, grid.Nc
+        self.grid, self.data = grid, data
+        self.X = ca.MX.sym("X", n, Nc + 1)
+        self.U = ca.MX.sym("U", m, Nc)
+        self.P = ca.MX.sym("P", n, Nc + 1) if optimality else None
+        T = ca.DM(grid.t_colloc).T
+        Xc = self.X[:, 1:]
+        g = [ca.vec(ca.mtimes(self.X, grid.D) - problem._mapped("f", Nc)(T, Xc, self.U))]
+        if optimality:
+            Pc = self.P[:, 1:]
+            out = problem._mapped("pontryagin", Nc)(T, Xc, self.U, Pc, c)
+            pdot, Hu = out[1], out[2]
+            g.append(ca.vec(ca.mtimes(self.P, grid.D) - pdot))
+            g.append(ca.vec(Hu))
+            if transversality:
+                g.append(self.P[:, -1])
+            if free_final_time:
+                g.append(ca.vec(problem._mapped("hamiltonian", Nc)(T, Xc, self.U, Pc, c)))
+        self.g = ca.vertcat(*g)
+        Ex, Eu = grid.interpolation_matrices(data.t)
+        model = ca.vertcat(ca.mtimes(self.X, Ex.T), ca.mtimes(self.U, Eu.T))   # (n+m, S)
+        rows = [int(j) for j in data.channels]
+        resid = (model[rows, :] - ca.DM(data.values.T)) / ca.DM(sigma[rows])
+        self.sq = ca.sumsqr(resid)
+        self.n_values = data.values.size
+        self.reg = input_reg * ca.sumsqr(self.U) / max(Nc * m, 1)
+        self.vars = [ca.vec(self.X), ca.vec(self.U)] + ([ca.vec(self.P)] if optimality else [])
+
+    def unpack(self, w, n, m):
+        Nc = self.grid.Nc
+        X = w[: n * (Nc + 1)].reshape(Nc + 1, n)
+        U = w[n * (Nc + 1): n * (Nc + 1) + m * Nc].reshape(Nc, m)
+        P = w[n * (Nc + 1) + m * Nc:].reshape(Nc + 1, n) if self.P is not None else None
+        return X, U, P
+
+    def size(self, n, m):
+        Nc = self.grid.Nc
+        return n * (Nc + 1) + m * Nc + (n * (Nc + 1) if self.P is not None else 0)
+
+
+def _initial_block_guess(grid: LGRGrid, data: _Data, n: int, m: int):
+    """Observed channels interpolated linearly to the nodes; the others zero."""
+    X = np.zeros((grid.Nc + 1, n))
+    U = np.zeros((grid.Nc, m))
+    for col, ch in enumerate(data.channels):
+        if ch < n:
+            X[:, ch] = np.interp(grid.t_nodes, data.t, data.values[:, col])
+        else:
+            U[:, ch - n] = np.interp(grid.t_colloc, data.t, data.values[:, col])
+    return X, U
+
+
+def _solve(nlp, x0, lbx, ubx, ng, ipopt_options, what):
+    opts = {"expand": True, "print_time": False, "ipopt": ipopt_options}
+    apply_solver_threads()
+    solver = ca.nlpsol(what, "ipopt", nlp, opts)
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=np.zeros(ng), ubg=np.zeros(ng))
+    st = solver.stats()
+    return sol, st
+
+
+def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
+            degree: int = 4, normalize_index: int = 0, normalize_value: float = 1.0,
+            nonnegative: bool = False, transversality: bool | None = None,
+            free_final_time: bool = False, initial_weights=None,
+            input_regularization: float = 1e-8, ipopt_options: dict | None = None,
+            raise_on_failure: bool = True) -> IOCResult:
+    """Errors-in-variables IOC on samples of some or all channels.
+
+    Parameters
+    ----------
+    problem : OptimalControlProblem
+    observations : Trajectory, Samples, or a list of them
+        Each observation is matched through its samples only (a Trajectory's
+        own sample times and all its channels; a Samples' channels).  All
+        share the weights; each has its own trajectory and costate on
+        ``[problem.t0, problem.tf]``.
+    noise_levels : float or array_like (n + m,), optional
+        Standard deviation of each channel's noise, in the order
+        ``x1..xn, u1..um``.  Default: estimated from the data by a
+        difference-based estimator (:func:`estimate_noise_levels`), floored at
+        1e-6 of the channel's spread.
+    intervals : int, optional
+        Collocation intervals per observation; default
+        ``clip(samples / degree, 10, 200)``, so nodes lie near the samples.
+    degree : int
+        Collocation points per interval (default 4).
+    normalize_index, normalize_value
+        The weight fixed by the normalization: ``c[normalize_index] =
+        normalize_value`` (default ``c[0] = 1``, the dissertation's).
+    nonnegative : bool
+        Constrain ``c >= 0``.
+    transversality : bool, optional
+        Impose ``p(tf) = 0``; default when ``problem.terminal == "free"``.
+    free_final_time : bool
+        Impose ``H = 0`` along each trajectory (time-invariant problems).
+    initial_weights : array_like (k,), optional
+        Start from these weights instead of the residual method's.
+    input_regularization : float
+        Weight of ``mean(u^2)`` in the initialization fit only (not in the
+        final problem); it keeps inputs that the data do not determine finite.
+    ipopt_options : dict, optional
+        Passed to IPOPT on top of the forward solver's defaults.
+    raise_on_failure : bool
+        Raise :class:`~invoc.errors.IOCSolveError` if IPOPT does not converge
+        (default); otherwise return with ``success=False``.
+
+    Returns
+    -------
+    IOCResult
+        With ``trajectories`` (the estimated, denoised and completed
+        trajectories with their costates), ``noise_levels`` (by channel
+        name), ``goodness_of_fit`` (mean squared normalized residual at the
+        solution; about 1 when the model explains the data) and
+        ``extra["start"]`` (which initialization was used).
+    """
+    start_time = time.perf_counter()
+    if isinstance(observations, (list, tuple)):
+        obs_list = list(observations)
+    else:
+        obs_list = [observations]
+    if not obs_list:
+        raise ValueError("observations is empty")
+    n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
+    if isinstance(normalize_index, bool) or not 0 <= int(normalize_index) < k:
+        raise ValueError(f"normalize_index must be in [0, {k}), got {normalize_index!r}")
+    normalize_index = int(normalize_index)
+    if not np.isfinite(normalize_value) or normalize_value == 0:
+        raise ValueError(f"normalize_value must be finite and nonzero, got {normalize_value}")
+    if transversality is None:
+        transversality = problem.terminal == "free"
+    data = [_as_data(problem, obs, i) for i, obs in enumerate(obs_list)]
+    for i, d in enumerate(data):
+        if len(d.t) < 8:
+            raise ValueError(f"observation {i} has {len(d.t)} samples; at least 8 are needed")
+        span = problem.tf - problem.t0
+        if d.t[0] < problem.t0 - 1e-9 * span or d.t[-1] > problem.tf + 1e-9 * span:
+            raise ValueError(f"observation {i} has samples outside the horizon "
+                             f"[{problem.t0}, {problem.tf}]")
+    sigma = _noise_levels(problem, data, noise_levels)
+    opts = dict(DEFAULT_IPOPT_OPTIONS)
+    opts.update(ipopt_options or {})
+    grids = []
+    for d in data:
+        Ni = intervals if intervals is not None else int(np.clip(len(d.t) // degree, 10, 200))
+        grids.append(LGRGrid(problem.t0, problem.tf, Mesh.make(Ni, degree)))
+
+    # (1) dynamics-constrained fit of each observation: completes the channels.
+    fits, n_values = [], 0
+    for i, (grid, d) in enumerate(zip(grids, data)):
+        blk = _Block(problem, grid, d, sigma, None, transversality=False,
+                     free_final_time=False, optimality=False, input_reg=input_regularization)
+        X0, U0 = _initial_block_guess(grid, d, n, m)
+        w0 = np.concatenate([X0.ravel(), U0.ravel()])
+        nlp = {"x": ca.vertcat(*blk.vars), "f": blk.sq / blk.n_values + blk.reg, "g": blk.g}
+        sol, st = _solve(nlp, w0, -np.inf, np.inf, blk.g.shape[0], opts, "eiv_fit")
+        if not st.get("success", False):
+            raise IOCSolveError(f"the initialization fit of observation {i} did not converge: "
+                                f"IPOPT status {st.get('return_status')!r}")
+        X, U, _ = blk.unpack(np.asarray(sol["x"]).ravel(), n, m)
+        fits.append((X, U))
+        n_values += blk.n_values
+
+    # (2) starting weights and costates.
+    start_kind = "residual"
+    if initial_weights is not None:
+        c0 = problem.check_weights(initial_weights, "initial_weights")
+        P0s = [np.zeros((g.Nc + 1, n)) for g in grids]
+        start_kind = "given weights"
+    else:
+        try:
+            from .residual import fit_residual
+            trajs = [Trajectory(g.t_nodes, X, np.vstack([U[:1], U]))
+                     for g, (X, U) in zip(grids, fits)]
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", IdentifiabilityWarning)
+                res = fit_residual(problem, trajs, normalize=("fixed", normalize_index,
+                                                              normalize_value))
+            c0 = np.asarray(res.weights, float)
+            P0s = [cs.costate_at(g.t_nodes) for g, cs in zip(grids, res.costates)]
+            if not np.all(np.isfinite(c0)):
+                raise IOCSolveError("non-finite starting weights")
+        except Exception as exc:  # documented fallback: unit weights, zero costates
+            c0 = np.ones(k)
+            c0 *= normalize_value / c0[normalize_index]
+            P0s = [np.zeros((g.Nc + 1, n)) for g in grids]
+            start_kind = f"fallback (unit weights, zero costates): residual start failed: {exc}"
+    if nonnegative:
+        c0 = np.maximum(c0, 0.0)
+
+    # (3) the full errors-in-variables problem.
+    c = ca.MX.sym("c", k)
+    blocks = [_Block(problem, g, d, sigma, c, transversality=transversality,
+                     free_final_time=free_final_time, optimality=True, input_reg=0.0)
+              for g, d in zip(grids, data)]
+    J = sum(b.sq for b in blocks) / n_values
+    g_all = ca.vertcat(*[b.g for b in blocks])
+    w = ca.vertcat(c, *[v for b in blocks for v in b.vars])
+    w0 = np.concatenate([c0] + [np.concatenate([X.ravel(), U.ravel(), P.ravel()])
+                                for (X, U), P in zip(fits, P0s)])
+    lbx = np.full(w.shape[0], -np.inf)
+    ubx = np.full(w.shape[0], np.inf)
+    if nonnegative:
+        lbx[:k] = 0.0
+    lbx[normalize_index] = ubx[normalize_index] = normalize_value
+    w0[normalize_index] = normalize_value
+    sol, st = _solve({"x": w, "f": J, "g": g_all}, w0, lbx, ubx, g_all.shape[0], opts, "eiv")
+    status = st.get("return_status", "unknown")
+    success = bool(st.get("success", False))
+    wopt = np.asarray(sol["x"]).ravel()
+    weights = wopt[:k].copy()
+    if not success and raise_on_failure:
+        raise IOCSolveError(f"errors-in-variables IOC did not converge: IPOPT status "
+                            f"{status!r} after {st.get('iter_count')} iterations")
+
+    trajectories, per_obs, off = [], [], k
+    for b in blocks:
+        size = b.size(n, m)
+        X, U, P = b.unpack(wopt[off: off + size], n, m)
+        off += size
+        g = b.grid
+        x_pp, u_pp, p_pp = g.piecewise(X, "state"), g.piecewise(U, "radau"), g.piecewise(P, "state")
+        t = g.t_nodes
+        stats = SolverStats("eiv", success, status, int(st.get("iter_count", -1)), 0.0, None,
+                            {"mesh_intervals": g.Ni, "degree": g.d})
+        trajectories.append(Trajectory._from_interpolants(
+            t, X, np.vstack([u_pp(t[:1]), U]), P, x_pp, u_pp, p_pp, stats=stats,
+            quad_points=g.d + 1, breaks=g.edges))
+        Ex, Eu = g.interpolation_matrices(b.data.t)
+        model = np.hstack([np.asarray(Ex) @ X, np.asarray(Eu) @ U])[:, b.data.channels]
+        per_obs.append(float(np.sum(((model - b.data.values) / sigma[b.data.channels]) ** 2)
+                             / b.n_values))
+    gof = float(sol["f"])
+    names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
+    measured = sorted({int(ch) for d in data for ch in d.channels})
+    return IOCResult(
+        weights=weights, method="eiv", success=success,
+        message=f"IPOPT: {status}", normalization=f"c[{normalize_index}] = {normalize_value:g}",
+        residual=gof, residual_per_observation=np.array(per_obs), costates=trajectories,
+        n_forward_solves=0, n_iterations=int(st.get("iter_count", -1)),
+        elapsed=time.perf_counter() - start_time, basis_names=tuple(problem.basis_names),
+        trajectories=trajectories,
+        noise_levels={names[j]: float(sigma[j]) for j in measured},
+        goodness_of_fit=gof,
+        options=dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
+                     normalize_index=normalize_index, normalize_value=normalize_value,
+                     nonnegative=nonnegative, transversality=transversality,
+                     free_final_time=free_final_time),
+        extra={"start": start_kind, "initial_weights": c0})
