@@ -15,6 +15,7 @@ __all__ = ["main"]
 #: subcommand -> module (relative to this package)
 SUBCOMMANDS = {
     "demo": ".demo",
+    "experiment": ".experiment",
 }
 
 

@@ -1,0 +1,49 @@
+"""``invoc experiment``: rerun the dissertation's experiments."""
+
+from __future__ import annotations
+
+HELP = "rerun an experiment of chapter 2 (Table 2.1, figures 2.5-2.9, scaling)"
+
+
+def add_parser(sub):
+    p = sub.add_parser("experiment", help=HELP, description=HELP)
+    p.add_argument("name", nargs="?", help="experiment name (see --list)")
+    p.add_argument("--list", action="store_true", help="list the experiments and exit")
+    p.add_argument("--trials", type=int, default=None, help="trials per system")
+    p.add_argument("--systems", nargs="+", default=None, help="systems (lqr unicycle elastica)")
+    p.add_argument("--methods", nargs="+", default=None,
+                   help="methods (mombaur abbeel ratliff residual)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes")
+    p.add_argument("--seed", type=int, default=0, help="experiment seed")
+    p.add_argument("--out", default=None, help="output folder (default results/NAME)")
+    p.add_argument("--quick", action="store_true",
+                   help="few trials and coarse sweeps (every experiment in minutes)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args) -> int:
+    import os
+
+    from ..experiments import EXPERIMENTS, run_experiment
+    if args.list or not args.name:
+        width = max(len(n) for n in EXPERIMENTS)
+        for name, spec in EXPERIMENTS.items():
+            print(f"{name:{width}s}  {spec.description}")
+        return 0
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.trials is not None and args.trials < 1:
+        raise ValueError(f"--trials must be >= 1, got {args.trials}")
+    out = args.out or os.path.join("results", args.name)
+    result = run_experiment(args.name, out=out, trials=args.trials, systems=args.systems,
+                            methods=args.methods, jobs=args.jobs, seed=args.seed,
+                            quick=args.quick, progress=not args.no_progress)
+    md = result.attrs.get("markdown")
+    if md:
+        print(md)
+    for path in result.attrs.get("artifacts", []):
+        print(f"wrote {path}")
+    n_failed = int((result["status"] != "ok").sum()) if "status" in result else 0
+    print(f"{len(result)} units ({n_failed} failed), results in {out}")
+    return 0

@@ -1,0 +1,81 @@
+"""What the chapter-2 experiments share: systems, methods, colours, trial units."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..systems import TRIAL_GENERATORS, perfect_observation
+from .runner import unit_seed
+
+__all__ = ["SYSTEMS", "METHODS", "COLORS", "LABELS", "SYSTEM_IDS", "draw_trial",
+           "method_options", "fit_and_evaluate"]
+
+SYSTEMS = ("lqr", "unicycle", "elastica")
+METHODS = ("mombaur", "abbeel", "ratliff", "residual")
+#: The dissertation's colours (fig. 2.7 caption), used by every figure.
+COLORS = {"mombaur": "tab:blue", "abbeel": "tab:green", "ratliff": "tab:red",
+          "residual": "magenta", "eiv": "tab:orange"}
+LABELS = {"mombaur": "Mombaur", "abbeel": "Abbeel", "ratliff": "Ratliff",
+          "residual": "Residual (new)", "eiv": "Errors-in-variables"}
+SYSTEM_LABELS = {"lqr": "LQR", "unicycle": "Unicycle", "elastica": "Elastica"}
+#: Stable indices: a trial's random numbers depend on (seed, system, trial) only.
+SYSTEM_IDS = {"lqr": 0, "unicycle": 1, "elastica": 2, "walkthrough": 3}
+
+
+def draw_trial(system: str, seed: int, index: int, *salt: int):
+    """The ``index``-th random trial of ``system`` and its perfect observation."""
+    rng = np.random.default_rng(unit_seed(seed, SYSTEM_IDS[system], index, *salt))
+    trial = TRIAL_GENERATORS[system](rng)
+    return trial, perfect_observation(trial), rng
+
+
+def method_options(method: str, *, quick: bool, seed: int) -> dict:
+    """Options of each method in the experiments (the dissertation's defaults).
+
+    The bi-level methods get a seeded random initial guess and, in quick mode,
+    smaller iteration caps; the residual method needs none.
+    """
+    if method == "residual":
+        return {}
+    opts: dict = {"seed": int(seed)}
+    if method == "mombaur":
+        opts["max_evaluations"] = 60 if quick else 400
+    elif method == "abbeel":
+        opts["max_iterations"] = 10 if quick else 40
+    elif method == "ratliff":
+        opts["max_iterations"] = 10 if quick else 100
+    return opts
+
+
+def fit_and_evaluate(problem, observations, method: str, true_weights, *, quick: bool,
+                     seed: int, evaluate_on=None, options: dict | None = None) -> dict:
+    """Run one method and measure it as Table 2.1 does.
+
+    Returns a flat record: ``computation`` (s), ``forward_problems``,
+    ``parameter_error`` (unit-norm convention), ``parameter_error_first``,
+    ``feature_error``, ``trajectory_error``, ``success``, the learned
+    ``weights`` and the method's ``history`` of progress measures.
+    """
+    from ..ioc import fit
+    from ..metrics import evaluate
+    opts = method_options(method, quick=quick, seed=seed)
+    opts.update(options or {})
+    res = fit(problem, observations, method=method, **opts)
+    ev = evaluate(problem, res.weights, evaluate_on or observations, true_weights)
+    history = [_progress(h) for h in res.history]
+    return {
+        "computation": res.elapsed, "forward_problems": res.n_forward_solves,
+        "failed_forward_problems": res.n_failed_forward_solves,
+        "iterations": res.n_iterations, "success": bool(res.success),
+        "message": res.message, "weights": np.asarray(res.weights).tolist(),
+        "true_weights": np.asarray(true_weights).tolist(),
+        "history": history, **ev,
+    }
+
+
+def _progress(entry: dict) -> float | None:
+    """The progress measure of one history entry (whatever its key)."""
+    for key in ("trajectory_error", "margin", "feature_error", "objective"):
+        if key in entry and entry[key] is not None:
+            return float(entry[key])
+    return None

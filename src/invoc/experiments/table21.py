@@ -1,0 +1,130 @@
+"""Table 2.1: perfect observations, known basis, all four methods.
+
+Each trial draws a system instance and one perfect observation (section
+2.3), runs every method on it, and measures the computation time, the number
+of forward problems solved, the parameter error (unit-norm convention of the
+reference notes), the feature error and the trajectory error of the forward
+prediction from the observation's own boundary conditions.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pandas as pd
+
+from .common import LABELS, METHODS, SYSTEM_LABELS, SYSTEMS, draw_trial, fit_and_evaluate
+from .runner import run_units
+from .store import ResultStore
+
+__all__ = ["table_2_1", "PUBLISHED", "METRICS", "summarize", "markdown_table"]
+
+METRICS = ("computation", "forward_problems", "parameter_error", "feature_error",
+           "trajectory_error")
+METRIC_LABELS = {"computation": "computation (s)", "forward_problems": "forward problems",
+                 "parameter_error": "parameter error", "feature_error": "feature error",
+                 "trajectory_error": "trajectory error"}
+
+#: Table 2.1 of the dissertation (means over 50 trials, MATLAB).
+PUBLISHED = {
+    "lqr": {"computation": (280, 68, 117, 4), "forward_problems": (129, 28, 48, 0),
+            "parameter_error": (7.03e-2, 1.71e-1, 6.99e-1, 6.35e-8),
+            "feature_error": (2.30e-3, 3.07e-3, 1.15e-1, 2.81e-9),
+            "trajectory_error": (1.36e-5, 1.04e-4, 2.64e-2, 1.04e-16)},
+    "unicycle": {"computation": (448, 63, 280, 2), "forward_problems": (133, 20, 100, 0),
+                 "parameter_error": (3.27e-2, 5.12e-1, 5.23e-1, 2.54e-5),
+                 "feature_error": (3.53e-3, 1.69e-2, 1.42e-2, 1.03e-5),
+                 "trajectory_error": (1.55e-5, 1.12e-3, 4.64e-3, 8.09e-10)},
+    "elastica": {"computation": (428, 60, 43, 3), "forward_problems": (301, 31, 4, 0),
+                 "parameter_error": (1.78e-1, 1.28e0, 1.18e0, 2.96e-7),
+                 "feature_error": (6.28e-3, 9.11e-3, 2.31e-2, 3.44e-3),
+                 "trajectory_error": (6.22e-4, 6.55e-4, 3.22e-3, 3.38e-4)},
+}
+_PUB_ORDER = ("mombaur", "abbeel", "ratliff", "residual")
+
+
+def table_worker(unit: dict) -> dict:
+    trial, obs, _ = draw_trial(unit["system"], unit["seed"], unit["trial"])
+    return fit_and_evaluate(trial.problem, [obs], unit["method"], trial.weights,
+                            quick=unit["quick"], seed=unit["seed"] * 100003 + unit["trial"])
+
+
+def table_units(trials, systems, methods, seed, quick):
+    return [{"key": f"{s}/{m}/{i}", "system": s, "method": m, "trial": i, "seed": seed,
+             "quick": quick} for s in systems for i in range(trials) for m in methods]
+
+
+def summarize(df: pd.DataFrame) -> pd.DataFrame:
+    """Mean and median of each metric by system and method, with failure counts."""
+    ok = df[df["status"] == "ok"]
+    rows = []
+    for (system, method), g in df.groupby(["system", "method"], sort=False):
+        good = ok[(ok["system"] == system) & (ok["method"] == method)]
+        row = {"system": system, "method": method, "trials": len(g),
+               "failed": int((g["status"] != "ok").sum())}
+        for m in METRICS:
+            vals = pd.to_numeric(good[m], errors="coerce") if len(good) else pd.Series([], float)
+            row[f"{m}_mean"] = float(vals.mean()) if len(vals) else np.nan
+            row[f"{m}_median"] = float(vals.median()) if len(vals) else np.nan
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _fmt(v: float, metric: str) -> str:
+    if v is None or not np.isfinite(v):
+        return "n/a"
+    if metric == "forward_problems":
+        return f"{v:.0f}"
+    if metric == "computation":
+        return f"{v:.3g}"
+    return f"{v:.2e}"
+
+
+def markdown_table(summary: pd.DataFrame, methods) -> str:
+    """Table 2.1's layout: ours (mean, median) beside the published mean."""
+    head = "| system | metric | " + " | ".join(LABELS[m] for m in methods) + " |"
+    lines = [head, "|" + " --- |" * (2 + len(methods))]
+    for system in summary["system"].unique():
+        sub = summary[summary["system"] == system].set_index("method")
+        for metric in METRICS:
+            cells = []
+            for m in methods:
+                if m not in sub.index:
+                    cells.append("")
+                    continue
+                r = sub.loc[m]
+                pub = PUBLISHED.get(system, {}).get(metric)
+                pub_s = "" if pub is None else f" ({_fmt(pub[_PUB_ORDER.index(m)], metric)})"
+                fail = f", {int(r['failed'])} failed" if metric == "computation" and r["failed"] else ""
+                cells.append(f"{_fmt(r[f'{metric}_mean'], metric)} / "
+                             f"{_fmt(r[f'{metric}_median'], metric)}{pub_s}{fail}")
+            lines.append(f"| {SYSTEM_LABELS.get(system, system)} | {METRIC_LABELS[metric]} | "
+                         + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def table_2_1(out: str, *, trials: int = 50, systems=SYSTEMS, methods=METHODS, jobs: int = 1,
+              seed: int = 0, quick: bool = False, progress: bool = True) -> pd.DataFrame:
+    """Reproduce Table 2.1; writes ``table-2.1.md`` and ``table-2.1.csv`` to ``out``.
+
+    Returns one row per (system, trial, method) with the metrics.  The
+    Markdown table shows, per cell, our mean / median and, in parentheses,
+    the dissertation's published mean.
+    """
+    os.makedirs(out, exist_ok=True)
+    units = table_units(trials, systems, methods, seed, quick)
+    config = {"trials": trials, "systems": list(systems), "methods": list(methods),
+              "seed": seed, "quick": quick}
+    with ResultStore(os.path.join(out, "results.sqlite")) as store:
+        df = run_units("table-2.1", config, units, table_worker, store=store, jobs=jobs,
+                       progress=progress)
+    summary = summarize(df)
+    md = ("Table 2.1 reproduced: mean / median over trials (published mean in parentheses).\n\n"
+          + markdown_table(summary, list(methods)) + "\n")
+    with open(os.path.join(out, "table-2.1.md"), "w") as fh:
+        fh.write(md)
+    summary.to_csv(os.path.join(out, "table-2.1.csv"), index=False)
+    df.attrs["summary"] = summary
+    df.attrs["markdown"] = md
+    return df
