@@ -1,0 +1,68 @@
+"""Perturbed systems of sections 2.3.1 and 2.4.3.
+
+* :func:`fourier_perturbation_basis` and :func:`with_perturbed_cost`: the
+  true cost ``c^T phi + d^T rho`` of eq. (2.38) with the multivariate
+  Fourier basis of eq. (2.39) on ``z = [x; u]``.  Each ``a^i`` has a single
+  nonzero element (a frequency 1..``max_frequency`` on one component of z),
+  so ``rho = [1, 1 + cos(2 pi a z_j), 1 + sin(2 pi a z_j), ...]`` with
+  ``1 + 2 (n + m) max_frequency`` terms, each in [0, 2] (the text's [0, 1]
+  is a misprint).
+* For the elastica the text perturbs "by including higher order terms" of
+  its own Fourier basis: :func:`elastica_higher_order_terms`.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..problem import OptimalControlProblem
+
+__all__ = ["fourier_perturbation_basis", "elastica_higher_order_terms", "with_perturbed_cost",
+           "random_perturbation"]
+
+
+def fourier_perturbation_basis(n: int, m: int, max_frequency: int = 2):
+    """``rho(t, x, u)`` of eq. (2.39) and its size ``l``."""
+    def rho(t, x, u):
+        z = ca.vertcat(x, u)
+        out = [1.0 + 0 * t]
+        for j in range(n + m):
+            for a in range(1, max_frequency + 1):
+                out += [1 + ca.cos(2 * np.pi * a * z[j]), 1 + ca.sin(2 * np.pi * a * z[j])]
+        return out
+    return rho, 1 + 2 * (n + m) * max_frequency
+
+
+def elastica_higher_order_terms(k: int = 5, extra: int = 2):
+    """The terms of the Fourier basis (2.50) beyond order ``(k-1)/2``, times ``u^2``."""
+    h = (k - 1) // 2
+
+    def rho(t, x, u):
+        out = []
+        for j in range(h + 1, h + extra + 1):
+            out += [(1 + ca.sin(2 * np.pi * j * t)) * u[0] ** 2,
+                    (1 + ca.cos(2 * np.pi * j * t)) * u[0] ** 2]
+        return out
+    return rho, 2 * extra
+
+
+def with_perturbed_cost(problem: OptimalControlProblem, rho) -> OptimalControlProblem:
+    """A copy of ``problem`` whose basis is ``[phi; rho]`` (weights ``[c; d]``)."""
+    phi = problem._user_basis
+
+    def basis(t, x, u):
+        return ca.vertcat(ca.vertcat(*_as_list(phi(t, x, u))), ca.vertcat(*_as_list(rho(t, x, u))))
+    return OptimalControlProblem(problem._user_dynamics, basis, problem.n_states,
+                                 problem.n_inputs, problem.tf, t0=problem.t0,
+                                 terminal=problem.terminal, name=f"{problem.name}+perturbation")
+
+
+def _as_list(expr):
+    return expr if isinstance(expr, (list, tuple)) else [expr]
+
+
+def random_perturbation(rng: np.random.Generator, size: int, magnitude: float) -> np.ndarray:
+    """Perturbation weights ``d`` with a uniformly random direction and ``||d|| = magnitude``."""
+    d = rng.normal(size=size)
+    return magnitude * d / np.linalg.norm(d)
