@@ -9,6 +9,8 @@ from .errors import ForwardSolveError, IdentifiabilityWarning, InvocError, IOCSo
 from .forward import Mesh, solve_forward
 from .forward._threads import set_solver_threads
 from .ioc import IOCResult, fit
+from .observe import (ObservationFileError, Samples, read_observations, read_samples,
+                      write_observations)
 from .problem import OptimalControlProblem
 from .trajectory import SolverStats, Trajectory
 
@@ -27,5 +29,10 @@ __all__ = [
     "InvocError",
     "IdentifiabilityWarning",
     "set_solver_threads",
+    "Samples",
+    "read_observations",
+    "read_samples",
+    "write_observations",
+    "ObservationFileError",
     "__version__",
 ]
