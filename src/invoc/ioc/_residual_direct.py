@@ -1,0 +1,295 @@
+"""Direct transcription of the residual problem of one observation (solver ``"direct"``).
+
+The costate ``p(t)`` of the observation is a continuous piecewise polynomial
+of degree ``d`` on a mesh ``b_0 < ... < b_Ni`` (by default the observation's
+own sample times), in the Lagrange basis of the ``d + 1`` Gauss-Lobatto
+points of each interval, neighbouring intervals sharing their end node.  The
+squared residual of eq. (2.33),
+
+.. math::
+
+    J(c, p) = \\int \\|\\bar A c + \\bar B p + \\bar C \\dot p\\|^2
+              + \\eta^2 (\\phi^T c + f^T p)^2 \\, dt
+
+(the second term only for a free final time), is integrated by ``q``-point
+Gauss-Legendre quadrature on each interval.  With the node values ``P``
+stacked into one vector, ``J`` is the quadratic form
+
+.. math::
+
+    J = c^T H_{cc} c + 2 c^T G^T P + P^T K P,
+
+where ``K`` is banded (bandwidth ``(d + 1) n - 1``) and symmetric positive
+definite whenever the residual determines the costate.  Minimising over
+``P`` gives ``P = -K^{-1} G c`` and the observation's reduced form
+
+.. math::
+
+    H_i = H_{cc} - G^T K^{-1} G,
+
+computed by a banded Cholesky factorization (LAPACK ``pbtrf``).  Every block
+is built for all intervals and quadrature nodes at once (NumPy broadcasting);
+nothing loops over samples.  Transversality ``p(t_f) = 0`` removes the last
+node's unknowns.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.polynomial import legendre as npleg
+from scipy.interpolate import PPoly
+from scipy.linalg import cho_solve_banded, cholesky_banded
+
+from ._residual_blocks import BlockEvaluator
+
+__all__ = ["DirectReduction", "reduce_direct", "reference_tables"]
+
+
+def _gauss_lobatto(d: int) -> np.ndarray:
+    """The ``d + 1`` Gauss-Lobatto-Legendre points on [-1, 1]."""
+    if d == 1:
+        return np.array([-1.0, 1.0])
+    inner = npleg.Legendre.basis(d).deriv().roots()
+    return np.concatenate([[-1.0], np.sort(inner.real), [1.0]])
+
+
+@lru_cache(maxsize=32)
+def reference_tables(d: int, q: int):
+    """Lagrange basis through the Lobatto points, at the Gauss points of [-1, 1].
+
+    Returns
+    -------
+    xi : ndarray, shape (q,)
+        Gauss-Legendre points.
+    wq : ndarray, shape (q,)
+        Their weights.
+    lob : ndarray, shape (d + 1,)
+        Gauss-Lobatto points (the costate's nodes).
+    L, D : ndarray, shape (q, d + 1)
+        Basis values and derivatives (in the reference variable) at ``xi``.
+    """
+    xi, wq = npleg.leggauss(q)
+    lob = _gauss_lobatto(d)
+    # Barycentric-free construction is fine at these small degrees: each basis
+    # polynomial from its roots, evaluated and differentiated exactly.
+    L = np.empty((q, d + 1))
+    D = np.empty((q, d + 1))
+    for a in range(d + 1):
+        others = np.delete(lob, a)
+        poly = np.polynomial.Polynomial.fromroots(others)
+        poly = poly / poly(lob[a])
+        L[:, a] = poly(xi)
+        D[:, a] = poly.deriv()(xi)
+    for a in (xi, wq, lob, L, D):
+        a.setflags(write=False)  # cached: shared by every call
+    return xi, wq, lob, L, D
+
+
+@dataclass
+class DirectReduction:
+    """The reduced form of one observation and what it takes to recover its costate.
+
+    Attributes
+    ----------
+    H : ndarray, shape (k, k)
+        ``H_i``: the minimum over the costate of the squared residual is
+        ``c^T H_i c``.
+    costate_map : ndarray, shape (n_nodes, n, k)
+        Costate node values per unit weight: ``P = costate_map @ c``.
+    breaks : ndarray, shape (Ni + 1,)
+        Mesh of the costate polynomials.
+    degree : int
+    """
+
+    H: np.ndarray
+    costate_map: np.ndarray
+    breaks: np.ndarray
+    degree: int
+
+    def costate_interpolant(self, weights: np.ndarray) -> PPoly:
+        """The costate for ``weights`` as a piecewise polynomial (axis 0 = time)."""
+        d = self.degree
+        P = self.costate_map @ weights                       # (n_nodes, n)
+        Ni = self.breaks.shape[0] - 1
+        n = P.shape[1]
+        lob = _gauss_lobatto(d)
+        idx = np.arange(Ni)[:, None] * d + np.arange(d + 1)[None, :]
+        vals = P[idx]                                        # (Ni, d+1, n)
+        # Monomial coefficients in s = t - b_i, highest power first (PPoly).
+        half = 0.5 * np.diff(self.breaks)
+        s_nodes = (lob[None, :] + 1.0) * half[:, None]       # (Ni, d+1)
+        V = s_nodes[:, :, None] ** np.arange(d, -1, -1)[None, None, :]
+        coef = np.linalg.solve(V, vals)                      # (Ni, d+1, n)
+        return PPoly(coef.transpose(1, 0, 2).reshape(d + 1, Ni, n), self.breaks)
+
+
+def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
+    """Sum overlapping symmetric blocks into LAPACK upper banded storage.
+
+    Block ``i`` (``Kb[i]``, shape ``(blk, blk)``) sits at rows and columns
+    ``i * step .. i * step + blk - 1`` of a ``size x size`` matrix; the result
+    ``ab`` has ``ab[blk - 1 + r - c, c] = K[r, c]`` for ``r <= c``.
+    """
+    Ni, blk, _ = Kb.shape
+    u = blk - 1
+    ab = np.zeros((blk, size))
+    rs = ab.strides[1]
+    for parity in (0, 1):
+        cnt = len(range(parity, Ni, 2))
+        if cnt == 0:
+            continue
+        sub = Kb[parity::2]
+        for delta in range(blk):
+            # Diagonal ``delta`` of each block goes to row u - delta, columns
+            # i*step + delta ...; blocks of one parity never overlap
+            # (2 * step >= blk), so a strided view adds each entry once.
+            row = ab[u - delta]
+            view = np.lib.stride_tricks.as_strided(
+                row[parity * step + delta:], shape=(cnt, blk - delta),
+                strides=(2 * step * rs, rs), writeable=True)
+            view += np.diagonal(sub, offset=delta, axis1=1, axis2=2)
+    return ab
+
+
+def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: int,
+                  points: int, transversality: bool, hamiltonian_weight: float | None,
+                  form: str = "residual") -> DirectReduction:
+    """Eliminate one observation's costate; see the module docstring.
+
+    Parameters
+    ----------
+    evaluator : BlockEvaluator
+    obs : Trajectory
+        The observation (its interpolants are evaluated at the quadrature nodes).
+    breaks : ndarray, shape (Ni + 1,)
+        Mesh of the costate polynomials, covering ``[obs.t0, obs.tf]``.
+    degree : int
+        Costate polynomial degree ``d >= 1``.
+    points : int
+        Gauss-Legendre points per interval ``q``.
+    transversality : bool
+        Impose ``p(t_f) = 0``.
+    hamiltonian_weight : float or None
+        ``eta`` of the free-final-time row; None leaves the row out.
+    form : {"residual", "schur"}
+        How ``H_i`` is evaluated once the costate map is known: as the
+        quadrature of the squared residual of each unit weight vector
+        (default; accurate to second order in the costate's rounding
+        errors), or by the Schur complement ``H_cc - G^T K^{-1} G``.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        ``K`` is not positive definite: the residual does not determine the
+        costate of this observation.
+    ValueError
+        The blocks are not finite along the observation (message without the
+        observation index, which the caller adds).
+    """
+    n, k = evaluator.n, evaluator.k
+    d, q = degree, points
+    Ni = breaks.shape[0] - 1
+    xi, wq, _, L, D = reference_tables(d, q)
+    half = 0.5 * np.diff(breaks)                             # (Ni,)
+    tq = ((breaks[:-1] + half)[:, None] + half[:, None] * xi[None, :]).ravel()
+    W = (half[:, None] * wq[None, :])                        # (Ni, q)
+    s = 1.0 / half                                           # d(xi)/dt
+
+    abar, bbar, phi, f = evaluator(tq, obs.state_at(tq), obs.input_at(tq))
+    for name, arr in (("dphi/dx, dphi/du", abar), ("df/dx, df/du", bbar)):
+        bad = ~np.isfinite(arr.reshape(arr.shape[0], -1)).all(axis=1)
+        if bad.any():
+            raise ValueError(f"{name} is not finite at t = {tq[np.argmax(bad)]:.6g}")
+
+    P = tq.shape[0]
+    Wf = W.ravel()                                           # (P,)
+    Ws = Wf * np.repeat(s, q)                                # quadrature weight x d(xi)/dt
+    bbar_t = bbar.transpose(0, 2, 1)
+    BtB = np.matmul(bbar_t, bbar)                            # (P, n, n)
+    BtA = np.matmul(bbar_t, abar)                            # (P, n, k)
+    Hcc = abar.reshape(-1, k).T @ (abar * Wf[:, None, None]).reshape(-1, k)
+    if hamiltonian_weight is not None:
+        if not (np.isfinite(phi).all() and np.isfinite(f).all()):
+            raise ValueError("phi or f is not finite along the observation")
+        eta2 = float(hamiltonian_weight) ** 2
+        BtB += eta2 * f[:, :, None] * f[:, None, :]
+        BtA += eta2 * f[:, :, None] * phi[:, None, :]
+        Hcc += eta2 * (phi.T @ (Wf[:, None] * phi))
+    Hcc = 0.5 * (Hcc + Hcc.T)
+    E = bbar[:, :n, :]                                       # Cbar^T Bbar = fx^T, (P, n, n)
+    Ax = abar[:, :n, :]                                      # Cbar^T Abar = phix^T, (P, n, k)
+
+    # K blocks per interval, indices (i, a, b, x, y): the integral of
+    # M_a^T M_b with M_a = L_a Bbar + s D_a Cbar (see the module docstring).
+    nn = n * n
+    d1 = d + 1
+    LL = (L[:, :, None] * L[:, None, :]).reshape(q, -1)      # (q, (d+1)^2)
+    LD = (L[:, :, None] * D[:, None, :]).reshape(q, -1)
+    X1 = (Wf[:, None, None] * BtB).reshape(Ni, q, nn)
+    X2 = (Ws[:, None, None] * E.transpose(0, 2, 1)).reshape(Ni, q, nn)
+    K = (LL.T @ X1).reshape(Ni, d1, d1, n, n)
+    T2 = (LD.T @ X2).reshape(Ni, d1, d1, n, n)               # L_a D_b E^T
+    K += T2
+    K += T2.transpose(0, 2, 1, 4, 3)                         # D_a L_b E
+    DD = D.T @ (wq[:, None] * D)                             # (d+1, d+1)
+    eye = np.eye(n)
+    K += (s * s * half)[:, None, None, None, None] * (DD[:, :, None, None] * eye)[None]
+    blk = d1 * n
+    Kb = K.transpose(0, 1, 3, 2, 4).reshape(Ni, blk, blk)
+
+    # G blocks: (Ni, (d+1) n, k).
+    Y1 = (Wf[:, None, None] * BtA).reshape(Ni, q, n * k)
+    Y2 = (Ws[:, None, None] * Ax).reshape(Ni, q, n * k)
+    Gb = (L.T @ Y1 + D.T @ Y2).reshape(Ni, blk, k)
+    del P
+
+    # Assemble: interval i's unknowns are rows i*d*n .. i*d*n + blk - 1, and
+    # neighbouring intervals share n of them.
+    n_nodes = Ni * d + 1
+    Nn = n_nodes * n
+    ab = _assemble_banded(Kb, d * n, Nn)
+    G = np.zeros((Nn, k))
+    step = d * n
+    for parity in (0, 1):
+        # Within one parity no two intervals share a node: += adds each once.
+        sel = slice(parity, Ni, 2)
+        cnt = len(range(parity, Ni, 2))
+        if cnt == 0:
+            continue
+        view = np.lib.stride_tricks.as_strided(
+            G[parity * step:], shape=(cnt, blk, k),
+            strides=(2 * step * G.strides[0], G.strides[0], G.strides[1]), writeable=True)
+        view += Gb[sel]
+
+    nfree = Nn - n if transversality else Nn
+    cb = cholesky_banded(ab[:, :nfree], lower=False, check_finite=False)
+    Y = cho_solve_banded((cb, False), G[:nfree], check_finite=False)
+    cmap = np.zeros((Nn, k))
+    cmap[:nfree] = -Y
+    cmap = cmap.reshape(n_nodes, n, k)
+    if form == "schur":
+        H = Hcc - G[:nfree].T @ Y
+    else:
+        # The residual itself at every quadrature node, for each unit weight
+        # vector: H = sum_j w_j r_j^T r_j.  J(c, P) is stationary in P at the
+        # computed minimizer, so errors in Y enter H only to second order,
+        # while the Schur formula Hcc - G^T Y subtracts two O(|Abar|^2)
+        # quantities to get one that vanishes for exact data.
+        idx = np.arange(Ni)[:, None] * d + np.arange(d1)[None, :]
+        nodes = cmap[idx].reshape(Ni, d1, n * k)             # (Ni, d+1, n*k)
+        pq = (L @ nodes).reshape(Ni * q, n, k)               # p at the Gauss points
+        dpq = ((D @ nodes) * s[:, None, None]).reshape(Ni * q, n, k)
+        r = abar + np.matmul(bbar, pq)                       # (P, n+m, k)
+        r[:, :n, :] += dpq
+        rw = r * np.sqrt(Wf)[:, None, None]
+        H = rw.reshape(-1, k).T @ rw.reshape(-1, k)
+        if hamiltonian_weight is not None:
+            rh = (phi + np.einsum("pn,pnk->pk", f, pq)) * (np.sqrt(eta2 * Wf)[:, None])
+            H += rh.T @ rh
+    H = 0.5 * (H + H.T)
+    return DirectReduction(H=H, costate_map=cmap,
+                           breaks=np.asarray(breaks, float), degree=d)
+
