@@ -41,11 +41,19 @@ from functools import lru_cache
 import numpy as np
 from numpy.polynomial import legendre as npleg
 from scipy.interpolate import PPoly
+from numpy.linalg import LinAlgError
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
 from ._residual_blocks import BlockEvaluator
+from .normalize import factor_of
 
-__all__ = ["DirectReduction", "reduce_direct", "reference_tables"]
+__all__ = ["DirectReduction", "reduce_direct", "reference_tables", "PIVOT_RTOL"]
+
+#: A Cholesky pivot of the costate block below this fraction of its largest
+#: diagonal entry means the residual does not determine the costate.  On
+#: well-posed observations the ratio stays above 1e-9 even for 1e5 samples
+#: (the diagonal grows like the squared inverse sample spacing).
+PIVOT_RTOL = 1e-13
 
 
 def _gauss_lobatto(d: int) -> np.ndarray:
@@ -94,9 +102,9 @@ class DirectReduction:
 
     Attributes
     ----------
-    H : ndarray, shape (k, k)
-        ``H_i``: the minimum over the costate of the squared residual is
-        ``c^T H_i c``.
+    R : ndarray, shape (k, k)
+        Upper triangular factor of ``H_i = R^T R``: the minimum over the
+        costate of the squared residual is ``c^T H_i c = |R c|^2``.
     costate_map : ndarray, shape (n_nodes, n, k)
         Costate node values per unit weight: ``P = costate_map @ c``.
     breaks : ndarray, shape (Ni + 1,)
@@ -104,10 +112,15 @@ class DirectReduction:
     degree : int
     """
 
-    H: np.ndarray
+    R: np.ndarray
     costate_map: np.ndarray
     breaks: np.ndarray
     degree: int
+
+    @property
+    def H(self) -> np.ndarray:
+        """``H_i = R^T R``, shape (k, k)."""
+        return self.R.T @ self.R
 
     def costate_interpolant(self, weights: np.ndarray) -> PPoly:
         """The costate for ``weights`` as a piecewise polynomial (axis 0 = time)."""
@@ -154,9 +167,32 @@ def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
     return ab
 
 
+def _triangular_factor(rows: np.ndarray, k: int) -> np.ndarray:
+    """``R`` (k x k, upper triangular) with ``R^T R = rows^T rows``."""
+    if rows.shape[0] < k:
+        rows = np.vstack([rows, np.zeros((k - rows.shape[0], k))])
+    return np.linalg.qr(rows, mode="r")
+
+
+def _assemble_vector(Vb: np.ndarray, step: int, size: int) -> np.ndarray:
+    """Sum overlapping row blocks ``Vb[i]`` (``(blk, k)``, at row ``i * step``)."""
+    Ni, blk, k = Vb.shape
+    V = np.zeros((size, k))
+    for parity in (0, 1):
+        cnt = len(range(parity, Ni, 2))
+        if cnt == 0:
+            continue
+        # Within one parity no two blocks share a row: += adds each once.
+        view = np.lib.stride_tricks.as_strided(
+            V[parity * step:], shape=(cnt, blk, k),
+            strides=(2 * step * V.strides[0], V.strides[0], V.strides[1]), writeable=True)
+        view += Vb[parity::2]
+    return V
+
+
 def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: int,
                   points: int, transversality: bool, hamiltonian_weight: float | None,
-                  form: str = "residual") -> DirectReduction:
+                  form: str = "residual", refinements: int = 1) -> DirectReduction:
     """Eliminate one observation's costate; see the module docstring.
 
     Parameters
@@ -179,6 +215,9 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
         quadrature of the squared residual of each unit weight vector
         (default; accurate to second order in the costate's rounding
         errors), or by the Schur complement ``H_cc - G^T K^{-1} G``.
+    refinements : int
+        Correction steps of the costate map by the corrected semi-normal
+        equations (default 1).
 
     Raises
     ------
@@ -251,45 +290,65 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     n_nodes = Ni * d + 1
     Nn = n_nodes * n
     ab = _assemble_banded(Kb, d * n, Nn)
-    G = np.zeros((Nn, k))
-    step = d * n
-    for parity in (0, 1):
-        # Within one parity no two intervals share a node: += adds each once.
-        sel = slice(parity, Ni, 2)
-        cnt = len(range(parity, Ni, 2))
-        if cnt == 0:
-            continue
-        view = np.lib.stride_tricks.as_strided(
-            G[parity * step:], shape=(cnt, blk, k),
-            strides=(2 * step * G.strides[0], G.strides[0], G.strides[1]), writeable=True)
-        view += Gb[sel]
+    G = _assemble_vector(Gb, d * n, Nn)
 
     nfree = Nn - n if transversality else Nn
     cb = cholesky_banded(ab[:, :nfree], lower=False, check_finite=False)
+    # An exactly singular K (a costate direction the residual leaves free) can
+    # survive the factorization with a rounding-size pivot instead of failing.
+    pivots = cb[-1] ** 2
+    if pivots.min() <= PIVOT_RTOL * ab[-1, :nfree].max():
+        raise LinAlgError(f"pivot {pivots.min():.3e} of the costate block at unknown "
+                          f"{int(np.argmin(pivots))} (node {int(np.argmin(pivots)) // n}) is "
+                          "at rounding level")
     Y = cho_solve_banded((cb, False), G[:nfree], check_finite=False)
     cmap = np.zeros((Nn, k))
     cmap[:nfree] = -Y
-    cmap = cmap.reshape(n_nodes, n, k)
-    if form == "schur":
-        H = Hcc - G[:nfree].T @ Y
-    else:
-        # The residual itself at every quadrature node, for each unit weight
-        # vector: H = sum_j w_j r_j^T r_j.  J(c, P) is stationary in P at the
-        # computed minimizer, so errors in Y enter H only to second order,
-        # while the Schur formula Hcc - G^T Y subtracts two O(|Abar|^2)
-        # quantities to get one that vanishes for exact data.
-        idx = np.arange(Ni)[:, None] * d + np.arange(d1)[None, :]
-        nodes = cmap[idx].reshape(Ni, d1, n * k)             # (Ni, d+1, n*k)
+    sqw = np.sqrt(Wf)[:, None, None]
+    idx = np.arange(Ni)[:, None] * d + np.arange(d1)[None, :]
+
+    def residuals(cm):
+        # The residual at every quadrature node for each unit weight vector
+        # (columns k), the costate being cm @ e.
+        nodes = cm.reshape(n_nodes, n * k)[idx]              # (Ni, d+1, n*k)
         pq = (L @ nodes).reshape(Ni * q, n, k)               # p at the Gauss points
         dpq = ((D @ nodes) * s[:, None, None]).reshape(Ni * q, n, k)
         r = abar + np.matmul(bbar, pq)                       # (P, n+m, k)
         r[:, :n, :] += dpq
-        rw = r * np.sqrt(Wf)[:, None, None]
-        H = rw.reshape(-1, k).T @ rw.reshape(-1, k)
+        rh = None
         if hamiltonian_weight is not None:
-            rh = (phi + np.einsum("pn,pnk->pk", f, pq)) * (np.sqrt(eta2 * Wf)[:, None])
-            H += rh.T @ rh
-    H = 0.5 * (H + H.T)
-    return DirectReduction(H=H, costate_map=cmap,
-                           breaks=np.asarray(breaks, float), degree=d)
+            rh = phi + np.einsum("pn,pnk->pk", f, pq)
+        return r, rh
+
+    r, rh = residuals(cmap)
+    for _ in range(refinements):
+        # Corrected semi-normal equations (Bjorck): the gradient of the
+        # squared residual in P, from the residual itself rather than from
+        # K and G, drives one correction solve with the same factor.  This
+        # recovers the accuracy that forming K = A^T A loses.
+        U1 = np.matmul(bbar_t, r)                            # (P, n, k)
+        if rh is not None:
+            U1 += eta2 * f[:, :, None] * rh[:, None, :]
+        V1 = (Wf[:, None, None] * U1).reshape(Ni, q, n * k)
+        V2 = (Ws[:, None, None] * r[:, :n, :]).reshape(Ni, q, n * k)
+        grad = _assemble_vector((L.T @ V1 + D.T @ V2).reshape(Ni, blk, k), d * n, Nn)
+        cmap[:nfree] -= cho_solve_banded((cb, False), grad[:nfree], check_finite=False)
+        r, rh = residuals(cmap)
+    cmap = cmap.reshape(n_nodes, n, k)
+    if form == "schur":
+        H = Hcc - G[:nfree].T @ (-cmap.reshape(Nn, k)[:nfree])
+        R = factor_of(0.5 * (H + H.T))
+    else:
+        # H = sum_j w_j r_j^T r_j = R^T R.  J(c, P) is stationary in P at the
+        # computed minimizer, so errors in P enter H only to second order,
+        # while the Schur formula Hcc - G^T K^-1 G subtracts two O(|Abar|^2)
+        # quantities to get one that vanishes for exact data.  The triangular
+        # factor R (QR of the weighted residual rows) keeps c^T H c = |R c|^2
+        # nonnegative and lets the weights be solved from R, at its condition
+        # number rather than its square.
+        rows = [(r * sqw).reshape(-1, k)]
+        if rh is not None:
+            rows.append(rh * np.sqrt(eta2 * Wf)[:, None])
+        R = _triangular_factor(np.vstack(rows) if len(rows) > 1 else rows[0], k)
+    return DirectReduction(R=R, costate_map=cmap, breaks=np.asarray(breaks, float), degree=d)
 

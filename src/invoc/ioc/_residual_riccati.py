@@ -46,6 +46,7 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import make_interp_spline
 
 from ._residual_blocks import BlockEvaluator
+from .normalize import factor_of
 
 __all__ = ["RiccatiReduction", "reduce_riccati", "DEFAULT_RESIDUAL_IVP_OPTIONS"]
 
@@ -63,7 +64,10 @@ class RiccatiReduction:
 
     Attributes
     ----------
-    H : ndarray, shape (k, k)
+    R : ndarray, shape (k, k)
+        Factor of ``H_i = R^T R`` (from the eigen-decomposition of the
+        Riccati solution's ``H_i``, rounding-level negative eigenvalues
+        clipped to zero).
     costate_map : ndarray, shape (N, n, k) or None
         ``p(t_j) = costate_map[j] @ c`` at the observation's sample times.
     t : ndarray, shape (N,)
@@ -72,10 +76,15 @@ class RiccatiReduction:
         Integrator figures (method, right-hand side evaluations, steps, time).
     """
 
-    H: np.ndarray
+    R: np.ndarray
     costate_map: np.ndarray | None
     t: np.ndarray
     stats: dict = field(default_factory=dict)
+
+    @property
+    def H(self) -> np.ndarray:
+        """``H_i = R^T R``, shape (k, k)."""
+        return self.R.T @ self.R
 
     def costate_interpolant(self, weights: np.ndarray):
         """Cubic spline through the costate samples for ``weights`` (axis 0 = time)."""
@@ -172,4 +181,6 @@ def reduce_riccati(evaluator: BlockEvaluator, obs, transversality: bool,
         cmap = Ms[::-1].copy() if reverse else Ms
         stats["costate_nfev"] = int(res.nfev)
     stats["wall_time"] = time.perf_counter() - start
-    return RiccatiReduction(H=H, costate_map=cmap, t=np.asarray(obs.t, float), stats=stats)
+    stats["min_eigenvalue"] = float(np.linalg.eigvalsh(H)[0])
+    return RiccatiReduction(R=factor_of(H), costate_map=cmap, t=np.asarray(obs.t, float),
+                            stats=stats)

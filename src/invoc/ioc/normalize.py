@@ -1,16 +1,21 @@
 """Weights from a reduced quadratic form ``c^T H c``, and what the form leaves undetermined.
 
+The form is passed as a factor ``R`` with ``H = R^T R`` (``c^T H c =
+|R c|^2``).
+
 The residual method ends with a symmetric positive semidefinite ``H`` (k x k)
 whose minimizer ``c = 0`` is trivial: a cost is only defined up to a positive
 factor, so one constraint on ``c`` (a *normalization*) is added before
 minimizing.  The three offered here:
 
 ``"first"``
-    ``c[index] = value`` (default ``c[0] = 1``, the dissertation's choice).
-    With ``o`` the other indices, ``c_o = -H_oo^+ H_oj value``.
+    ``c[index] = value`` (default ``c[0] = 1``, the dissertation's choice):
+    with ``o`` the other indices, ``c_o`` is the least-squares solution of
+    ``R_o c_o = -R_j value`` (that is, ``c_o = -H_oo^{-1} H_oj value``).
 ``"unit"``
-    ``||c|| = 1``: the eigenvector of the smallest eigenvalue of ``H``, with
-    the sign that makes ``sum(c) >= 0``.
+    ``||c|| = 1``: the eigenvector of the smallest eigenvalue of ``H`` (the
+    last right singular vector of ``R``), with the sign that makes
+    ``sum(c) >= 0``.
 ``"nonnegative"``
     ``c >= 0`` and ``sum(c) = 1``: a k-variable convex QP (cvxpy with
     Clarabel), polished by solving the KKT system on the support exactly.
@@ -31,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["NORMALIZATIONS", "NormalizedWeights", "normalize_reduced_form",
+__all__ = ["NORMALIZATIONS", "NormalizedWeights", "normalize_reduced_form", "factor_of",
            "describe_direction"]
 
 NORMALIZATIONS = ("first", "unit", "nonnegative")
@@ -66,22 +71,37 @@ class NormalizedWeights:
     unidentified: list = field(default_factory=list)
 
 
-def _null_directions(Hs_red: np.ndarray, basis: np.ndarray, rtol: float):
-    """Eigen-analysis of a reduced (scaled) Hessian ``Z^T Hs Z``; directions ``Z u``."""
-    if Hs_red.shape[0] == 0:
-        return np.zeros(0), [], np.inf
-    mu, U = np.linalg.eigh(0.5 * (Hs_red + Hs_red.T))
-    dirs = []
-    for i in np.flatnonzero(mu <= rtol):
-        v = basis @ U[:, i]
-        v = v / np.linalg.norm(v)
-        # A direction is defined up to sign: make its largest entry positive.
-        if v[np.argmax(np.abs(v))] < 0:
-            v = -v
-        dirs.append(v)
-    smallest = float(mu[0])
-    condition = np.inf if smallest <= 0 else 1.0 / smallest
-    return mu, dirs, condition
+def factor_of(H: np.ndarray) -> np.ndarray:
+    """A square factor ``R`` with ``R^T R = H`` for symmetric PSD ``H``.
+
+    From the eigen-decomposition, rounding-level negative eigenvalues clipped
+    to zero.
+    """
+    lam, V = np.linalg.eigh(0.5 * (H + H.T))
+    return np.sqrt(np.clip(lam, 0.0, None))[:, None] * V.T
+
+
+def _oriented(v: np.ndarray) -> np.ndarray:
+    v = v / np.linalg.norm(v)
+    # A direction is defined up to sign: make its largest entry positive.
+    return -v if v[np.argmax(np.abs(v))] < 0 else v
+
+
+def _reduced(RZ: np.ndarray, Z: np.ndarray, scale: float, rtol: float):
+    """Singular values of ``R Z`` (the Hessian on the span of ``Z``, squared).
+
+    Returns the reduced eigenvalues (ascending, scaled by ``1/scale``), the
+    unidentified directions ``Z v`` and the condition figure.
+    """
+    if Z.shape[1] == 0:
+        return np.zeros(0), [], 1.0
+    _, sv, Vt = np.linalg.svd(RZ, full_matrices=True)
+    sv = np.concatenate([sv, np.zeros(Z.shape[1] - sv.size)])
+    order = np.argsort(sv)
+    mu = sv[order] ** 2 / scale
+    dirs = [_oriented(Z @ Vt[i]) for i in order[mu <= rtol]]
+    cond = np.inf if mu[0] <= 0 else 1.0 / mu[0]
+    return mu, dirs, cond
 
 
 def _nonnegative_qp(Hs: np.ndarray) -> np.ndarray:
@@ -95,8 +115,7 @@ def _nonnegative_qp(Hs: np.ndarray) -> np.ndarray:
     c = cp.Variable(k)
     prob = cp.Problem(cp.Minimize(cp.quad_form(c, cp.psd_wrap(Hpsd))),
                       [c >= 0, cp.sum(c) == 1])
-    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-14, tol_gap_rel=1e-14,
-               tol_feas=1e-14)
+    prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-14, tol_gap_rel=1e-14, tol_feas=1e-14)
     if prob.status not in ("optimal", "optimal_inaccurate") or c.value is None:
         from ..errors import IOCSolveError
         raise IOCSolveError(f"the nonnegative-weights QP failed: cvxpy status {prob.status!r}")
@@ -104,7 +123,7 @@ def _nonnegative_qp(Hs: np.ndarray) -> np.ndarray:
     x /= x.sum()
     # Polish: on the support S the KKT conditions are linear,
     # [2 H_SS 1; 1^T 0] [c_S; mu] = [0; 1].  Keep the polished point only if it
-    # is feasible and no better-than-rounding decrease is possible outside S.
+    # is feasible and not worse than the interior-point solution.
     S = np.flatnonzero(x > 1e-9 * x.max())
     KKT = np.zeros((S.size + 1, S.size + 1))
     KKT[:-1, :-1] = 2.0 * Hpsd[np.ix_(S, S)]
@@ -120,16 +139,19 @@ def _nonnegative_qp(Hs: np.ndarray) -> np.ndarray:
     return x
 
 
-def normalize_reduced_form(H: np.ndarray, normalization: str = "first", index: int = 0,
+def normalize_reduced_form(R: np.ndarray, normalization: str = "first", index: int = 0,
                            value: float = 1.0, rtol: float = 1e-8) -> NormalizedWeights:
-    """Minimize ``c^T H c`` under a normalization and analyse identifiability.
+    """Minimize ``c^T H c = |R c|^2`` under a normalization and analyse identifiability.
 
     Parameters
     ----------
-    H : ndarray, shape (k, k)
-        Symmetric positive semidefinite reduced form.
+    R : ndarray, shape (r, k)
+        A factor of the reduced form, ``H = R^T R`` (any number of rows; see
+        :func:`factor_of` to get one from ``H``).  Working on the factor
+        solves for the weights at the condition number of ``R`` rather than
+        of ``H``, its square.
     normalization : {"first", "unit", "nonnegative"}
-        See the module docstring.
+        See the module docstring (``"fixed"`` is accepted for ``"first"``).
     index : int
         The fixed weight of ``"first"``.
     value : float
@@ -149,12 +171,12 @@ def normalize_reduced_form(H: np.ndarray, normalization: str = "first", index: i
 
     Examples
     --------
-    >>> H = np.array([[1.0, -1.0], [-1.0, 1.0]])      # null vector (1, 1)
-    >>> normalize_reduced_form(H).weights
+    >>> R = np.array([[1.0, -1.0]])      # H = R^T R has the null vector (1, 1)
+    >>> normalize_reduced_form(R).weights
     array([1., 1.])
     """
-    H = np.asarray(H, dtype=float)
-    k = H.shape[0]
+    R = np.atleast_2d(np.asarray(R, dtype=float))
+    k = R.shape[1]
     if normalization == "fixed":
         normalization = "first"
     if normalization not in NORMALIZATIONS:
@@ -164,49 +186,43 @@ def normalize_reduced_form(H: np.ndarray, normalization: str = "first", index: i
     value = float(value)
     if not np.isfinite(value) or value == 0.0:
         raise ValueError(f"normalization_value must be finite and nonzero, got {value!r}")
-    Hsym = 0.5 * (H + H.T)
-    lam, V = np.linalg.eigh(Hsym)
-    scale = float(lam[-1])
-    if not scale > 0.0:
-        # Nothing is determined: every direction is free.
-        scale = 1.0
-    Hs = Hsym / scale
+    if not np.all(np.isfinite(R)):
+        raise ValueError("the reduced form is not finite")
+    _, sv, Vt = np.linalg.svd(R, full_matrices=True)
+    sv = np.concatenate([sv, np.zeros(k - sv.size)])
+    order = np.argsort(sv)
+    lam = sv[order] ** 2
+    V = Vt[order].T                                   # eigenvectors of H, ascending
+    scale = float(lam[-1]) if lam[-1] > 0 else 1.0    # all zero: nothing determined
 
     if normalization == "first":
         j = int(index)
         o = np.array([i for i in range(k) if i != j], dtype=int)
-        Hoo = Hs[np.ix_(o, o)]
-        basis = np.zeros((k, o.size))
-        basis[o, np.arange(o.size)] = 1.0
-        mu, dirs, cond = _null_directions(Hoo, basis, rtol)
+        Z = np.zeros((k, o.size))
+        Z[o, np.arange(o.size)] = 1.0
+        mu, dirs, cond = _reduced(R[:, o], Z, scale, rtol)
         c = np.zeros(k)
         c[j] = value
         if o.size:
-            mu_, U = np.linalg.eigh(0.5 * (Hoo + Hoo.T))
-            keep = mu_ > rtol
-            # Truncated pseudo-inverse: the minimum-norm minimizer along the
+            U, so, Vo = np.linalg.svd(R[:, o], full_matrices=False)
+            keep = so ** 2 > rtol * scale
+            # Truncated least squares: the minimum-norm minimizer along the
             # directions the data leave free.
-            rhs = -Hs[o, j] * value
-            c[o] = U[:, keep] @ ((U[:, keep].T @ rhs) / mu_[keep])
+            rhs = -R[:, j] * value
+            c[o] = Vo[keep].T @ ((U[:, keep].T @ rhs) / so[keep])
         detail = f"weights[{j}] = {value:g}"
     elif normalization == "unit":
         c = V[:, 0].copy()
         if c.sum() < 0:
             c = -c
-        gaps = (lam[1:] - lam[0]) / scale
-        dirs = []
-        for i in np.flatnonzero(gaps <= rtol):
-            v = V[:, i + 1].copy()
-            if v[np.argmax(np.abs(v))] < 0:
-                v = -v
-            dirs.append(v)
-        mu = gaps
-        cond = np.inf if gaps.size == 0 or gaps[0] <= 0 else 1.0 / gaps[0]
+        mu = (lam[1:] - lam[0]) / scale
+        dirs = [_oriented(V[:, i + 1]) for i in np.flatnonzero(mu <= rtol)]
+        cond = np.inf if mu.size == 0 or mu[0] <= 0 else 1.0 / mu[0]
         detail = "||weights|| = 1"
     else:
-        c = _nonnegative_qp(Hs)
+        c = _nonnegative_qp((R.T @ R) / scale)
         free = np.flatnonzero(c > 1e-12)
-        # Tangent space of the face: zero on active bounds, zero sum.
+        # Tangent space of the face: zero on the active bounds, zero sum.
         if free.size > 1:
             E = np.zeros((k, free.size))
             E[free, np.arange(free.size)] = 1.0
@@ -215,7 +231,7 @@ def normalize_reduced_form(H: np.ndarray, normalization: str = "first", index: i
             Z = E @ Q[:, 1:free.size]
         else:
             Z = np.zeros((k, 0))
-        mu, dirs, cond = _null_directions(Z.T @ Hs @ Z, Z, rtol)
+        mu, dirs, cond = _reduced(R @ Z, Z, scale, rtol)
         detail = "weights >= 0, sum(weights) = 1"
     return NormalizedWeights(weights=c, normalization=normalization, detail=detail,
                              eigenvalues=lam, reduced_eigenvalues=mu * scale,

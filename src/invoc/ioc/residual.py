@@ -110,17 +110,18 @@ def _reduce_one(evaluator, obs, settings, index):
             from ._residual_direct import reduce_direct
             breaks = _mesh(obs, settings["mesh"])
             return reduce_direct(evaluator, obs, breaks, settings["degree"], settings["points"],
-                                 settings["transversality"][index], settings["eta"])
+                                 settings["transversality"][index], settings["eta"],
+                                 refinements=settings["refinements"])
         from ._residual_riccati import reduce_riccati
         return reduce_riccati(evaluator, obs, settings["transversality"][index], settings["eta"],
                               settings["solve_ivp_kwargs"], settings["costates"])
-    except ValueError as exc:
-        raise ValueError(f"observation {index}: {exc}") from exc
-    except LinAlgError as exc:
+    except LinAlgError as exc:  # before ValueError, which it subclasses
         raise IOCSolveError(
             f"observation {index}: the residual does not determine its costate (the costate "
             f"part of the residual's quadratic form is singular: {exc}); the necessary "
             "conditions along this observation leave some costate direction free") from exc
+    except ValueError as exc:
+        raise ValueError(f"observation {index}: {exc}") from exc
     except ForwardSolveError as exc:
         raise IOCSolveError(f"observation {index}: the residual Riccati equation could not "
                             f"be integrated: {exc} (status {exc.status!r})") from exc
@@ -199,7 +200,8 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
                   transversality=None, final_time: str = "fixed",
                   hamiltonian_weight: float = 1.0, degree: int = DEFAULT_DEGREE,
                   quadrature_points: int | None = None, mesh=None, n_jobs: int | None = 1,
-                  costates: bool = True, solve_ivp_kwargs: dict | None = None):
+                  costates: bool = True, refinements: int = 1,
+                  solve_ivp_kwargs: dict | None = None):
     """Each observation's reduced form ``H_i`` (and costate map), without normalizing.
 
     The first half of :func:`fit_residual`, exposed for callers who pool
@@ -221,6 +223,7 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
     if final_time not in _FINAL_TIMES:
         raise ValueError(f"final_time must be one of {_FINAL_TIMES}, got {final_time!r}")
     degree = _check_int(degree, "degree", 1)
+    refinements = _check_int(refinements, "refinements", 0)
     points = degree + 1 if quadrature_points is None else _check_int(
         quadrature_points, "quadrature_points", 1)
     if mesh is not None and not (isinstance(mesh, str) and mesh in ("samples", "breaks")):
@@ -240,7 +243,7 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
         "solver": solver, "transversality": _transversality(problem, obs_list, transversality),
         "final_time": final_time, "eta": eta if final_time == "free" else None,
         "degree": degree, "points": points, "mesh": mesh, "costates": bool(costates),
-        "solve_ivp_kwargs": solve_ivp_kwargs,
+        "refinements": refinements, "solve_ivp_kwargs": solve_ivp_kwargs,
     }
     M = len(obs_list)
     workers = 1
@@ -270,7 +273,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
                  final_time: str = "fixed", hamiltonian_weight: float = 1.0,
                  degree: int = DEFAULT_DEGREE, quadrature_points: int | None = None,
                  mesh=None, n_jobs: int | None = 1, costates: bool = True,
-                 identifiability_rtol: float = IDENTIFIABILITY_RTOL,
+                 refinements: int = 1, identifiability_rtol: float = IDENTIFIABILITY_RTOL,
                  solve_ivp_kwargs: dict | None = None) -> IOCResult:
     """Learn cost weights by minimizing the residual of the necessary conditions.
 
@@ -321,6 +324,10 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         semantics: -1 all cores).  Default 1 (in process).
     costates : bool
         Return the recovered costates (default True).
+    refinements : int
+        Correction steps of the direct solver's costate by the corrected
+        semi-normal equations (default 1; 0 is ~25% faster, 2 gains the
+        costate about three more digits, the weights nothing).
     identifiability_rtol : float
         Relative eigenvalue threshold of the identifiability test
         (:mod:`invoc.ioc.normalize`).
@@ -390,17 +397,21 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         problem, observations, solver=solver, transversality=transversality,
         final_time=final_time, hamiltonian_weight=hamiltonian_weight, degree=degree,
         quadrature_points=quadrature_points, mesh=mesh, n_jobs=n_jobs, costates=costates,
-        solve_ivp_kwargs=solve_ivp_kwargs)
+        refinements=refinements, solve_ivp_kwargs=solve_ivp_kwargs)
     reduction_time = time.perf_counter() - start
     obs_list = check_observations(problem, observations)
-    Hi = np.stack([r.H for r in reductions])
+    Ri = np.stack([r.R for r in reductions])                      # (M, k, k)
+    Hi = np.einsum("mji,mjl->mil", Ri, Ri)
     H = Hi.sum(axis=0)
-    if not np.all(np.isfinite(H)):
+    if not np.all(np.isfinite(Ri)):
         raise IOCSolveError("the reduced quadratic form H is not finite")
-    norm = normalize_reduced_form(H, normalization, normalization_index, normalization_value,
+    # One k x k factor of the pooled form: QR of the stacked factors, so that
+    # the weights are solved at the condition number of R, not of H = R^T R.
+    R = np.linalg.qr(Ri.reshape(-1, k), mode="r") if Ri.shape[0] > 1 else Ri[0]
+    norm = normalize_reduced_form(R, normalization, normalization_index, normalization_value,
                                   rtol)
     c = norm.weights
-    per_obs = np.einsum("k,mkl,l->m", c, Hi, c)
+    per_obs = np.sum(np.einsum("mjk,k->mj", Ri, c) ** 2, axis=1)
     residual = float(per_obs.sum())
 
     message = "weights minimize the residual of the necessary conditions"
@@ -411,10 +422,10 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         if normalization == "first":
             # The fixed weight can be scaled to its value only if some
             # minimizer of c^T H c has it nonzero.
-            lam, V = np.linalg.eigh(0.5 * (H + H.T))
-            null = V[:, lam <= rtol * max(lam[-1], 0.0)]
+            _, sv, Vt = np.linalg.svd(R)
+            null = Vt[sv ** 2 <= rtol * sv[0] ** 2].T
             if null.shape[1] == 0:
-                null = V[:, :1]
+                null = Vt[-1:].T
             if np.abs(null[normalization_index]).max() < 1e-6:
                 hint = (f" The best weights have weights[{normalization_index}] = 0, so "
                         "this normalization cannot scale them: choose another "
@@ -441,7 +452,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
                 quad_points=max(obs._quad_points, settings["points"]), breaks=breaks))
 
     extra: dict[str, Any] = {
-        "H": H, "H_per_observation": Hi, "reduced_eigenvalues": norm.reduced_eigenvalues,
+        "H": H, "H_per_observation": Hi, "R": R, "reduced_eigenvalues": norm.reduced_eigenvalues,
         "normalization_detail": norm.detail, "transversality": settings["transversality"],
         "solver": solver, "workers": settings["workers"], "reduction_time": reduction_time,
     }
@@ -454,6 +465,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         "final_time": final_time, "hamiltonian_weight": float(hamiltonian_weight),
         "degree": settings["degree"], "quadrature_points": settings["points"],
         "mesh": settings["mesh"], "n_jobs": n_jobs, "costates": bool(costates),
+        "refinements": settings["refinements"],
         "identifiability_rtol": rtol, "solve_ivp_kwargs": solve_ivp_kwargs,
     }
     return IOCResult(
