@@ -24,7 +24,7 @@ NPZ layout
 ----------
 Arrays ``t (N,)``, ``values (N, c)``, ``channels (c,)`` (strings, canonical
 names ``x1..``, ``u1..``) and optionally ``trajectory (N,)`` (integer or string
-labels); or the layout of :meth:`invoc.Trajectory.save` (``t``, ``x``, ``u``,
+labels) and ``comment`` (a string, ignored); or the layout of :meth:`invoc.Trajectory.save` (``t``, ``x``, ``u``,
 optionally ``costate``, which is ignored).  Files are read with
 ``allow_pickle=False``: object arrays are refused.
 
@@ -302,10 +302,10 @@ def _read_npz(path: str, problem) -> tuple[list[_Group], tuple[str, ...]]:
                 raise ObservationFileError(path, "holds pickled objects, which are not "
                                            "read (allow_pickle=False)", column=k) from None
     if {"x", "u"} <= keys and "values" not in keys:
-        allowed = {"t", "x", "u", "costate", "trajectory"}
+        allowed = {"t", "x", "u", "costate", "trajectory", "comment"}
         layout = "trajectory"
     else:
-        allowed = {"t", "values", "channels", "trajectory"}
+        allowed = {"t", "values", "channels", "trajectory", "comment"}
         layout = "samples"
     for k in sorted(keys - allowed):
         raise ObservationFileError(path, f"extra array {k!r} (expected "
@@ -531,7 +531,7 @@ def _as_columns(obs, i: int, problem):
 
 def write_observations(path: str | os.PathLike, observations,
                        problem: "OptimalControlProblem | None" = None, *,
-                       labels: Sequence | None = None) -> None:
+                       labels: Sequence | None = None, comment: str | None = None) -> None:
     """Write observations (trajectories or samples) to a CSV or NPZ file.
 
     Parameters
@@ -549,6 +549,9 @@ def write_observations(path: str | os.PathLike, observations,
         Trajectory labels, one per observation; default ``0, 1, ...``.  The
         ``trajectory`` column is written only for more than one observation
         or when labels are given.
+    comment : str, optional
+        Text written before the header as ``#`` lines (CSV), or as a
+        ``comment`` string array (NPZ); readers skip it.
 
     Raises
     ------
@@ -601,6 +604,8 @@ def write_observations(path: str | os.PathLike, observations,
                 arrays = {"t": np.concatenate([c[0] for c in cols]),
                           "values": np.vstack([c[1] for c in cols]),
                           "channels": np.array(channels, dtype=str)}
+                if comment is not None:
+                    arrays["comment"] = np.array(str(comment))
                 if labels is not None:
                     arrays["trajectory"] = np.concatenate(
                         [np.full(len(c[0]), lb) for c, lb in zip(cols, labels)]).astype(str)
@@ -608,6 +613,8 @@ def write_observations(path: str | os.PathLike, observations,
             else:
                 buf = io.StringIO()
                 writer = csv.writer(buf, lineterminator="\n")
+                for text in ([] if comment is None else str(comment).splitlines()):
+                    buf.write(f"# {text}\n" if text else "#\n")
                 writer.writerow((["trajectory"] if labels is not None else [])
                                 + ["t"] + header_names)
                 for k, (t, values, _) in enumerate(cols):
