@@ -7,6 +7,7 @@ plan with that cost.
 
 from .errors import ForwardSolveError, IdentifiabilityWarning, InvocError, IOCSolveError
 from .forward import Mesh, solve_forward
+from .forward import check_second_order, integrate_extremal
 from .forward._threads import set_solver_threads
 from .ioc import IOCResult, fit
 from .observe import (ObservationFileError, Samples, read_observations, read_samples,
@@ -21,6 +22,8 @@ __all__ = [
     "Trajectory",
     "SolverStats",
     "solve_forward",
+    "integrate_extremal",
+    "check_second_order",
     "fit",
     "IOCResult",
     "Mesh",

@@ -23,11 +23,14 @@ import numpy as np
 
 from ..trajectory import Trajectory
 from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
+from .indirect import integrate_extremal, solve_indirect
+from .second_order import SecondOrderCheck, check_second_order
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
 
-__all__ = ["solve_forward", "Mesh", "DEFAULT_IPOPT_OPTIONS"]
+__all__ = ["solve_forward", "Mesh", "DEFAULT_IPOPT_OPTIONS", "solve_indirect",
+           "integrate_extremal", "check_second_order", "SecondOrderCheck"]
 
 METHODS = ("collocation", "indirect", "riccati")
 
