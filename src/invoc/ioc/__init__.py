@@ -34,7 +34,7 @@ def check_observations(problem: "OptimalControlProblem", observations) -> list[T
 
     Raises ValueError naming the offending observation's index.
     """
-    if isinstance(observations, Trajectory):
+    if isinstance(observations, Trajectory) or hasattr(observations, "missing_channels"):
         observations = [observations]
     if not isinstance(observations, Sequence) or isinstance(observations, (str, bytes)):
         raise ValueError("observations must be a Trajectory or a list of Trajectory")
@@ -42,6 +42,14 @@ def check_observations(problem: "OptimalControlProblem", observations) -> list[T
         raise ValueError("observations is empty")
     out = []
     for i, obs in enumerate(observations):
+        if hasattr(obs, "missing_channels"):    # raw Samples: say what is missing
+            missing = obs.missing_channels(problem)
+            what = (f"lacks channels {', '.join(missing)}" if missing else
+                    "is raw samples, not a continuous trajectory")
+            raise ValueError(
+                f"observation {i} {what}: this method needs complete, continuous "
+                "trajectories of every state and input; use method='eiv' for partial or "
+                "noisy samples, or build a Trajectory with invoc.observe.from_samples")
         if not isinstance(obs, Trajectory):
             raise ValueError(f"observation {i} is a {type(obs).__name__}, not a Trajectory")
         try:

@@ -121,7 +121,8 @@ def _noise_levels(problem, data: list[_Data], noise_levels) -> np.ndarray:
             raise ValueError(f"noise_levels must be positive and finite, got {sig}")
         return sig
     # Pool the estimates of all observations measuring a channel; floor them
-    # at 1e-6 of the channel's spread so that noise-free data stay well scaled.
+    # at 1e-4 of the channel's spread so that noise-free data stay well scaled
+    # (below that IPOPT's restoration phase failed on noise-free LQR data).
     acc = np.zeros(nc)
     cnt = np.zeros(nc)
     spread = np.zeros(nc)
@@ -131,7 +132,7 @@ def _noise_levels(problem, data: list[_Data], noise_levels) -> np.ndarray:
         cnt[d.channels] += len(d.t)
         spread[d.channels] = np.maximum(spread[d.channels], np.std(d.values, axis=0))
     sig = np.sqrt(acc / np.maximum(cnt, 1))
-    floor = 1e-6 * np.where(spread > 0, spread, 1.0)
+    floor = 1e-4 * np.where(spread > 0, spread, 1.0)
     return np.maximum(sig, floor)
 
 
@@ -203,9 +204,9 @@ def _solve(nlp, x0, lbx, ubx, ng, ipopt_options, what):
 
 
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
-            degree: int = 4, normalize_index: int = 0, normalize_value: float = 1.0,
+            degree: int = 6, normalization_index: int = 0, normalization_value: float = 1.0,
             nonnegative: bool = False, transversality: bool | None = None,
-            free_final_time: bool = False, initial_weights=None,
+            final_time: str = "fixed", initial_weights=None,
             input_regularization: float = 1e-8, ipopt_options: dict | None = None,
             raise_on_failure: bool = True) -> IOCResult:
     """Errors-in-variables IOC on samples of some or all channels.
@@ -222,28 +223,32 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         Standard deviation of each channel's noise, in the order
         ``x1..xn, u1..um``.  Default: estimated from the data by a
         difference-based estimator (:func:`estimate_noise_levels`), floored at
-        1e-6 of the channel's spread.
+        1e-4 of the channel's spread.
     intervals : int, optional
         Collocation intervals per observation; default
-        ``clip(samples / degree, 10, 200)``, so nodes lie near the samples.
+        ``clip(samples / 4, 10, 200)``, so nodes lie near the samples.
     degree : int
-        Collocation points per interval (default 4).
-    normalize_index, normalize_value
-        The weight fixed by the normalization: ``c[normalize_index] =
-        normalize_value`` (default ``c[0] = 1``, the dissertation's).
+        Collocation points per interval (default 6; with the default
+        intervals the discretization error of noise-free unicycle and LQR
+        data is below 1e-9 in the weights).
+    normalization_index, normalization_value
+        As the residual method's ``normalization="first"``: the weight fixed: ``c[normalization_index] =
+        normalization_value`` (default ``c[0] = 1``, the dissertation's).
     nonnegative : bool
         Constrain ``c >= 0``.
     transversality : bool, optional
         Impose ``p(tf) = 0``; default when ``problem.terminal == "free"``.
-    free_final_time : bool
-        Impose ``H = 0`` along each trajectory (time-invariant problems).
+    final_time : {"fixed", "free"}
+        ``"free"`` imposes ``H = 0`` along each trajectory (time-invariant
+        problems), as the residual method's option of the same name.
     initial_weights : array_like (k,), optional
         Start from these weights instead of the residual method's.
     input_regularization : float
         Weight of ``mean(u^2)`` in the initialization fit only (not in the
         final problem); it keeps inputs that the data do not determine finite.
     ipopt_options : dict, optional
-        Passed to IPOPT on top of the forward solver's defaults.
+        Passed to IPOPT for the final problem, on top of the forward solver's
+        defaults (the initialization fits use the defaults).
     raise_on_failure : bool
         Raise :class:`~invoc.errors.IOCSolveError` if IPOPT does not converge
         (default); otherwise return with ``success=False``.
@@ -265,11 +270,14 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     if not obs_list:
         raise ValueError("observations is empty")
     n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
-    if isinstance(normalize_index, bool) or not 0 <= int(normalize_index) < k:
-        raise ValueError(f"normalize_index must be in [0, {k}), got {normalize_index!r}")
-    normalize_index = int(normalize_index)
-    if not np.isfinite(normalize_value) or normalize_value == 0:
-        raise ValueError(f"normalize_value must be finite and nonzero, got {normalize_value}")
+    if isinstance(normalization_index, bool) or not 0 <= int(normalization_index) < k:
+        raise ValueError(f"normalization_index must be in [0, {k}), got {normalization_index!r}")
+    normalization_index = int(normalization_index)
+    if not np.isfinite(normalization_value) or normalization_value == 0:
+        raise ValueError(f"normalization_value must be finite and nonzero, got {normalization_value}")
+    if final_time not in ("fixed", "free"):
+        raise ValueError(f"final_time must be 'fixed' or 'free', got {final_time!r}")
+    free_final_time = final_time == "free"
     if transversality is None:
         transversality = problem.terminal == "free"
     data = [_as_data(problem, obs, i) for i, obs in enumerate(obs_list)]
@@ -285,23 +293,33 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     opts.update(ipopt_options or {})
     grids = []
     for d in data:
-        Ni = intervals if intervals is not None else int(np.clip(len(d.t) // degree, 10, 200))
+        Ni = intervals if intervals is not None else int(np.clip(-(-len(d.t) // 4), 10, 200))
         grids.append(LGRGrid(problem.t0, problem.tf, Mesh.make(Ni, degree)))
 
     # (1) dynamics-constrained fit of each observation: completes the channels.
-    fits, n_values = [], 0
+    # It runs on a coarse mesh (about one interval per 12 samples): with the
+    # input free, a mesh as fine as the final one would interpolate the noise
+    # and give the residual method a wiggly start.
+    fits, n_values, init_failures = [], 0, []
     for i, (grid, d) in enumerate(zip(grids, data)):
-        blk = _Block(problem, grid, d, sigma, None, transversality=False,
+        coarse = LGRGrid(problem.t0, problem.tf,
+                         Mesh.make(int(np.clip(len(d.t) // 12, 4, 50)), grid.d))
+        blk = _Block(problem, coarse, d, sigma, None, transversality=False,
                      free_final_time=False, optimality=False, input_reg=input_regularization)
-        X0, U0 = _initial_block_guess(grid, d, n, m)
+        X0, U0 = _initial_block_guess(coarse, d, n, m)
         w0 = np.concatenate([X0.ravel(), U0.ravel()])
         nlp = {"x": ca.vertcat(*blk.vars), "f": blk.sq / blk.n_values + blk.reg, "g": blk.g}
-        sol, st = _solve(nlp, w0, -np.inf, np.inf, blk.g.shape[0], opts, "eiv_fit")
+        sol, st = _solve(nlp, w0, -np.inf, np.inf, blk.g.shape[0], dict(DEFAULT_IPOPT_OPTIONS),
+                         "eiv_fit")
         if not st.get("success", False):
-            raise IOCSolveError(f"the initialization fit of observation {i} did not converge: "
-                                f"IPOPT status {st.get('return_status')!r}")
+            msg = (f"the initialization fit of observation {i} did not converge: "
+                   f"IPOPT status {st.get('return_status')!r}")
+            if raise_on_failure:
+                raise IOCSolveError(msg)
+            init_failures.append(msg)
         X, U, _ = blk.unpack(np.asarray(sol["x"]).ravel(), n, m)
-        fits.append((X, U))
+        x_pp, u_pp = coarse.piecewise(X, "state"), coarse.piecewise(U, "radau")
+        fits.append((x_pp(grid.t_nodes), u_pp(grid.t_colloc), u_pp(grid.t_nodes)))
         n_values += blk.n_values
 
     # (2) starting weights and costates.
@@ -313,19 +331,20 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     else:
         try:
             from .residual import fit_residual
-            trajs = [Trajectory(g.t_nodes, X, np.vstack([U[:1], U]))
-                     for g, (X, U) in zip(grids, fits)]
+            trajs = [Trajectory(g.t_nodes, X, Un) for g, (X, _, Un) in zip(grids, fits)]
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", IdentifiabilityWarning)
-                res = fit_residual(problem, trajs, normalize=("fixed", normalize_index,
-                                                              normalize_value))
+                res = fit_residual(problem, trajs, normalization="first",
+                                   normalization_index=normalization_index,
+                                   normalization_value=normalization_value,
+                                   transversality=transversality, final_time=final_time)
             c0 = np.asarray(res.weights, float)
             P0s = [cs.costate_at(g.t_nodes) for g, cs in zip(grids, res.costates)]
             if not np.all(np.isfinite(c0)):
                 raise IOCSolveError("non-finite starting weights")
         except Exception as exc:  # documented fallback: unit weights, zero costates
             c0 = np.ones(k)
-            c0 *= normalize_value / c0[normalize_index]
+            c0 *= normalization_value / c0[normalization_index]
             P0s = [np.zeros((g.Nc + 1, n)) for g in grids]
             start_kind = f"fallback (unit weights, zero costates): residual start failed: {exc}"
     if nonnegative:
@@ -340,13 +359,13 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     g_all = ca.vertcat(*[b.g for b in blocks])
     w = ca.vertcat(c, *[v for b in blocks for v in b.vars])
     w0 = np.concatenate([c0] + [np.concatenate([X.ravel(), U.ravel(), P.ravel()])
-                                for (X, U), P in zip(fits, P0s)])
+                                for (X, U, _), P in zip(fits, P0s)])
     lbx = np.full(w.shape[0], -np.inf)
     ubx = np.full(w.shape[0], np.inf)
     if nonnegative:
         lbx[:k] = 0.0
-    lbx[normalize_index] = ubx[normalize_index] = normalize_value
-    w0[normalize_index] = normalize_value
+    lbx[normalization_index] = ubx[normalization_index] = normalization_value
+    w0[normalization_index] = normalization_value
     sol, st = _solve({"x": w, "f": J, "g": g_all}, w0, lbx, ubx, g_all.shape[0], opts, "eiv")
     status = st.get("return_status", "unknown")
     success = bool(st.get("success", False))
@@ -378,7 +397,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     measured = sorted({int(ch) for d in data for ch in d.channels})
     return IOCResult(
         weights=weights, method="eiv", success=success,
-        message=f"IPOPT: {status}", normalization=f"c[{normalize_index}] = {normalize_value:g}",
+        message=f"IPOPT: {status}", normalization=f"c[{normalization_index}] = {normalization_value:g}",
         residual=gof, residual_per_observation=np.array(per_obs), costates=trajectories,
         n_forward_solves=0, n_iterations=int(st.get("iter_count", -1)),
         elapsed=time.perf_counter() - start_time, basis_names=tuple(problem.basis_names),
@@ -386,7 +405,8 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         noise_levels={names[j]: float(sigma[j]) for j in measured},
         goodness_of_fit=gof,
         options=dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
-                     normalize_index=normalize_index, normalize_value=normalize_value,
+                     normalization_index=normalization_index, normalization_value=normalization_value,
                      nonnegative=nonnegative, transversality=transversality,
-                     free_final_time=free_final_time),
-        extra={"start": start_kind, "initial_weights": c0})
+                     final_time=final_time),
+        extra={"start": start_kind, "initial_weights": c0,
+               "initialization_failures": init_failures})
