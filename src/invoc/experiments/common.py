@@ -47,8 +47,16 @@ def method_options(method: str, *, quick: bool, seed: int) -> dict:
     return opts
 
 
+#: How predictions are solved: the most exact forward method for each system,
+#: so that the trajectory and feature errors measure the learned weights and
+#: not the forward solver's discretization.
+PREDICTION_OPTIONS = {"lqr": {"method": "riccati"}, "walkthrough": {"method": "riccati"},
+                      "unicycle": {"method": "indirect"}, "elastica": {"method": "indirect"}}
+
+
 def fit_and_evaluate(problem, observations, method: str, true_weights, *, quick: bool,
-                     seed: int, evaluate_on=None, options: dict | None = None) -> dict:
+                     seed: int, system: str, evaluate_on=None,
+                     options: dict | None = None) -> dict:
     """Run one method and measure it as Table 2.1 does.
 
     Returns a flat record: ``computation`` (s), ``forward_problems``,
@@ -61,7 +69,8 @@ def fit_and_evaluate(problem, observations, method: str, true_weights, *, quick:
     opts = method_options(method, quick=quick, seed=seed)
     opts.update(options or {})
     res = fit(problem, observations, method=method, **opts)
-    ev = evaluate(problem, res.weights, evaluate_on or observations, true_weights)
+    ev = evaluate(problem, res.weights, evaluate_on or observations, true_weights,
+                  forward_options=PREDICTION_OPTIONS[system])
     history = [_progress(h) for h in res.history]
     return {
         "computation": res.elapsed, "forward_problems": res.n_forward_solves,

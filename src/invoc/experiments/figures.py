@@ -104,9 +104,10 @@ def _walkthrough_worker(unit):
     trial = walkthrough_trials()[unit["cost"]]
     obs = perfect_observation(trial)
     rec = fit_and_evaluate(trial.problem, [obs], unit["method"], trial.weights,
-                           quick=unit["quick"], seed=unit["seed"] + unit["cost"])
+                           quick=unit["quick"], seed=unit["seed"] + unit["cost"],
+                           system="walkthrough")
     from ..metrics import predict
-    pred = predict(trial.problem, rec["weights"], obs)
+    pred = predict(trial.problem, rec["weights"], obs, forward_options={"method": "riccati"})
     t = np.linspace(obs.t0, obs.tf, 101)
     rec["observed_x"] = obs.state_at(t).tolist()
     rec["predicted_x"] = pred.state_at(t).tolist()
@@ -226,7 +227,7 @@ def _perturbed_observation(system, seed, magnitude):
 def _perturbation_worker(unit):
     trial, obs = _perturbed_observation(unit["system"], unit["seed"], unit["magnitude"])
     return fit_and_evaluate(trial.problem, [obs], unit["method"], trial.weights,
-                            quick=unit["quick"], seed=unit["seed"])
+                            quick=unit["quick"], seed=unit["seed"], system=unit["system"])
 
 
 def _grid(quick, full, fast):
@@ -273,7 +274,7 @@ def _inaccurate_observation(system, seed, delta):
 def _dynamics_worker(unit):
     trial, obs = _inaccurate_observation(unit["system"], unit["seed"], unit["delta"])
     return fit_and_evaluate(trial.problem, [obs], unit["method"], trial.weights,
-                            quick=unit["quick"], seed=unit["seed"])
+                            quick=unit["quick"], seed=unit["seed"], system=unit["system"])
 
 
 def fig_2_8(out, *, trials, systems, methods, jobs, seed, quick, progress):
@@ -307,7 +308,8 @@ def _sampled_worker(unit):
     rebuilt = from_samples(smp.t, smp.values[:, :n], smp.values[:, n:], problem=trial.problem,
                            smoothing=smoothing)
     return fit_and_evaluate(trial.problem, [rebuilt], unit["method"], trial.weights,
-                            quick=unit["quick"], seed=unit["seed"], evaluate_on=[obs])
+                            quick=unit["quick"], seed=unit["seed"], system=unit["system"],
+                            evaluate_on=[obs])
 
 
 def fig_2_9(out, *, trials, systems, methods, jobs, seed, quick, progress):
@@ -363,7 +365,8 @@ def _scaling_worker(unit):
     obs = [solve_forward(trial.problem, trial.weights, x0, method="riccati") for x0 in x0s]
     start = time.perf_counter()
     rec = fit_and_evaluate(trial.problem, obs, unit["method"], trial.weights,
-                           quick=unit["quick"], seed=unit["seed"], evaluate_on=obs[:1])
+                           quick=unit["quick"], seed=unit["seed"], system="lqr",
+                           evaluate_on=obs[:1])
     rec["wall"] = time.perf_counter() - start
     return rec
 
