@@ -25,12 +25,18 @@ from ..trajectory import Trajectory
 from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
 from .indirect import integrate_extremal, solve_indirect
 from .second_order import SecondOrderCheck, check_second_order
+from .lqr import (DiscreteRiccatiSolution, LinearQuadraticForm, RiccatiSolution,
+                  lq_from_problem, solve_discrete_riccati, solve_lq_problem, solve_riccati,
+                  solve_riccati_fgh)
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
 
 __all__ = ["solve_forward", "Mesh", "DEFAULT_IPOPT_OPTIONS", "solve_indirect",
            "integrate_extremal", "check_second_order", "SecondOrderCheck"]
+__all__ += ["solve_riccati", "solve_riccati_fgh", "solve_discrete_riccati", "lq_from_problem",
+            "solve_lq_problem", "RiccatiSolution", "DiscreteRiccatiSolution",
+            "LinearQuadraticForm"]
 
 METHODS = ("collocation", "indirect", "riccati")
 
