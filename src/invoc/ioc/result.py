@@ -95,6 +95,70 @@ class IOCResult:
     options: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
 
+    def summary(self, true_weights=None, *, problem=None, observations=None,
+                forward_options: dict | None = None) -> dict[str, Any]:
+        """One table row: the figures of Table 2.1 for this fit.
+
+        Parameters
+        ----------
+        true_weights : array_like, shape (k,), optional
+            The weights that generated the observations; adds the parameter
+            errors.
+        problem : OptimalControlProblem, optional
+        observations : Trajectory or list of Trajectory, optional
+            Given together, they add the feature and trajectory errors of
+            the learned weights' predictions (forward solves from each
+            observation's boundary conditions, see
+            :func:`invoc.metrics.evaluate`; these solves are not counted in
+            ``forward_problems``).
+        forward_options : dict, optional
+            Passed to :func:`invoc.metrics.predict`.
+
+        Returns
+        -------
+        dict
+            ``method``, ``success``, ``computation_s`` (``elapsed``),
+            ``forward_problems``, ``failed_forward_problems``,
+            ``iterations``; with ``true_weights``: ``parameter_error`` (unit
+            norm) and ``parameter_error_first`` (first weight 1, ``nan``
+            where a first weight is zero); with ``problem`` and
+            ``observations``: ``feature_error``, ``trajectory_error`` (means
+            over observations) and ``failed_predictions``.
+
+        Examples
+        --------
+        >>> import pandas as pd                                 # doctest: +SKIP
+        >>> pd.DataFrame([r.summary(c_true) for r in results])  # doctest: +SKIP
+        """
+        from .. import metrics
+
+        row: dict[str, Any] = {
+            "method": self.method, "success": bool(self.success),
+            "computation_s": float(self.elapsed),
+            "forward_problems": int(self.n_forward_solves),
+            "failed_forward_problems": int(self.n_failed_forward_solves),
+            "iterations": int(self.n_iterations),
+        }
+        if (problem is None) != (observations is None):
+            raise ValueError("problem and observations must be given together")
+        if true_weights is not None:
+            w = np.asarray(self.weights, dtype=float)
+            ct = np.asarray(true_weights, dtype=float)
+            if ct.shape != w.shape:
+                raise ValueError(f"true_weights must have shape {w.shape}, got {ct.shape}")
+            row["parameter_error"] = metrics.parameter_error(w, ct, "unit")
+            try:
+                row["parameter_error_first"] = metrics.parameter_error(w, ct, "first")
+            except ValueError:
+                row["parameter_error_first"] = float("nan")
+        if problem is not None:
+            ev = metrics.evaluate(problem, self.weights, observations,
+                                  forward_options=forward_options)
+            row["feature_error"] = ev["feature_error"]
+            row["trajectory_error"] = ev["trajectory_error"]
+            row["failed_predictions"] = ev["n_failed_predictions"]
+        return row
+
     def __repr__(self) -> str:
         w = np.array2string(np.asarray(self.weights), precision=6)
         return (f"IOCResult(method={self.method!r}, success={self.success}, weights={w}, "

@@ -1,0 +1,297 @@
+"""The max-margin method of Abbeel and Ng (section 2.1.2, fig. 2.2).
+
+Apprenticeship learning via inverse reinforcement learning, adapted to
+deterministic continuous time: the *feature vector*
+``mu = integral phi(t, x, u) dt`` (eq. 2.5) takes the place of the feature
+expectations.  Starting from the forward solution for initial weights
+``c^(0)``, each iteration solves the max-margin problem (2.6)
+
+.. math::
+
+    \\max_{c, m}\\; m \\quad \\text{s.t.}\\quad
+    c^T \\mu^* \\le c^T \\mu^{(j)} - m \\;\\; (j = 0, \\dots, i-1),\\quad
+    \\|c\\|_2 \\le 1,\\quad c \\ge 0,
+
+a second-order cone program solved by cvxpy with Clarabel, stops when the
+margin ``m^(i)`` falls to ``margin_tol``, and otherwise solves the forward
+problem with ``c^(i)`` to add ``mu^(i)`` to the set.  (Figure 2.2 writes the
+forward solve with ``c^(i)`` where the new weights ``c^(i+1)`` are meant.)
+
+Deviations from the original, all forced by the setting:
+
+* ``c >= 0`` (option ``nonnegative``, default True): without it the max
+  margin direction generally has negative components, which make the
+  forward problem with a nonnegative basis (``x_i^2``, ``u_j^2``) unbounded.
+* Several observations: the observed feature vectors are averaged, and so
+  are the forward feature vectors of each candidate over the observations'
+  boundary conditions, as the original does for feature expectations.
+* The mixture of policies has no deterministic counterpart, so the method
+  returns the candidate whose feature vector is closest to the observed one,
+  plus the whole set in ``extra``.
+
+The projection variant of the same paper (``variant="projection"``) replaces
+the cone program by the orthogonal projection of ``mu*`` onto the line
+through the previous projection ``mu_bar`` and the newest feature vector
+(eq. 2.8); its weights are ``c = mu_bar - mu*`` (projected onto ``c >= 0``
+and scaled to unit norm) and its margin is ``||mu* - mu_bar||``.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..errors import IOCSolveError
+from ._bilevel import (ForwardSolves, check_count, check_normalization, check_positive,
+                       finish_weights, initial_guess, prepare)
+from .result import IOCResult
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..problem import OptimalControlProblem
+
+__all__ = ["fit_abbeel"]
+
+VARIANTS = ("max_margin", "projection")
+
+
+def _max_margin(mu_star: np.ndarray, mus: np.ndarray, nonnegative: bool,
+                solver_options: dict) -> tuple[np.ndarray, float, str]:
+    """Solve problem (2.6): returns weights, margin and the solver status."""
+    import cvxpy as cp
+
+    k = mu_star.shape[0]
+    c = cp.Variable(k)
+    m = cp.Variable()
+    cons = [(mus - mu_star[None, :]) @ c >= m, cp.norm(c, 2) <= 1]
+    if nonnegative:
+        cons.append(c >= 0)
+    prob = cp.Problem(cp.Maximize(m), cons)
+    opts = {"solver": cp.CLARABEL}
+    opts.update(solver_options)
+    try:
+        with warnings.catch_warnings():
+            # "Solution may be inaccurate": reported through the status instead.
+            warnings.simplefilter("ignore", UserWarning)
+            prob.solve(**opts)
+    except cp.error.SolverError as exc:
+        return np.full(k, np.nan), np.nan, f"solver error: {exc}"
+    status = str(prob.status)
+    if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or c.value is None:
+        return np.full(k, np.nan), np.nan, status
+    cv = np.asarray(c.value, dtype=float)
+    if nonnegative:
+        # Interior-point solutions sit a hair inside the cone; a weight of
+        # -1e-10 must not reach the forward problem.
+        cv = np.maximum(cv, 0.0)
+    # With a positive margin the optimum lies on ||c|| = 1; the solver stops
+    # a hair inside, and the forward problem only sees the direction.
+    norm = np.linalg.norm(cv)
+    if norm > 0:
+        cv = cv / norm
+    return cv, float(m.value), status
+
+
+def fit_abbeel(problem: "OptimalControlProblem", observations, *,
+               variant: str = "max_margin", initial_weights=None, seed=0,
+               margin_tol: float = 1e-4, relative_margin: bool = True,
+               max_iterations: int = 100, nonnegative: bool = True,
+               warm_start: str = "observation", forward_options: dict | None = None,
+               solver_options: dict | None = None,
+               normalization: str = "first") -> IOCResult:
+    """Learn weights by the max-margin (or projection) method of Abbeel and Ng.
+
+    Parameters
+    ----------
+    problem : OptimalControlProblem
+    observations : Trajectory or list of Trajectory
+        Their feature vectors are averaged into ``mu*``.
+    variant : {"max_margin", "projection"}
+        The cone program (2.6) (default) or the projection method.
+    initial_weights : array_like, shape (k,), optional
+        Nonnegative, not all zero.  Default: uniform random on [0.1, 1] from
+        ``seed``.
+    seed : int or numpy.random.Generator
+        Seed of the random initial weights.  Default 0.
+    margin_tol : float
+        The termination threshold epsilon: stop when the margin
+        ``m^(i) <= margin_tol`` (times ``||mu*||`` when ``relative_margin``).
+        Default 1e-4: on five random 5x3 LQR trials 1e-3 left feature errors
+        of 1e-2 to 15 after 26-45 forward solves, 1e-4 gave 7e-4 to 1.9
+        after 41-70.
+    relative_margin : bool
+        Measure the margin relative to ``||mu*||`` (default True), so that
+        the rule does not depend on the scale of the basis functions.
+    max_iterations : int
+        Cap on iterations (cone programs).  Default 100.
+    nonnegative : bool
+        Constrain ``c >= 0`` (default True; see the module notes).
+    warm_start : {"observation", "previous", "none"}
+        Initial guess of each forward solve: the observation itself
+        (default), the last successful solution for the same observation,
+        or none.  A failed solve is retried once from the other of the first
+        two.  The default keeps the objective a function of the weights
+        alone: on a nonconvex forward problem (the unicycle) a start from
+        the previous candidate's solution makes the local minimum found, and
+        so the objective, depend on the path of the search.
+    forward_options : dict, optional
+        Passed to :func:`invoc.solve_forward`.
+    solver_options : dict, optional
+        Passed to ``cvxpy.Problem.solve`` (e.g. ``{"solver": "SCS"}``);
+        default Clarabel with its default tolerances.
+    normalization : {"first", "unit"}
+        Scaling of the returned weights (``"first"`` falls back to
+        ``"unit"`` when the chosen weights have a zero first weight; the
+        result's ``normalization`` says which was applied).
+
+    Returns
+    -------
+    IOCResult
+        ``weights``: the candidate whose (averaged) forward feature vector is
+        closest to ``mu*``; ``residual``: that candidate's
+        ``||mu - mu*||^2``; ``history``: one dict per iteration with
+        ``iteration``, ``weights`` (``c^(i)``, unit norm), ``margin``
+        (``m^(i)``, ``nan`` for the initial guess), ``feature_error``
+        (``||mu^(i) - mu*||^2`` of its forward solution, ``nan`` when the
+        solve failed or was not needed) and ``n_forward_solves``
+        (cumulative).  ``extra`` has ``candidate_weights`` (every ``c^(i)``
+        with a forward solution, unit norm), ``feature_vectors``,
+        ``observed_feature_vector``, ``selected`` (index of the returned
+        candidate), ``margins``, ``epsilon`` (the threshold applied),
+        ``cone_program_status`` (Clarabel's status per iteration, e.g.
+        ``"optimal_inaccurate"``) and ``failures``.
+
+    Raises
+    ------
+    IOCSolveError
+        The forward solve for the initial weights failed, so there is no
+        feature vector to start from.
+
+    Notes
+    -----
+    A forward solve for ``c^(i)`` that fails is retried once from the
+    other initial guess (see ``warm_start``; both count as forward solves).  If that
+    fails too, the candidate is skipped: it adds no constraint to (2.6).
+    Since the next cone program would then return the same weights, the
+    method stops there (``success=False``) and returns the best candidate so
+    far.
+
+    References
+    ----------
+    P. Abbeel, A. Y. Ng, "Apprenticeship learning via inverse reinforcement
+    learning", ICML 2004.
+    """
+    start = time.perf_counter()
+    obs, fwd = prepare(problem, observations, forward_options)
+    if variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+    margin_tol = check_positive(margin_tol, "margin_tol", allow_zero=True)
+    max_iterations = check_count(max_iterations, "max_iterations")
+    normalization = check_normalization(normalization)
+    if solver_options is not None and not isinstance(solver_options, dict):
+        raise ValueError("solver_options must be a dict of cvxpy solve() arguments")
+    solver_options = dict(solver_options or {})
+    c0 = initial_guess(problem, initial_weights, seed, positive=False)
+    c0 = c0 / np.linalg.norm(c0)
+
+    mu_star = np.mean([o.feature_vector(problem) for o in obs], axis=0)
+    scale = float(np.linalg.norm(mu_star)) if relative_margin else 1.0
+    if scale == 0.0:
+        raise ValueError("the observations' feature vector is zero; use relative_margin=False")
+    eps = margin_tol * scale
+    solves = ForwardSolves(problem, obs, fwd, warm_start=warm_start)
+
+    def forward_features(c, iteration):
+        trajs = solves.solve_all(c, iteration)
+        if trajs is None:
+            return None
+        return np.mean([tr.feature_vector(problem) for tr in trajs], axis=0)
+
+    mu0 = forward_features(c0, 0)
+    if mu0 is None:
+        raise IOCSolveError(f"the forward solve for the initial weights {c0} failed: "
+                            f"{solves.failures[-1].status}")
+    cands, mus = [c0], [mu0]
+    history = [{"iteration": 0, "weights": c0, "margin": np.nan,
+                "feature_error": float(np.sum((mu0 - mu_star) ** 2)),
+                "n_forward_solves": solves.n_solves}]
+    margins: list[float] = []
+    statuses: list[str] = []
+    mu_bar = mu0.copy()
+    success, message = False, f"reached max_iterations={max_iterations}"
+    iteration = 0
+    for iteration in range(1, max_iterations + 1):
+        if variant == "max_margin":
+            c, margin, status = _max_margin(mu_star, np.asarray(mus), nonnegative,
+                                            solver_options)
+            if not np.isfinite(margin):
+                message = f"the max-margin cone program failed: status {status!r}"
+                history.append({"iteration": iteration, "weights": c, "margin": np.nan,
+                                "feature_error": np.nan, "n_forward_solves": solves.n_solves})
+                break
+        else:
+            margin = float(np.linalg.norm(mu_star - mu_bar))
+            c = mu_bar - mu_star
+            if nonnegative:
+                c = np.maximum(c, 0.0)
+            norm = np.linalg.norm(c)
+            c = c / norm if norm > 0 else c
+        margins.append(margin)
+        rec = {"iteration": iteration, "weights": c, "margin": margin,
+               "feature_error": np.nan, "n_forward_solves": solves.n_solves}
+        if variant == "max_margin":
+            statuses.append(status)
+        history.append(rec)
+        if margin <= eps:
+            success = True
+            message = (f"margin {margin:.3g} <= epsilon {eps:.3g} after {iteration} "
+                       "iterations")
+            break
+        if not np.any(c > 0) or np.linalg.norm(c) < 1e-12:
+            # The projection variant with c >= 0: mu_bar - mu* has no positive
+            # component, so no admissible cost pushes the features toward mu*.
+            message = ("no nonnegative weights separate the observation from the "
+                       f"candidates (margin {margin:.3g}); stopped")
+            break
+        mu = forward_features(c, iteration)
+        rec["n_forward_solves"] = solves.n_solves
+        if mu is None:
+            message = (f"the forward solve for c^({iteration}) failed "
+                       f"({solves.failures[-1].status}); stopped, since the next cone "
+                       "program would return the same weights")
+            break
+        rec["feature_error"] = float(np.sum((mu - mu_star) ** 2))
+        cands.append(c)
+        mus.append(mu)
+        if variant == "projection":
+            d = mu - mu_bar
+            dd = float(d @ d)
+            if dd > 0:
+                # Eq. (2.8), with the step clipped to [0, 1] so mu_bar stays
+                # in the convex hull of the feature vectors.
+                step = float(np.clip(d @ (mu_star - mu_bar) / dd, 0.0, 1.0))
+                mu_bar = mu_bar + step * d
+    mus_arr = np.asarray(mus)
+    dist = np.sum((mus_arr - mu_star[None, :]) ** 2, axis=1)
+    best = int(np.argmin(dist))
+    weights, applied = finish_weights(cands[best], normalization)
+    return IOCResult(
+        weights=weights, method="abbeel", success=success, message=message,
+        normalization=applied, residual=float(dist[best]),
+        n_forward_solves=solves.n_solves, n_failed_forward_solves=solves.n_failed,
+        n_iterations=iteration, history=history, elapsed=time.perf_counter() - start,
+        basis_names=tuple(problem.basis_names),
+        options={"variant": variant, "initial_weights": c0, "seed": seed
+                 if not isinstance(seed, np.random.Generator) else "Generator",
+                 "margin_tol": margin_tol, "relative_margin": relative_margin,
+                 "max_iterations": max_iterations, "nonnegative": nonnegative,
+                 "warm_start": warm_start, "forward_options": fwd,
+                 "solver_options": solver_options, "normalization": normalization},
+        extra={"candidate_weights": np.asarray(cands), "feature_vectors": mus_arr,
+               "observed_feature_vector": mu_star, "selected": best,
+               "margins": np.asarray(margins), "epsilon": eps,
+               "cone_program_status": statuses,
+               "failures": solves.failure_records(),
+               "forward_solve_time": solves.solve_time})

@@ -1,0 +1,217 @@
+"""The bi-level method of Mombaur, Truong and Laumond (section 2.1.1, fig. 2.1).
+
+A derivative-free search over the weights (SciPy's Nelder-Mead, the
+counterpart of MATLAB's ``fminsearch`` that the dissertation used) of the
+summed trajectory error, eq. (2.3):
+
+.. math::
+
+    \\min_c \\sum_{i=1}^M \\int_{t_0}^{t_f}
+    \\| [x^{c(i)}(t); u^{c(i)}(t)] - [x^{*(i)}(t); u^{*(i)}(t)] \\|^2 dt
+
+where ``(x^{c(i)}, u^{c(i)})`` solves the forward problem (1.1) with weights
+``c`` from observation i's boundary conditions.  The cost is invariant to a
+positive factor on ``c``, so the search space drops it: weight
+``fixed_index`` is held at its initial value and the others are searched as
+``c_j = c_fixed * exp(theta_j)``, which keeps them positive (a negative
+weight on a quadratic basis function makes the forward problem unbounded).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ..metrics import TrajectoryErrorEvaluator
+from ._bilevel import (ForwardSolves, check_count, check_normalization, check_positive,
+                       finish_weights, initial_guess, prepare)
+from .result import IOCResult
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..problem import OptimalControlProblem
+
+__all__ = ["fit_mombaur"]
+
+
+def fit_mombaur(problem: "OptimalControlProblem", observations, *,
+                initial_weights=None, seed=0, fixed_index: int = 0,
+                xatol: float = 1e-4, fatol: float = 1e-4, max_iterations: int | None = None,
+                max_evaluations: int | None = None, simplex_step: float = 0.5,
+                warm_start: str = "observation", forward_options: dict | None = None,
+                normalization: str = "first") -> IOCResult:
+    """Learn weights by Nelder-Mead on the trajectory error (Mombaur et al.).
+
+    Parameters
+    ----------
+    problem : OptimalControlProblem
+    observations : Trajectory or list of Trajectory
+        Each observation spans ``[problem.t0, problem.tf]``; its ``x0`` (and
+        ``xf`` for a fixed endpoint) are the boundary conditions of its
+        forward solves.
+    initial_weights : array_like, shape (k,), optional
+        Positive initial guess.  Default: uniform random on [0.1, 1] from
+        ``seed``.
+    seed : int or numpy.random.Generator
+        Seed of the random initial guess (runs are reproducible).  Default 0.
+    fixed_index : int
+        The weight held fixed (the normalization removed from the search).
+    xatol, fatol : float
+        Termination (the dissertation's rule, ``fminsearch``'s defaults): stop
+        when every simplex vertex is within ``xatol`` of the best one in the
+        log-weights ``theta`` (a relative change of the weights) and within
+        ``fatol`` of its trajectory error.  Default 1e-4 each.
+    max_iterations, max_evaluations : int, optional
+        Caps on Nelder-Mead iterations and objective evaluations; default
+        ``200 * (k - 1)`` each, as ``fminsearch``.
+    simplex_step : float
+        Edge of the initial simplex in ``theta``: each other vertex
+        multiplies one weight by ``exp(simplex_step)``.  Default 0.5.
+    warm_start : {"observation", "previous", "none"}
+        Initial guess of each forward solve: the observation itself
+        (default), the last successful solution for the same observation,
+        or none.  A failed solve is retried once from the other of the first
+        two.  The default keeps the objective a function of the weights
+        alone: on a nonconvex forward problem (the unicycle) a start from
+        the previous candidate's solution makes the local minimum found, and
+        so the objective, depend on the path of the search.
+    forward_options : dict, optional
+        Passed to :func:`invoc.solve_forward` (``method``, ``intervals``,
+        ``degree``, ``ipopt_options``...).
+    normalization : {"first", "unit"}
+        Scaling of the returned weights: weight 0 equal to 1 (default) or
+        unit Euclidean norm.
+
+    Returns
+    -------
+    IOCResult
+        ``weights`` (the best vertex), ``residual`` (its summed trajectory
+        error), ``n_forward_solves``, ``n_failed_forward_solves``,
+        ``n_iterations`` (Nelder-Mead iterations), ``history``: the initial
+        guess (``iteration`` 0) and then one dict per iteration with
+        ``iteration``, ``weights`` (best vertex, unscaled: weight
+        ``fixed_index`` at its initial value), ``trajectory_error`` (its
+        objective) and ``n_forward_solves`` (cumulative).  ``extra``
+        holds ``evaluations`` (every candidate: ``weights``,
+        ``trajectory_error``, ``inf`` when a forward solve failed, ``status``
+        and the cumulative ``n_forward_solves``), ``failures`` and the SciPy
+        message.
+
+    Notes
+    -----
+    Each objective evaluation is ``M`` forward solves.  A forward solve that
+    fails is retried once from the other initial guess; if that
+    fails too, the candidate's objective is ``inf``: Nelder-Mead then treats
+    it as the worst vertex and contracts away from it.  Every failed attempt
+    is counted in ``n_failed_forward_solves`` (and every attempt in
+    ``n_forward_solves``); the remaining observations' solves for a failed
+    candidate are skipped.
+
+    References
+    ----------
+    K. Mombaur, A. Truong, J.-P. Laumond, "From human to humanoid locomotion
+    -- an inverse optimal control approach", Autonomous Robots 28(3), 2010.
+    """
+    start = time.perf_counter()
+    obs, fwd = prepare(problem, observations, forward_options)
+    k = problem.n_basis
+    if k < 2:
+        raise ValueError("Mombaur's method needs at least 2 basis functions (one is fixed "
+                         "by the normalization)")
+    if isinstance(fixed_index, bool) or not isinstance(fixed_index, (int, np.integer)) \
+            or not 0 <= fixed_index < k:
+        raise ValueError(f"fixed_index must be an integer in [0, {k}), got {fixed_index!r}")
+    xatol = check_positive(xatol, "xatol", allow_zero=True)
+    fatol = check_positive(fatol, "fatol", allow_zero=True)
+    simplex_step = check_positive(simplex_step, "simplex_step")
+    normalization = check_normalization(normalization)
+    max_iterations = check_count(200 * (k - 1) if max_iterations is None else max_iterations,
+                                 "max_iterations")
+    max_evaluations = check_count(200 * (k - 1) if max_evaluations is None
+                                  else max_evaluations, "max_evaluations")
+    c0 = initial_guess(problem, initial_weights, seed, positive=True)
+    others = np.array([j for j in range(k) if j != fixed_index])
+    c_fixed = float(c0[fixed_index])
+    theta0 = np.log(c0[others] / c_fixed)
+
+    solves = ForwardSolves(problem, obs, fwd, warm_start=warm_start)
+    errors = [TrajectoryErrorEvaluator(o) for o in obs]
+    evaluations: list[dict] = []
+    state = {"iteration": 0}
+
+    def weights_of(theta: np.ndarray) -> np.ndarray:
+        c = np.empty(k)
+        c[fixed_index] = c_fixed
+        with np.errstate(over="ignore"):
+            c[others] = c_fixed * np.exp(theta)
+        return c
+
+    def objective(theta: np.ndarray) -> float:
+        c = weights_of(theta)
+        if not np.all(np.isfinite(c)) or np.any(c == 0):
+            # exp over/underflow: not a weight vector a forward solve can take.
+            evaluations.append({"weights": c, "trajectory_error": np.inf,
+                                "status": "weights out of floating-point range",
+                                "n_forward_solves": solves.n_solves})
+            return np.inf
+        preds = solves.solve_all(c, state["iteration"])
+        if preds is None:
+            value = np.inf
+        else:
+            value = float(sum(err(p) for err, p in zip(errors, preds)))
+        evaluations.append({"weights": c, "trajectory_error": value,
+                            "status": "ok" if preds is not None else "forward solve failed",
+                            "n_forward_solves": solves.n_solves})
+        return value
+
+    history: list[dict] = []
+
+    def callback(intermediate_result):
+        state["iteration"] += 1
+        history.append({"iteration": state["iteration"],
+                        "weights": weights_of(np.asarray(intermediate_result.x)),
+                        "trajectory_error": float(intermediate_result.fun),
+                        "n_forward_solves": solves.n_solves})
+
+    simplex = np.vstack([theta0, theta0 + simplex_step * np.eye(k - 1)])
+    res = minimize(objective, theta0, method="Nelder-Mead", callback=callback,
+                   options={"xatol": xatol, "fatol": fatol, "maxiter": max_iterations,
+                            "maxfev": max_evaluations, "initial_simplex": simplex,
+                            "adaptive": False})
+    c_best = weights_of(np.asarray(res.x))
+    best = float(res.fun)
+    # SciPy counts the iteration in which it stops without calling back.
+    while state["iteration"] < res.nit:
+        callback(res)
+    # history[0]: the initial guess, the first point Nelder-Mead evaluates.
+    history.insert(0, {"iteration": 0, "weights": c0.copy(),
+                       "trajectory_error": evaluations[0]["trajectory_error"],
+                       "n_forward_solves": evaluations[0]["n_forward_solves"]})
+    if not np.isfinite(best):
+        weights, applied = finish_weights(c0, normalization)
+        success = False
+        message = ("every candidate's forward solve failed: "
+                   f"{solves.n_failed} failures, last status "
+                   f"{solves.failures[-1].status if solves.failures else 'n/a'}")
+    else:
+        weights, applied = finish_weights(c_best, normalization)
+        success = bool(res.success)
+        message = (f"Nelder-Mead: {res.message}" if success else
+                   f"Nelder-Mead stopped before its tolerances were met: {res.message}")
+    return IOCResult(
+        weights=weights, method="mombaur", success=success, message=message,
+        normalization=applied, residual=best,
+        n_forward_solves=solves.n_solves, n_failed_forward_solves=solves.n_failed,
+        n_iterations=int(res.nit), history=history,
+        elapsed=time.perf_counter() - start, basis_names=tuple(problem.basis_names),
+        options={"initial_weights": c0, "seed": seed if not isinstance(seed, np.random.Generator)
+                 else "Generator", "fixed_index": fixed_index, "xatol": xatol,
+                 "fatol": fatol, "max_iterations": max_iterations,
+                 "max_evaluations": max_evaluations, "simplex_step": simplex_step,
+                 "warm_start": warm_start, "forward_options": fwd,
+                 "normalization": normalization},
+        extra={"evaluations": evaluations, "failures": solves.failure_records(),
+               "scipy_message": str(res.message), "n_evaluations": int(res.nfev),
+               "forward_solve_time": solves.solve_time})

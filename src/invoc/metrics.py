@@ -1,0 +1,328 @@
+"""Error measures shared by every IOC method and the experiments (section 2.4).
+
+All four methods are compared on the same three numbers (Table 2.1):
+
+parameter error
+    ``||c_hat/||c_hat|| - c/||c|| ||^2``: both weight vectors scaled to unit
+    Euclidean norm first, since a cost is only determined up to a positive
+    factor and each method normalizes differently (:func:`parameter_error`;
+    the residual method's own convention, first weight equal to 1, is
+    ``normalization="first"``).
+feature error
+    ``||mu(pred) - mu(obs)||^2`` with the feature vector
+    ``mu = integral phi(t, x, u) dt`` of eq. (1.6) (:func:`feature_error`).
+trajectory error
+    ``integral ||[x_pred; u_pred] - [x_obs; u_obs]||^2 dt``, the objective of
+    Mombaur's method, eq. (2.1) (:func:`trajectory_error`).
+
+``pred`` is the forward solution with the learned weights from the
+observation's own boundary conditions (:func:`predict`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from .errors import ForwardSolveError
+from .trajectory import Trajectory
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .problem import OptimalControlProblem
+
+__all__ = ["parameter_error", "feature_error", "trajectory_error", "predict", "evaluate",
+           "normalize_weights", "TrajectoryErrorEvaluator"]
+
+_NORMALIZATIONS = ("unit", "first")
+
+
+def normalize_weights(weights, normalization: str = "unit", index: int = 0) -> np.ndarray:
+    """Scale a weight vector to a normalization convention.
+
+    Parameters
+    ----------
+    weights : array_like, shape (k,)
+        Finite weights, not all zero.
+    normalization : {"unit", "first"}
+        ``"unit"``: unit Euclidean norm.  ``"first"``: weight ``index``
+        equal to 1 (the dissertation's convention for the residual method).
+    index : int
+        The fixed weight for ``normalization="first"``.
+
+    Returns
+    -------
+    ndarray, shape (k,)
+
+    Raises
+    ------
+    ValueError
+        Non-finite or all-zero weights, an unknown normalization, an index
+        out of range, or (for ``"first"``) a zero weight at ``index``.
+    """
+    c = np.asarray(weights, dtype=float)
+    if c.ndim != 1 or c.shape[0] == 0:
+        raise ValueError(f"weights must be a non-empty 1-D array, got shape {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ValueError(f"weights must be finite, got {c}")
+    if normalization not in _NORMALIZATIONS:
+        raise ValueError(f"normalization must be one of {_NORMALIZATIONS}, "
+                         f"got {normalization!r}")
+    norm = np.linalg.norm(c)
+    if norm == 0.0:
+        raise ValueError("weights are all zero and cannot be normalized")
+    if normalization == "unit":
+        return c / norm
+    if not (isinstance(index, (int, np.integer)) and -c.shape[0] <= index < c.shape[0]):
+        raise ValueError(f"index must be an integer in [0, {c.shape[0]}), got {index!r}")
+    # A first weight that vanishes relative to the others cannot be scaled to 1.
+    if abs(c[index]) <= 1e-14 * norm:
+        raise ValueError(f"weights[{index}] is zero, so the weights cannot be scaled to "
+                         f"weights[{index}] == 1; use normalization='unit'")
+    return c / c[index]
+
+
+def parameter_error(weights, true_weights, normalization: str = "unit", index: int = 0) -> float:
+    """Squared distance between two weight vectors after normalizing both.
+
+    Parameters
+    ----------
+    weights, true_weights : array_like, shape (k,)
+        Learned and true weights.
+    normalization : {"unit", "first"}
+        ``"unit"`` (default): both scaled to unit Euclidean norm, which makes
+        all methods comparable (Table 2.1).  ``"first"``: both scaled so that
+        weight ``index`` equals 1 (the residual method's convention).
+    index : int
+        The fixed weight for ``normalization="first"``.
+
+    Returns
+    -------
+    float
+        ``sum((w/s(w) - w_true/s(w_true))^2)``.
+
+    Examples
+    --------
+    >>> parameter_error([2.0, 0.0], [1.0, 0.0])
+    0.0
+    """
+    a = normalize_weights(weights, normalization, index)
+    b = normalize_weights(true_weights, normalization, index)
+    if a.shape != b.shape:
+        raise ValueError(f"weights has length {a.shape[0]} but true_weights has length "
+                         f"{b.shape[0]}")
+    return float(np.sum((a - b) ** 2))
+
+
+def _points_per_piece(traj: Trajectory) -> int:
+    nodes, _ = traj.quadrature()
+    return max(1, nodes.shape[0] // (traj.breaks.shape[0] - 1))
+
+
+def _check_same_horizon(a: Trajectory, b: Trajectory, arg_a: str, arg_b: str) -> None:
+    span = max(a.tf - a.t0, b.tf - b.t0)
+    if abs(a.t0 - b.t0) > 1e-9 * span or abs(a.tf - b.tf) > 1e-9 * span:
+        raise ValueError(f"{arg_a} spans [{a.t0}, {a.tf}] but {arg_b} spans "
+                         f"[{b.t0}, {b.tf}]; they must cover the same horizon")
+
+
+def trajectory_error(predicted: Trajectory, observed: Trajectory,
+                     points: int | None = None) -> float:
+    """``integral ||[x_pred; u_pred] - [x_obs; u_obs]||^2 dt`` (eq. 2.1).
+
+    Parameters
+    ----------
+    predicted, observed : Trajectory
+        On the same horizon ``[t0, tf]``.
+    points : int, optional
+        Gauss-Legendre nodes per piece.  Default: the larger of the two
+        trajectories' own orders, on the merged breakpoints of both, so that
+        the squared difference of two piecewise polynomials is integrated
+        exactly (to rounding) when both are polynomial between breaks.
+
+    Returns
+    -------
+    float
+    """
+    for arg, tr in (("predicted", predicted), ("observed", observed)):
+        if not isinstance(tr, Trajectory):
+            raise ValueError(f"{arg} must be a Trajectory, got {type(tr).__name__}")
+    if (predicted.n_states, predicted.n_inputs) != (observed.n_states, observed.n_inputs):
+        raise ValueError(f"predicted has (n, m) = ({predicted.n_states}, {predicted.n_inputs}) "
+                         f"but observed has ({observed.n_states}, {observed.n_inputs})")
+    _check_same_horizon(predicted, observed, "predicted", "observed")
+    if points is None:
+        points = max(_points_per_piece(predicted), _points_per_piece(observed))
+    nodes, w = predicted.quadrature(points, breaks=observed.breaks)
+    dx = predicted.state_at(nodes) - observed.state_at(nodes)
+    du = predicted.input_at(nodes) - observed.input_at(nodes)
+    return float(w @ (np.sum(dx * dx, axis=1) + np.sum(du * du, axis=1)))
+
+
+class TrajectoryErrorEvaluator:
+    """:func:`trajectory_error` against one observation, for many predictions.
+
+    The bi-level methods compare many predicted trajectories on the same
+    mesh with one observation; the observation's values at the quadrature
+    nodes are computed once per set of breakpoints and kept.  The result
+    equals ``trajectory_error(predicted, observed, points)``.
+
+    Parameters
+    ----------
+    observed : Trajectory
+    points : int, optional
+        As in :func:`trajectory_error`.
+    """
+
+    def __init__(self, observed: Trajectory, points: int | None = None):
+        if not isinstance(observed, Trajectory):
+            raise ValueError(f"observed must be a Trajectory, got {type(observed).__name__}")
+        self.observed = observed
+        self.points = points
+        self._obs_points = _points_per_piece(observed)
+        self._cache: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def __call__(self, predicted: Trajectory) -> float:
+        obs = self.observed
+        if (predicted.n_states, predicted.n_inputs) != (obs.n_states, obs.n_inputs):
+            raise ValueError(f"predicted has (n, m) = ({predicted.n_states}, "
+                             f"{predicted.n_inputs}) but observed has ({obs.n_states}, "
+                             f"{obs.n_inputs})")
+        _check_same_horizon(predicted, obs, "predicted", "observed")
+        points = self.points
+        if points is None:
+            points = max(_points_per_piece(predicted), self._obs_points)
+        key = (predicted.breaks.tobytes(), points)
+        hit = self._cache.get(key)
+        if hit is None:
+            nodes, w = predicted.quadrature(points, breaks=obs.breaks)
+            hit = self._cache[key] = (nodes, w, obs.state_at(nodes), obs.input_at(nodes))
+        nodes, w, xo, uo = hit
+        dx = predicted.state_at(nodes) - xo
+        du = predicted.input_at(nodes) - uo
+        return float(w @ (np.sum(dx * dx, axis=1) + np.sum(du * du, axis=1)))
+
+
+def feature_error(problem: "OptimalControlProblem", predicted: Trajectory,
+                  observed: Trajectory, points: int | None = None) -> float:
+    """``||mu(pred) - mu(obs)||^2`` with ``mu = integral phi dt`` (eq. 1.6).
+
+    Parameters
+    ----------
+    problem : OptimalControlProblem
+        Supplies the basis ``phi``.
+    predicted, observed : Trajectory
+    points : int, optional
+        Quadrature nodes per piece for both feature vectors (default: each
+        trajectory's own order).
+
+    Returns
+    -------
+    float
+    """
+    _check_same_horizon(predicted, observed, "predicted", "observed")
+    d = predicted.feature_vector(problem, points) - observed.feature_vector(problem, points)
+    return float(d @ d)
+
+
+def _boundary(problem: "OptimalControlProblem", observation: Trajectory):
+    xf = observation.xf if problem.terminal == "fixed" else None
+    return observation.x0, xf
+
+
+def predict(problem: "OptimalControlProblem", weights, observation: Trajectory, *,
+            forward_options: dict | None = None) -> Trajectory:
+    """The forward solution for ``weights`` from an observation's boundary conditions.
+
+    Parameters
+    ----------
+    problem : OptimalControlProblem
+    weights : array_like, shape (k,)
+    observation : Trajectory
+        Supplies ``x0 = observation.x0`` and, when ``problem.terminal ==
+        "fixed"``, ``xf = observation.xf``.
+    forward_options : dict, optional
+        Keyword arguments of :func:`invoc.solve_forward` (``method``,
+        ``intervals``, ``degree``, ``ipopt_options``...).  The observation is
+        the warm start unless ``warm_start`` is given.
+
+    Returns
+    -------
+    Trajectory
+
+    Raises
+    ------
+    ForwardSolveError
+        The forward solve did not converge.
+    """
+    from .forward import solve_forward
+
+    if not isinstance(observation, Trajectory):
+        raise ValueError(f"observation must be a Trajectory, got {type(observation).__name__}")
+    observation.check_problem(problem, "observation")
+    opts = dict(forward_options or {})
+    for bad in ("x0", "xf", "raise_on_failure"):
+        if bad in opts:
+            raise ValueError(f"forward_options may not set {bad!r}: it comes from the "
+                             "observation")
+    opts.setdefault("warm_start", observation)
+    x0, xf = _boundary(problem, observation)
+    return solve_forward(problem, weights, x0, xf, **opts)
+
+
+def evaluate(problem: "OptimalControlProblem", weights, observations,
+             true_weights=None, *, forward_options: dict | None = None) -> dict[str, Any]:
+    """All metrics of learned weights against observations (and true weights).
+
+    Parameters
+    ----------
+    problem : OptimalControlProblem
+    weights : array_like, shape (k,)
+        Learned weights.
+    observations : Trajectory or sequence of Trajectory
+    true_weights : array_like, shape (k,), optional
+        When given, the parameter errors are included.
+    forward_options : dict, optional
+        For :func:`predict`.
+
+    Returns
+    -------
+    dict
+        ``feature_error`` and ``trajectory_error``: means over observations
+        of the per-observation errors (``nan`` if a prediction failed);
+        ``n_failed_predictions``; with ``true_weights``, ``parameter_error``
+        (unit norm) and ``parameter_error_first`` (first weight 1; ``nan``
+        when either first weight is zero).
+    """
+    if isinstance(observations, Trajectory):
+        observations = [observations]
+    if not isinstance(observations, Sequence) or len(observations) == 0:
+        raise ValueError("observations must be a Trajectory or a non-empty list of them")
+    c = problem.check_weights(weights)
+    feats, trajs, failed = [], [], 0
+    for i, obs in enumerate(observations):
+        if not isinstance(obs, Trajectory):
+            raise ValueError(f"observation {i} is a {type(obs).__name__}, not a Trajectory")
+        try:
+            pred = predict(problem, c, obs, forward_options=forward_options)
+        except ForwardSolveError:
+            failed += 1
+            feats.append(np.nan)
+            trajs.append(np.nan)
+            continue
+        feats.append(feature_error(problem, pred, obs))
+        trajs.append(trajectory_error(pred, obs))
+    out: dict[str, Any] = {
+        "feature_error": float(np.mean(feats)),
+        "trajectory_error": float(np.mean(trajs)),
+        "n_failed_predictions": failed,
+    }
+    if true_weights is not None:
+        ct = problem.check_weights(true_weights, "true_weights")
+        out["parameter_error"] = parameter_error(c, ct, "unit")
+        try:
+            out["parameter_error_first"] = parameter_error(c, ct, "first")
+        except ValueError:
+            out["parameter_error_first"] = float("nan")
+    return out

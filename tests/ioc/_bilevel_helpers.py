@@ -1,0 +1,121 @@
+"""Test helpers for the bi-level IOC methods.
+
+Exact free-endpoint LQR solutions in plain NumPy/SciPy (the tests' reference
+observations), the walk-through of eqs. (2.41)-(2.44), and a counting
+stand-in for the forward solver.
+
+For ``xdot = A x + B u`` and cost ``integral x^T Q x + u^T R u dt`` with
+``x(tf)`` free, the optimal input is ``u = -R^{-1} B^T P(t) x`` where ``P``
+solves the Riccati differential equation
+``-Pdot = A^T P + P A - P B R^{-1} B^T P + Q``, ``P(tf) = 0``.  Both the
+Riccati equation and the closed loop are integrated by DOP853 at
+``rtol = atol = 1e-12`` and sampled densely, so the resulting observation is
+independent of invoc's forward solvers and accurate to about 1e-10.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from invoc import ForwardSolveError, Trajectory
+from invoc.ioc import _bilevel
+from invoc.systems import linear_quadratic
+
+
+def lqr_observation(A, B, weights, x0, tf=10.0, samples=501) -> Trajectory:
+    """The optimal trajectory for diagonal weights ``[diag Q, diag R]``."""
+    A = np.asarray(A, float)
+    B = np.asarray(B, float)
+    n, m = B.shape
+    w = np.asarray(weights, float)
+    Q, R = np.diag(w[:n]), np.diag(w[n:])
+    Rinv = np.linalg.inv(R)
+
+    def riccati(t, p):
+        P = p.reshape(n, n)
+        dP = -(A.T @ P + P @ A - P @ B @ Rinv @ B.T @ P + Q)
+        return dP.ravel()
+
+    ric = solve_ivp(riccati, (tf, 0.0), np.zeros(n * n), method="DOP853",
+                    rtol=1e-12, atol=1e-12, dense_output=True)
+    assert ric.success, ric.message
+
+    def gain(t):
+        return Rinv @ B.T @ ric.sol(t).reshape(n, n)
+
+    def closed_loop(t, x):
+        return (A - B @ gain(t)) @ x
+
+    t = np.linspace(0.0, tf, samples)
+    sim = solve_ivp(closed_loop, (0.0, tf), np.asarray(x0, float), method="DOP853",
+                    rtol=1e-12, atol=1e-12, t_eval=t)
+    assert sim.success, sim.message
+    x = sim.y.T
+    u = np.array([-gain(ti) @ xi for ti, xi in zip(t, x)])
+    return Trajectory(t, x, u)
+
+
+def random_lqr(rng, n=5, m=3, eps=0.05):
+    """A stable controllable random instance as in eq. (2.40) and REFERENCE.md."""
+    while True:
+        A = rng.normal(size=(n, n))
+        B = rng.normal(size=(n, m))
+        A = 0.9 * A / np.max(np.abs(np.linalg.eigvals(A)))
+        ctrb = np.hstack([np.linalg.matrix_power(A, i) @ B for i in range(n)])
+        if np.linalg.matrix_rank(ctrb, tol=1e-8) == n:
+            break
+    weights = np.concatenate([rng.uniform(0.0, 1.0, n), rng.uniform(eps, 1.0, m)])
+    x0 = rng.normal(0.0, np.sqrt(5.0), n)
+    return A, B, weights, x0
+
+
+def walkthrough():
+    """The double integrator of eqs. (2.41)-(2.44) with three cost functions.
+
+    Figure 2.4's cost functions are not legible in the text; these three share
+    the initial state and reach different final states, as there.
+    """
+    A = [[0.0, 1.0], [0.0, 0.0]]
+    B = [[0.0], [1.0]]
+    x0 = np.array([-2.0, 1.0])
+    costs = [np.array([1.0, 0.5, 0.5]), np.array([1.0, 2.0, 0.25]),
+             np.array([1.0, 0.2, 2.0])]
+    return A, B, x0, costs
+
+
+def lqr_problem(A, B, tf=10.0):
+    return linear_quadratic(A, B, tf)
+
+
+class CountingSolver:
+    """Stands in for ``solve_forward`` inside invoc.ioc._bilevel: counts the calls.
+
+    ``fail_on`` holds call numbers (1-based) that raise ForwardSolveError
+    instead of solving, to force failures; ``fail_if`` is a predicate on the
+    weights that does the same.
+    """
+
+    def __init__(self, real, fail_on=(), fail_if=None):
+        self.real = real
+        self.fail_on = set(fail_on)
+        self.fail_if = fail_if
+        self.calls = 0
+        self.failed = 0
+        self.weights = []
+
+    def __call__(self, problem, weights, *args, **kwargs):
+        self.calls += 1
+        self.weights.append(np.array(weights, float))
+        if self.calls in self.fail_on or (self.fail_if is not None and self.fail_if(weights)):
+            self.failed += 1
+            raise ForwardSolveError("forced failure", status="Forced_Failure",
+                                    method="test")
+        return self.real(problem, weights, *args, **kwargs)
+
+
+def install_counter(monkeypatch, **kwargs) -> CountingSolver:
+    """Replace the forward solve the bi-level methods call by a CountingSolver."""
+    counter = CountingSolver(_bilevel.solve_forward, **kwargs)
+    monkeypatch.setattr(_bilevel, "solve_forward", counter)
+    return counter
