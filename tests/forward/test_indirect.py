@@ -189,7 +189,8 @@ def test_lq_fixed_endpoint_matches_expm():
     c = np.array([0.7, 0.2, 0.5])
     x0, xf = np.array([1.0, 0.0]), np.array([-0.5, 0.4])
     p0, at, cost = _lq_reference(A, B, c[:2], c[2:], x0, 3.0, xf)
-    traj = solve_forward(problem, c, x0, xf, method="indirect")
+    # seed=None: solve_indirect runs the default collocation solve itself.
+    traj = solve_indirect(problem, c, x0, xf)
     assert traj.stats.objective == pytest.approx(cost, rel=1e-9)
     np.testing.assert_allclose(traj.xf, xf, atol=1e-12)
     np.testing.assert_allclose(traj.costate[0], p0, rtol=1e-8)
@@ -312,3 +313,20 @@ def test_bad_inputs():
         integrate_extremal(problem, c, x0, [0, 0, 0], u_guess=[0.0, 1.0])
     with pytest.raises(ValueError, match=r"solve_ivp_kwargs may not set \['t_eval'\]"):
         integrate_extremal(problem, c, x0, [0, 0, 0], solve_ivp_kwargs={"t_eval": [0, 1]})
+
+
+def test_singular_Huu_is_reported():
+    # No u^2 in the cost: H_uu = 0, u is not defined by H_u = 0.
+    singular = OptimalControlProblem(
+        dynamics=lambda t, x, u: [u[0]], basis=lambda t, x, u: [x[0] ** 2, x[0] * u[0]],
+        n_states=1, n_inputs=1, tf=1.0)
+    with pytest.raises(ForwardSolveError, match="singular H_uu") as info:
+        integrate_extremal(singular, [1.0, 1.0], [1.0], [0.5])
+    assert info.value.method == "extremal"
+    t = np.linspace(0, 1, 11)
+    seed = Trajectory(t, np.ones((11, 1)), np.zeros((11, 1)), costate=np.zeros((11, 1)))
+    with pytest.raises(ForwardSolveError, match="singular H_uu"):
+        solve_indirect(singular, [1.0, 1.0], [1.0], None, seed=seed)
+    chk = check_second_order(singular, [1.0, 1.0], seed)
+    assert not chk.legendre and not chk.is_local_minimum
+    assert "cannot be eliminated" in chk.message and np.all(np.isnan(chk.test_function))

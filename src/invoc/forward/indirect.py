@@ -127,30 +127,47 @@ def _newton_function(problem: "OptimalControlProblem", jacobian: bool, N: int) -
     ``A = dF/dy + dF/du du/dy`` with ``du/dy = -H_uu^{-1} [H_ux, H_up]``.
     The single stacked output keeps the CasADi-to-NumPy conversions, which
     dominate the cost of a call, to one array.  Mapped over N samples (the
-    plain Function for N = 1) and cached on the problem.
+    plain Function for N = 1), cached on the problem.
     """
+    def build():
+        s = problem._symbols
+        t, x, u, p, c = s["t"], s["x"], s["u"], s["p"], s["c"]
+        H = ca.dot(c, s["phi"]) + ca.dot(p, s["f"])
+        Hu = ca.gradient(H, u)
+        Huu = ca.jacobian(Hu, u)
+        F = ca.vertcat(s["f"], -ca.gradient(H, x))
+        outs = [ca.solve(Huu, Hu), ca.vec(Huu), F]
+        if jacobian:
+            y = ca.vertcat(x, p)
+            du_dy = -ca.solve(Huu, ca.jacobian(Hu, y))
+            outs.append(ca.vec(ca.jacobian(F, y) + ca.mtimes(ca.jacobian(F, u), du_dy)))
+        u1 = u - ca.solve(Huu, Hu)
+        at_u1 = ca.substitute(outs, [u], [u1])
+        return ca.Function("newton_hu", [t, x, u, p, c], [ca.vertcat(u1, *at_u1)])
+    return _cached_function(problem, "newton_jac" if jacobian else "newton", build, N)
+
+
+#: Mapped Functions kept per problem: solve_bvp asks for a new length at
+#: every mesh, and an IOC loop runs many solves; the oldest are dropped.
+_MAPPED_CACHE_SIZE = 32
+
+
+def _cached_function(problem: "OptimalControlProblem", name: str, build, N: int) -> ca.Function:
+    """The Function ``build()`` (built once per problem), mapped over N samples."""
     cache = problem.__dict__.setdefault("_indirect_cache", {})
-    key = ("newton", bool(jacobian), int(N))
-    fn = cache.get(key)
+    base = cache.get((name, 1))
+    if base is None:
+        base = cache[(name, 1)] = build()
+    if N == 1:
+        return base
+    key = (name, int(N))
+    fn = cache.pop(key, None)  # re-inserted below: most recently used last
     if fn is None:
-        base = cache.get(("newton", bool(jacobian), 1))
-        if base is None:
-            s = problem._symbols
-            t, x, u, p, c = s["t"], s["x"], s["u"], s["p"], s["c"]
-            H = ca.dot(c, s["phi"]) + ca.dot(p, s["f"])
-            Hu = ca.gradient(H, u)
-            Huu = ca.jacobian(Hu, u)
-            F = ca.vertcat(s["f"], -ca.gradient(H, x))
-            outs = [ca.solve(Huu, Hu), ca.vec(Huu), F]
-            if jacobian:
-                y = ca.vertcat(x, p)
-                du_dy = -ca.solve(Huu, ca.jacobian(Hu, y))
-                outs.append(ca.vec(ca.jacobian(F, y) + ca.mtimes(ca.jacobian(F, u), du_dy)))
-            u1 = u - ca.solve(Huu, Hu)
-            at_u1 = ca.substitute(outs, [u], [u1])
-            base = cache[("newton", bool(jacobian), 1)] = ca.Function(
-                "newton_hu", [t, x, u, p, c], [ca.vertcat(u1, *at_u1)])
-        fn = cache[key] = base if N == 1 else base.map(int(N))
+        fn = base.map(int(N))
+        mapped = [k for k in cache if k[1] != 1]
+        if len(mapped) >= _MAPPED_CACHE_SIZE:
+            cache.pop(mapped[0], None)
+    cache[key] = fn
     return fn
 
 
@@ -232,16 +249,12 @@ def eliminate_input(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarr
 
 def _hut_function(problem: "OptimalControlProblem", N: int) -> ca.Function:
     """``(t, x, u, p, c) -> dH_u/dt`` (partial in t), mapped over N samples, cached."""
-    cache = problem.__dict__.setdefault("_indirect_cache", {})
-    key = ("Hut", N)
-    fn = cache.get(key)
-    if fn is None:
+    def build():
         s = problem._symbols
         H = ca.dot(s["c"], s["phi"]) + ca.dot(s["p"], s["f"])
         Hut = ca.jacobian(ca.gradient(H, s["u"]), s["t"])
-        base = ca.Function("Hut", [s["t"], s["x"], s["u"], s["p"], s["c"]], [Hut])
-        fn = cache[key] = base.map(N)
-    return fn
+        return ca.Function("Hut", [s["t"], s["x"], s["u"], s["p"], s["c"]], [Hut])
+    return _cached_function(problem, "Hut", build, N)
 
 
 def input_rate(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarray,
