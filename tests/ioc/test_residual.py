@@ -14,6 +14,8 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from _residual_cases import (elastica_observation, first, lqr_case, sq_err,
                              time_weighted_double_integrator)
 
@@ -263,6 +265,26 @@ def test_transversality_option(unicycle_obs):
     forced = fit(problem, cut, method="residual", transversality=True)
     assert sq_err(forced.weights, weights) > 1e-4
     assert forced.residual > 1e6 * max(res.residual, 1e-30)
+
+
+@settings(max_examples=10, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 5), m=st.integers(1, 3))
+def test_property_random_stable_lqr(seed, n, m):
+    """Random stable LQR instances (section 2.3 distributions) recover their weights.
+
+    The observation is the exact Riccati solution (2001 samples, quintic
+    splines); cubic splines through 201 samples of it already carry
+    interpolation errors that cost up to 3e-8 in the weights.
+    """
+    from invoc.systems.trials import lqr_trial
+    trial = lqr_trial(np.random.default_rng(seed), n, m)
+    obs = solve_forward(trial.problem, trial.weights, trial.x0, method="riccati")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentifiabilityWarning)
+        res = fit(trial.problem, obs, method="residual", normalization="unit", costates=False)
+    truth = trial.weights / np.linalg.norm(trial.weights)
+    assert np.sum((res.weights - truth) ** 2) <= 1e-10
 
 
 # ---------------------------------------------------------------------------

@@ -51,11 +51,13 @@ from .normalize import factor_of
 __all__ = ["RiccatiReduction", "reduce_riccati", "DEFAULT_RESIDUAL_IVP_OPTIONS"]
 
 #: solve_ivp options of the residual Riccati equation unless overridden with
-#: ``solve_ivp_kwargs=``: the observation's spline interpolants are only C2
-#: across samples, which makes an eighth-order method take small steps near
-#: every sample; tolerances of 1e-10 keep the weights accurate to about 1e-9
-#: on the chapter-2 problems at a fraction of the cost of 1e-12.
-DEFAULT_RESIDUAL_IVP_OPTIONS = {"method": "DOP853", "rtol": 1e-10, "atol": 1e-12}
+#: ``solve_ivp_kwargs=``.  The weights come out of a Schur complement of
+#: ``P(t0)`` (or of a block of it) that nearly vanishes for exact data, so
+#: they lose digits to the integration error: on random 5x3 LQR instances
+#: rtol 1e-10 left differences up to 2e-8 from the direct solver, 1e-11 up to
+#: 3e-9, 1e-12 below 5e-10, at about 1.7 times the right-hand side
+#: evaluations of 1e-10.
+DEFAULT_RESIDUAL_IVP_OPTIONS = {"method": "DOP853", "rtol": 1e-12, "atol": 1e-14}
 
 
 @dataclass

@@ -140,7 +140,7 @@ def _nonnegative_qp(Hs: np.ndarray) -> np.ndarray:
 
 
 def normalize_reduced_form(R: np.ndarray, normalization: str = "first", index: int = 0,
-                           value: float = 1.0, rtol: float = 1e-8) -> NormalizedWeights:
+                           value: float = 1.0, rtol: float = 1e-10) -> NormalizedWeights:
     """Minimize ``c^T H c = |R c|^2`` under a normalization and analyse identifiability.
 
     Parameters

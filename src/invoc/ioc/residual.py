@@ -79,11 +79,14 @@ DEFAULT_DEGREE = 3
 #: hence the residual's coefficients) is a genuine cubic only from 4 samples.
 MIN_SAMPLES = 4
 #: Eigenvalues of the normalized Hessian below this fraction of the largest
-#: eigenvalue of H mark an unidentified weight combination.  The Riccati
-#: solver's H carries relative errors of ~1e-9 at its default tolerances, so
-#: exact null directions can show up just above 1e-10; genuinely identified
-#: directions of the chapter-2 problems sit at 1e-6 and above.
-IDENTIFIABILITY_RTOL = 1e-8
+#: eigenvalue of H mark an unidentified weight combination (warned about, and
+#: left at its minimum-norm value).  Exact null directions (a constant
+#: feature under a fixed final time, collinear basis functions) come out
+#: below 1e-18 (direct solver) and near 3e-12 (Riccati solver at its default
+#: tolerances) relative; genuinely identified directions of random 5x3 LQR
+#: instances sat at 2e-7 and above (30 draws), of the unicycle and elastica
+#: examples at 1e-2.
+IDENTIFIABILITY_RTOL = 1e-10
 
 _FINAL_TIMES = ("fixed", "free")
 
@@ -437,7 +440,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
             "(minimum norm along the undetermined directions). Typical causes: a constant "
             "feature under a fixed final time (try final_time='free' if the final time "
             "was chosen by the agent), collinear basis functions, or observations that "
-            "never excite a feature."), stacklevel=2)
+            "never excite a feature."), stacklevel=3)  # the caller of invoc.fit
 
     costate_trajs = None
     if costates:

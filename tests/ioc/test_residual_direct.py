@@ -1,0 +1,167 @@
+"""The direct transcription of the residual problem against a slow, explicit NumPy twin.
+
+The twin builds the weighted residual matrix ``[A_c | A_p]`` of the same
+discretization row by row (one ``problem.eval_jacobians`` call per quadrature
+node, the costate basis written out by hand), eliminates the costate by a
+dense QR factorization (``H = |(I - Q Q^T) A_c|^2``) and solves the costate
+by back substitution.  The fast path (vectorized blocks, banded Cholesky,
+corrected semi-normal equations) must agree with it to 1e-9.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _residual_cases import elastica_observation
+
+from invoc import Trajectory, solve_forward
+from invoc.ioc._residual_blocks import BlockEvaluator
+from invoc.ioc._residual_direct import (_assemble_banded, reduce_direct, reference_tables)
+from invoc.systems import linear_quadratic, unicycle
+
+
+def dense_twin(problem, obs, breaks, d, q, transversality, eta=None):
+    n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
+    xi, wq, lob, L, D = reference_tables(d, q)
+    Ni = len(breaks) - 1
+    n_nodes = Ni * d + 1
+    Cbar = np.vstack([np.eye(n), np.zeros((m, n))])
+    rows_c, rows_p = [], []
+    for i in range(Ni):
+        a, b = breaks[i], breaks[i + 1]
+        half = 0.5 * (b - a)
+        for j in range(q):
+            t = np.array([a + half * (xi[j] + 1.0)])
+            x, u = obs.state_at(t), obs.input_at(t)
+            J = problem.eval_jacobians(t, x, u)
+            Abar = np.vstack([J["phix"][0].T, J["phiu"][0].T])
+            Bbar = np.vstack([J["fx"][0].T, J["fu"][0].T])
+            sw = np.sqrt(half * wq[j])
+            Rp = np.zeros((n + m, n_nodes * n))
+            for node in range(d + 1):
+                g = i * d + node
+                Rp[:, g * n:(g + 1) * n] += sw * (L[j, node] * Bbar + D[j, node] / half * Cbar)
+            rows_c.append(sw * Abar)
+            rows_p.append(Rp)
+            if eta is not None:
+                phi = problem.eval_basis(t, x, u)[0]
+                f = problem.eval_dynamics(t, x, u)[0]
+                rp = np.zeros((1, n_nodes * n))
+                for node in range(d + 1):
+                    g = i * d + node
+                    rp[0, g * n:(g + 1) * n] += sw * eta * L[j, node] * f
+                rows_c.append(sw * eta * phi[None, :])
+                rows_p.append(rp)
+    Ac, Ap = np.vstack(rows_c), np.vstack(rows_p)
+    if transversality:
+        Ap = Ap[:, :-n]
+    Q, R = np.linalg.qr(Ap)
+    res = Ac - Q @ (Q.T @ Ac)
+    P = -np.linalg.solve(R, Q.T @ Ac)
+    if transversality:
+        P = np.vstack([P, np.zeros((n, k))])
+    return res.T @ res, P.reshape(n_nodes, n, k)
+
+
+@pytest.fixture(scope="module")
+def unicycle_short():
+    problem = unicycle()
+    traj = solve_forward(problem, [1.0, 0.6, 0.3, 0.8], [1.5, -2.0, 0.7])
+    t = np.linspace(0.0, 10.0, 16)
+    return problem, Trajectory(t, traj.state_at(t), traj.input_at(t))
+
+
+@pytest.mark.parametrize("transversality", [False, True])
+@pytest.mark.parametrize("d,q", [(1, 2), (3, 4), (4, 6)])
+def test_matches_dense_twin(unicycle_short, d, q, transversality):
+    problem, obs = unicycle_short
+    red = reduce_direct(BlockEvaluator(problem), obs, obs.t, d, q, transversality, None)
+    H, P = dense_twin(problem, obs, obs.t, d, q, transversality)
+    np.testing.assert_allclose(red.H, H, rtol=0, atol=1e-9 * np.abs(H).max())
+    np.testing.assert_allclose(red.costate_map, P, rtol=0, atol=1e-9 * np.abs(P).max())
+
+
+def test_matches_dense_twin_with_hamiltonian_row(unicycle_short):
+    problem, obs = unicycle_short
+    red = reduce_direct(BlockEvaluator(problem), obs, obs.t, 3, 4, False, 0.7)
+    H, P = dense_twin(problem, obs, obs.t, 3, 4, False, eta=0.7)
+    np.testing.assert_allclose(red.H, H, rtol=0, atol=1e-9 * np.abs(H).max())
+    np.testing.assert_allclose(red.costate_map, P, rtol=0, atol=1e-9 * np.abs(P).max())
+
+
+def test_matches_dense_twin_time_varying_nonuniform():
+    """Time-varying basis (elastica) on an irregular mesh."""
+    problem, obs = elastica_observation([1.0, 0.3, 0.5, 0.2, 0.7], np.array([1.0, -0.5, 2.0]),
+                                        samples=41)
+    rng = np.random.default_rng(0)
+    breaks = np.sort(np.concatenate([[0.0, 1.0], rng.uniform(0, 1, 9)]))
+    red = reduce_direct(BlockEvaluator(problem), obs, breaks, 3, 5, False, None)
+    H, P = dense_twin(problem, obs, breaks, 3, 5, False)
+    np.testing.assert_allclose(red.H, H, rtol=0, atol=1e-9 * np.abs(H).max())
+    np.testing.assert_allclose(red.costate_map, P, rtol=0, atol=1e-9 * np.abs(P).max())
+
+
+def test_schur_and_residual_forms_agree(unicycle_short):
+    problem, obs = unicycle_short
+    ev = BlockEvaluator(problem)
+    a = reduce_direct(ev, obs, obs.t, 3, 4, True, None, form="schur", refinements=0)
+    b = reduce_direct(ev, obs, obs.t, 3, 4, True, None, form="residual", refinements=2)
+    np.testing.assert_allclose(a.H, b.H, rtol=0, atol=1e-9 * np.abs(b.H).max())
+    # The factor is a factor.
+    np.testing.assert_allclose(b.R.T @ b.R, b.H, rtol=1e-14, atol=1e-14 * np.abs(b.H).max())
+    assert np.allclose(b.R, np.triu(b.R))
+
+
+def test_costate_interpolant_reproduces_nodes(unicycle_short):
+    problem, obs = unicycle_short
+    red = reduce_direct(BlockEvaluator(problem), obs, obs.t, 4, 5, True, None)
+    c = np.array([1.0, 0.6, 0.3, 0.8])
+    pp = red.costate_interpolant(c)
+    _, _, lob, _, _ = reference_tables(4, 5)
+    P = red.costate_map @ c
+    # Node g = i*d + a sits at the Lobatto point a of interval i.
+    i, a = 7, 2
+    b0, b1 = obs.t[i], obs.t[i + 1]
+    t_node = b0 + 0.5 * (b1 - b0) * (lob[a] + 1.0)
+    np.testing.assert_allclose(pp(t_node), P[i * 4 + a], rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(pp(obs.t), P[::4], rtol=1e-12, atol=1e-13)
+
+
+def test_banded_assembly_matches_dense():
+    rng = np.random.default_rng(3)
+    Ni, blk, step = 5, 8, 6          # d = 3, n = 2: blocks overlap in 2 rows
+    Kb = rng.normal(size=(Ni, blk, blk))
+    Kb = Kb + Kb.transpose(0, 2, 1)
+    size = Ni * step + (blk - step)
+    dense = np.zeros((size, size))
+    for i in range(Ni):
+        dense[i * step:i * step + blk, i * step:i * step + blk] += Kb[i]
+    ab = _assemble_banded(Kb, step, size)
+    u = blk - 1
+    for r in range(size):
+        for c in range(r, min(size, r + u + 1)):
+            assert ab[u + r - c, c] == dense[r, c]
+
+
+def test_blocks_match_problem_jacobians():
+    rng = np.random.default_rng(2)
+    A, B = rng.normal(size=(3, 3)), rng.normal(size=(3, 2))
+    problem = linear_quadratic(A, B)
+    ev = BlockEvaluator(problem)
+    N = 2500                                   # more than one evaluation chunk
+    t = rng.uniform(0, 10, N)
+    x, u = rng.normal(size=(N, 3)), rng.normal(size=(N, 2))
+    abar, bbar, phi, f = ev(t, x, u)
+    J = problem.eval_jacobians(t, x, u)
+    np.testing.assert_array_equal(abar[:, :3], J["phix"].transpose(0, 2, 1))
+    np.testing.assert_array_equal(abar[:, 3:], J["phiu"].transpose(0, 2, 1))
+    np.testing.assert_array_equal(bbar[:, :3], J["fx"].transpose(0, 2, 1))
+    np.testing.assert_array_equal(bbar[:, 3:], J["fu"].transpose(0, 2, 1))
+    np.testing.assert_array_equal(phi, problem.eval_basis(t, x, u))
+    np.testing.assert_array_equal(f, problem.eval_dynamics(t, x, u))
+    a1, b1, p1, f1 = ev.at(t[7], x[7], u[7])
+    np.testing.assert_array_equal(a1, abar[7])
+    np.testing.assert_array_equal(b1, bbar[7])
+    import pickle
+    ev2 = pickle.loads(pickle.dumps(ev))
+    np.testing.assert_array_equal(ev2(t[:10], x[:10], u[:10])[0], abar[:10])
