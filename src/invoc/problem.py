@@ -251,10 +251,15 @@ class OptimalControlProblem:
     def _mapped(self, name: str, n: int) -> ca.Function:
         # One mapped Function per (function, length), built once: evaluating a
         # 1000-sample trajectory is then a single CasADi call.
+        # Bounded, least recently used first out: solve_bvp asks for a new
+        # length at every mesh it tries.
         key = (name, n)
-        fn = self._map_cache.get(key)
+        fn = self._map_cache.pop(key, None)
         if fn is None:
-            fn = self._map_cache[key] = getattr(self, name).map(n)
+            fn = getattr(self, name).map(n)
+        self._map_cache[key] = fn
+        while len(self._map_cache) > 128:
+            self._map_cache.pop(next(iter(self._map_cache)))
         return fn
 
     def _call_mapped(self, name: str, *columns: np.ndarray) -> list[np.ndarray]:
