@@ -52,7 +52,10 @@ def test_round_trip_is_exact(tmp_path, ext):
     a = Samples(T, rng.standard_normal((N, 4)) * 1e3, ["x1", "x2", "x3", "u1"])
     b = Samples(T[:8] + 0.5, rng.standard_normal((8, 4)), ["x1", "x2", "x3", "u1"])
     path = tmp_path / f"obs.{ext}"
-    write_observations(path, [a, b], labels=["walk 1", "walk 2"])
+    write_observations(path, [a, b], labels=["walk 1", "walk 2"], comment="lab run\nday 2")
+    if ext == "csv":
+        assert path.read_text().splitlines()[:3] == ["# lab run", "# day 2",
+                                                     "trajectory,t,x1,x2,x3,u1"]
     got, labels = read_samples(path, return_labels=True)
     assert labels == ["walk 1", "walk 2"]
     for s, ref in zip(got, (a, b)):

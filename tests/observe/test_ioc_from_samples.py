@@ -1,11 +1,9 @@
 """Residual IOC on sampled, noisy and input-less unicycle observations (section 2.4.3).
 
 The reference is the true weights of random unicycle trials (the generator of
-section 2.3, ``invoc.systems.trials.unicycle_trial``).  Their "perfect"
-trajectories come from LGR collocation on a fine mesh (40 intervals of degree
-8), whose states and inputs are accurate to about 1e-9, far below the errors
-of sampling and noise studied here; the indirect solver is several seconds
-per trial, too slow for this file.  Parameter error is the squared distance of
+section 2.3, ``invoc.systems.trials.unicycle_trial``), whose "perfect"
+trajectories come from the indirect method (the Pontryagin boundary-value
+problem solved to 1e-10 by ``solve_bvp``).  Parameter error is the squared distance of
 unit-normalized weight vectors (the measure of ``invoc.metrics.parameter_error``,
 written out here).
 """
@@ -30,7 +28,7 @@ def trials():
     out = []
     for seed in range(3):
         trial = unicycle_trial(np.random.default_rng(seed))
-        truth = solve_forward(trial.problem, trial.weights, trial.x0, intervals=40, degree=8)
+        truth = solve_forward(trial.problem, trial.weights, trial.x0, method="indirect")
         out.append((trial, truth))
     return out
 
@@ -59,7 +57,7 @@ def test_noisy_samples_period_one_percent(trials):
 
 def test_noise_free_samples_period_one_permille(trials):
     # Issue requirement: noise 0, period 0.001 tf -> below 1e-6 (measured
-    # ~1e-16, limited by the reference trajectory).  With "auto" the
+    # at most 5e-18).  With "auto" the
     # criterion must detect the data are noise-free and interpolate.
     for trial, truth in trials:
         s = sample_trajectory(truth, 0.001 * trial.problem.tf)

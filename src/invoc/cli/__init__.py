@@ -16,6 +16,8 @@ __all__ = ["main"]
 SUBCOMMANDS = {
     "demo": ".demo",
     "experiment": ".experiment",
+    "fit": ".fit",
+    "predict": ".predict",
 }
 
 
