@@ -187,3 +187,18 @@ def test_bad_input(walk):
         fit_mombaur(problem, [obs, wrong])
     with pytest.raises(TypeError):
         fit(problem, obs, method="mombaur", tolerance=1e-3)
+
+
+def test_section_2_4_1_pattern_on_the_walkthrough(walk, walk_fits, monkeypatch):
+    """Mombaur uses the most forward solves, the residual method none (fig. 2.5)."""
+    problem, observations, _ = walk
+    for (mom, _), obs in zip(walk_fits, observations):
+        others = {}
+        for method in ("abbeel", "ratliff", "residual"):
+            counter = install_counter(monkeypatch)
+            res = fit(problem, obs, method=method)
+            others[method] = res.n_forward_solves
+            if method != "residual":
+                assert res.n_forward_solves == counter.calls
+        assert others["residual"] == 0
+        assert mom.n_forward_solves > max(others["abbeel"], others["ratliff"])
