@@ -184,3 +184,18 @@ def test_problem_file_loading(tmp_path):
     notprob.write_text("problem = 42\n")
     with pytest.raises(ValueError, match="is a int, not an OptimalControlProblem"):
         load_problem(str(notprob))
+
+
+def test_api_example_script_runs(tmp_path, capsys):
+    sys.path.insert(0, EXAMPLES)
+    try:
+        import unicycle_fit
+    finally:
+        sys.path.remove(EXAMPLES)
+    out = tmp_path / "fit.png"
+    result = unicycle_fit.main(str(out))
+    assert out.stat().st_size > 20_000
+    assert "parameter error" in capsys.readouterr().out
+    problem, _ = load_problem(PROBLEM)
+    api = invoc.fit(problem, invoc.read_observations(DATA, problem))
+    np.testing.assert_allclose(result.weights, api.weights, rtol=1e-12)

@@ -139,3 +139,17 @@ def test_non_convergence_raises_typed_error():
     with pytest.raises(InputRecoveryError, match="did not converge") as info:
         recover_inputs(problem, t, x, xdot, max_iter=2)
     assert info.value.status == "max_iter" and info.value.iterations == 2
+
+
+def test_from_samples_with_one_input_column_unobserved():
+    # u2 not measured (a NaN column): u1 is smoothed like the states, u2
+    # recovered; reference: the closed-form inverse at the spline's values.
+    problem = _nonlinear_problem()
+    t = np.linspace(0.0, 1.0, 41)
+    x = np.column_stack([np.sin(2 * t), t ** 2])
+    u = np.column_stack([0.3 * t, np.full_like(t, np.nan)])
+    obs = from_samples(t, x, u, problem=problem, smoothing=0)
+    np.testing.assert_allclose(obs.u[:, 0], 0.3 * t, atol=1e-12)
+    xdot = obs.state_at(t, nu=1)
+    np.testing.assert_allclose(obs.u[:, 1], _cubic_root(xdot[:, 1] - obs.x[:, 0]), atol=1e-10)
+    assert obs.stats.extra["samples"].channels == ("x1", "x2", "u1")

@@ -10,15 +10,18 @@ one from samples, channel by channel:
     with ``lam`` chosen per channel by generalized cross-validation (GCV;
     Craven and Wahba 1979), or, when the channel's noise standard deviation
     is given (``noise_scale=``), by the unbiased risk estimate (UBRE, Mallows'
-    C_p) that uses it.
+    C_p) that uses it.  Where the criterion's minimum is interpolation (the
+    data look noise-free), the channel is interpolated as with
+    ``smoothing=0``: the smoothing spline's natural ends (``s'' = 0``)
+    would add an O(h^2) error there.
 ``smoothing=0``
     Exact interpolation by a not-a-knot cubic spline
     (:func:`scipy.interpolate.make_interp_spline`), fourth-order accurate in
     the sample period; for noise-free data.
 ``smoothing=lam`` (a positive float)
-    The smoothing spline with that ``lam``, in the units of the data:
-    (channel units)^0 * time^3, i.e. ``lam`` weighs ``integral s''^2 dt``
-    against the plain sum of squared residuals.
+    The smoothing spline with that ``lam`` (units time^3, whatever the
+    channel's units): ``lam`` weighs ``integral s''^2 dt`` against the plain
+    sum of squared residuals.
 
 Either way each channel is a cubic spline with knots at the sample times, C2
 in time, with derivatives (``Trajectory.state_at(t, nu=1)``) available.
@@ -340,7 +343,8 @@ def smooth_channels(t, y, smoothing="auto", noise_scale=None) -> tuple[ChannelSp
         Per channel: ``smoothing`` (the ``lam`` used, 0 for interpolation),
         ``criterion`` (``"gcv"``, ``"ubre"``, ``"given"``,
         ``"interpolation"``; ``"gcv: interpolation"`` where GCV chose
-        interpolation, which is then done with not-a-knot ends), ``residual_rms`` (RMS of samples minus spline),
+        interpolation, which is then done with not-a-knot ends),
+        ``residual_rms`` (RMS of samples minus spline),
         ``noise_estimate`` (``sqrt(rss / (N - tr A))`` for smoothed channels,
         NaN for interpolated ones).
     """
