@@ -111,11 +111,11 @@ def test_criterion_matches_dense_hat_matrix():
         res = y - A @ y
         rss = np.sum(res ** 2, axis=0)
         dof = N - np.trace(A)
-        np.testing.assert_allclose(sc["rss"][a], rss, rtol=1e-8)
-        np.testing.assert_allclose(sc["dof_residual"][a], dof, rtol=1e-8)
-        np.testing.assert_allclose(sc["gcv"][a], N * rss / dof ** 2, rtol=1e-8)
+        np.testing.assert_allclose(sc["rss"][a], rss, rtol=1e-9)
+        np.testing.assert_allclose(sc["dof_residual"][a], dof, rtol=1e-9)
+        np.testing.assert_allclose(sc["gcv"][a], N * rss / dof ** 2, rtol=1e-9)
         np.testing.assert_allclose(sc["ubre"][a], rss / N - 2 * sigma ** 2 * dof / N
-                                   + sigma ** 2, rtol=1e-8, atol=1e-14)
+                                   + sigma ** 2, rtol=1e-9, atol=1e-14)
 
 
 @pytest.mark.parametrize("noise_scale", [None, 0.1])

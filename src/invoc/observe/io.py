@@ -24,8 +24,9 @@ NPZ layout
 ----------
 Arrays ``t (N,)``, ``values (N, c)``, ``channels (c,)`` (strings, canonical
 names ``x1..``, ``u1..``) and optionally ``trajectory (N,)`` (integer or string
-labels) and ``comment`` (a string, ignored); or the layout of :meth:`invoc.Trajectory.save` (``t``, ``x``, ``u``,
-optionally ``costate``, which is ignored).  Files are read with
+labels) and ``comment`` (a string, ignored); or the layout of
+:meth:`invoc.Trajectory.save` (``t``, ``x``, ``u``, optionally ``costate``,
+which is ignored).  Files are read with
 ``allow_pickle=False``: object arrays are refused.
 
 Validation
