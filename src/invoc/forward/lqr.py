@@ -54,7 +54,11 @@ are ``-(lambda_i + lambda_j)`` for the closed-loop eigenvalues ``lambda`` of
 problem's Hamiltonian matrix; stiffness is estimated as twice that radius times the
 horizon (at ``t_f``, or the largest over 5 times for time-varying
 problems).  Above :data:`STIFFNESS_THRESHOLD` an explicit method needs more
-steps for stability than for accuracy.  Radau's dense output is
+steps for stability than for accuracy.  Below it, DOP853's step is capped at
+``DOP853_STEP_FACTOR / rate`` (``rate = 2 max |eig(H)|``): near steady state
+its error control alone lets the step grow to the edge of the stability
+interval, where the steps stay accurate but the dense output between them
+does not.  Radau's dense output is
 of lower order than its steps, so on stiff problems ``P(t)`` between steps
 can be less accurate than at the steps (``max_step`` in ``solve_ivp_kwargs``
 bounds the step size).  The Jacobian given to Radau is the exact derivative
@@ -94,6 +98,7 @@ __all__ = [
     "solve_lq_problem",
     "DEFAULT_RICCATI_IVP_OPTIONS",
     "STIFFNESS_THRESHOLD",
+    "DOP853_STEP_FACTOR",
 ]
 
 #: Options of :func:`scipy.integrate.solve_ivp` used unless overridden through
@@ -107,6 +112,13 @@ DEFAULT_RICCATI_IVP_OPTIONS: dict[str, Any] = {"method": "auto", "rtol": 1e-12, 
 #: at an estimate of 1.2e3 DOP853 took 0.15 s and Radau 0.58 s, at 1.1e4
 #: DOP853 0.83 s and Radau 0.48 s, at 1.1e6 Radau 0.37 s (DOP853 98 s).
 STIFFNESS_THRESHOLD = 5000.0
+
+#: With ``method="auto"`` choosing DOP853, ``max_step = DOP853_STEP_FACTOR / rate``
+#: with ``rate = 2 max |eig(H)|`` the largest Riccati Jacobian eigenvalue
+#: (estimate).  On a random 5-state LQR with rate 19, factors 2-6 all gave
+#: 1.4e-11 in P between steps (3.1e-12 at the steps), no cap 1.9e-8; 3 costs
+#: 33% more right-hand-side evaluations than no cap.
+DOP853_STEP_FACTOR = 3.0
 
 #: Largest state dimension for which Radau gets the exact dense Jacobian of
 #: size ``(n^2 + n + 1)^2``; above it Radau approximates it by finite
@@ -397,8 +409,10 @@ class RiccatiSolution:
     message : str
         solve_ivp's message.
     stiffness : float
-        The stiffness estimate ``max |eig(J)| (tf - t0)`` used by
+        The stiffness estimate ``2 max |eig(H)| (tf - t0)`` used by
         ``method="auto"`` (nan when a method was given).
+    max_step : float
+        The step-size cap of the integration (inf if none).
 
     Examples
     --------
@@ -421,6 +435,7 @@ class RiccatiSolution:
     wall_time: float
     message: str
     stiffness: float
+    max_step: float
     _ode: Any = field(repr=False)
     _coefs: _CoefficientBundle = field(repr=False)
     _Rinv: np.ndarray | None = field(repr=False, default=None)
@@ -599,6 +614,12 @@ def _solve_riccati_core(t0: float, tf: float, coefs: _CoefficientBundle, n: int,
         stiffness = _stiffness(coefs, t0, tf, n, m, Rinv)
         method = ("Radau" if stiffness > STIFFNESS_THRESHOLD and n <= _MAX_DENSE_JACOBIAN_N
                   else "DOP853")
+        rate = stiffness / (tf - t0)
+        if method == "DOP853" and "max_step" not in opts and rate > 0:
+            # Keep h * |eigenvalue| inside DOP853's stability interval: beyond it
+            # the steps stay accurate (decayed modes) but the dense output between
+            # them does not (measured: P between steps off by 1e-8 at h*rate = 13).
+            opts["max_step"] = DOP853_STEP_FACTOR / rate
     kwargs = dict(opts)
     if method in ("Radau", "BDF", "LSODA") and n <= _MAX_DENSE_JACOBIAN_N:
         kwargs["jac"] = jac
@@ -621,7 +642,8 @@ def _solve_riccati_core(t0: float, tf: float, coefs: _CoefficientBundle, n: int,
     return RiccatiSolution(
         t0=t0, tf=tf, n_states=n, n_inputs=m, method=method, nfev=int(res.nfev),
         njev=int(res.njev), nlu=int(res.nlu), n_steps=int(res.t.size - 1), wall_time=wall,
-        message=str(res.message), stiffness=stiffness, _ode=res.sol, _coefs=coefs,
+        message=str(res.message), stiffness=stiffness,
+        max_step=float(kwargs.get("max_step", np.inf)), _ode=res.sol, _coefs=coefs,
         _Rinv=Rinv)
 
 
@@ -1258,6 +1280,10 @@ def solve_lq_problem(problem: "OptimalControlProblem", weights, x0, *,
     method = opts.pop("method")
     if method == "auto":
         method = ric.method
+        if np.isfinite(ric.max_step) and "max_step" not in opts:
+            # The closed loop's eigenvalues are within half the Riccati rate:
+            # the same cap keeps DOP853's dense output (t_eval) accurate.
+            opts["max_step"] = ric.max_step
     Rinv = ric._Rinv
     nn = n * n
     ode = ric._ode
