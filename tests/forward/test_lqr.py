@@ -203,6 +203,21 @@ def test_fgh_form_equals_standard_form_products():
     np.testing.assert_allclose(sol.c(t), std.c(t), rtol=1e-10, atol=1e-12)
 
 
+def test_callables_returning_lists_and_scalars():
+    # Same problem given as arrays and as callables returning lists / Python
+    # floats / integer arrays: identical results (the conversion is kept).
+    F0 = [[1.0, 0.0], [0.0, 2.0], [0.0, 0.0]]
+    G0 = [[0.0], [0.0], [1.0]]
+    arrays = solve_riccati_fgh((0.0, 2.0), np.zeros((2, 2)), np.array([[0.0], [1.0]]),
+                               np.array(F0), np.array(G0))
+    lists = solve_riccati_fgh((0.0, 2.0), lambda t: [[0, 0], [0, 0]], lambda t: [[0], [1]],
+                              lambda t: F0, lambda t: np.array(G0, dtype=int))
+    t = np.linspace(0, 2, 5)
+    np.testing.assert_allclose(lists.P(t), arrays.P(t), rtol=1e-12, atol=1e-14)
+    scal = solve_riccati((0.0, 1.0), lambda t: 0.0, lambda t: 1, lambda t: 1.0, lambda t: 1.0)
+    np.testing.assert_allclose(scal.P(t / 2)[:, 0, 0], np.tanh(1.0 - t / 2), atol=1e-10)
+
+
 def test_fgh_callables_called_once_per_rhs_evaluation():
     rng = np.random.default_rng(7)
     n, m, p = 2, 1, 3
@@ -473,6 +488,24 @@ def test_solve_lq_problem_scalar_closed_form_between_samples():
                                atol=1e-11 * x0)
     np.testing.assert_allclose(traj.state_at(t, 1)[:, 0], u, atol=1e-8 * x0)
     assert traj.cost(problem, [1.0, 1.0]) == pytest.approx(x0 ** 2 * np.tanh(T), rel=1e-11)
+
+
+def test_solve_lq_problem_stiff_scalar_closed_form():
+    # cost x^2 + eps u^2, se = sqrt(eps): P = se tanh((T - t)/se) and
+    # x = x0 (exp(-t/se) + exp(-(2T - t)/se)) / (1 + exp(-2T/se)), u = -P x / eps.
+    eps, T, x0 = 1e-6, 5.0, 1.3
+    se = np.sqrt(eps)
+    problem = linear_quadratic([[0.0]], [[1.0]], T)
+    traj = solve_lq_problem(problem, [1.0, eps], [x0])
+    assert traj.stats.extra["riccati_method"] == "Radau"
+    # the integrators' steps crowd into the boundary layer and join the samples
+    assert len(traj.t) > 2001 and np.sum(traj.t < 0.01) > 100
+    assert traj.stats.objective == pytest.approx(x0 ** 2 * se * np.tanh(T / se), rel=1e-11)
+    t = np.concatenate([np.linspace(0.0, 0.01, 2001), np.linspace(0.01, T, 2001)])
+    x = x0 * (np.exp(-t / se) + np.exp(-(2 * T - t) / se)) / (1 + np.exp(-2 * T / se))
+    np.testing.assert_allclose(traj.state_at(t)[:, 0], x, atol=1e-10 * x0)
+    u = -se * np.tanh((T - t) / se) * x / eps
+    np.testing.assert_allclose(traj.input_at(t)[:, 0], u, atol=1e-10 * np.abs(u).max())
 
 
 def test_solve_lq_problem_matches_hamiltonian_expm():
