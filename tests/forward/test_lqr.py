@@ -571,6 +571,32 @@ def test_solve_lq_problem_bad_inputs_and_failures():
     assert info.value.method == "riccati" and info.value.status
 
 
+def test_solve_lq_problem_forward_failure_paths(monkeypatch):
+    # Emulate a closed-loop integration that stops half way with a failure
+    # status (the Riccati integration, backward, is left alone).
+    import invoc.forward.lqr as lqr
+
+    real = lqr.solve_ivp
+
+    def failing(fun, t_span, y0, **kw):
+        if t_span[1] > t_span[0]:
+            res = real(fun, (t_span[0], 0.5 * (t_span[0] + t_span[1])), y0, **kw)
+            res.success, res.message = False, "forced failure"
+            return res
+        return real(fun, t_span, y0, **kw)
+
+    monkeypatch.setattr(lqr, "solve_ivp", failing)
+    problem = linear_quadratic([[0.0]], [[1.0]], 4.0)
+    with pytest.raises(ForwardSolveError, match="forced failure") as info:
+        solve_lq_problem(problem, [1.0, 1.0], [1.0])
+    assert info.value.status == "forced failure" and info.value.method == "riccati"
+    traj = solve_lq_problem(problem, [1.0, 1.0], [1.0], raise_on_failure=False)
+    assert traj.stats.success is False and traj.stats.status == "forced failure"
+    assert traj.tf == pytest.approx(2.0)
+    t = np.linspace(0, 2, 50)
+    np.testing.assert_allclose(traj.state_at(t)[:, 0], np.cosh(4 - t) / np.cosh(4), atol=1e-11)
+
+
 # ---------------------------------------------------------------- bad inputs
 
 @pytest.mark.parametrize("kwargs, match", [

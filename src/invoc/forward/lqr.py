@@ -346,7 +346,8 @@ def _coefficient(value, shape, name, t_probe, *, symmetric=False):
     for s, v in zip(t_probe if callable(value) else [None], vals):
         where = "" if s is None else f"({s:g})"
         a = _as_array(v, shape, name, where)
-        if symmetric and not np.allclose(a, a.T, rtol=1e-10, atol=1e-12 * max(1.0, np.abs(a).max())):
+        tol = 1e-12 * max(1.0, np.abs(a).max())
+        if symmetric and not np.allclose(a, a.T, rtol=1e-10, atol=tol):
             raise ValueError(f"{name}{where} must be symmetric")
         checked.append(a)
     if not callable(value):
@@ -1230,16 +1231,21 @@ def lq_from_problem(problem: "OptimalControlProblem", weights) -> LinearQuadrati
 
 
 def _sample_times(grid: np.ndarray, steps: np.ndarray, t0: float, t_end: float) -> np.ndarray:
-    """Sorted union of ``grid`` and ``steps`` within ``[t0, t_end]``, without
-    near-duplicates (closer than 1e-9 of the horizon), ending at ``t_end``."""
-    span = t_end - t0
-    t = np.unique(np.concatenate([grid[grid <= t_end], steps, [t0, t_end]]))
-    t = t[(t >= t0) & (t <= t_end)]
-    keep = np.concatenate([[True], np.diff(t) > 1e-9 * span])
-    t = t[keep]
-    if t_end - t[-1] > 0:          # a near-duplicate of t_end was kept instead of it
-        t[-1] = t_end
-    return t
+    """Sorted union of the uniform ``grid`` and the integrators' ``steps`` in
+    ``[t0, t_end]``, ending at ``t_end``.
+
+    Step times closer than a tenth of the grid spacing to a grid point are
+    dropped: a nearly coincident pair would make a sliver interval and an
+    ill-conditioned spline (interval length ratios stay below ~10; between
+    themselves, consecutive steps change size gradually).
+    """
+    h = grid[1] - grid[0]
+    grid = grid[grid < t_end - 0.1 * h]
+    steps = np.unique(steps[(steps > t0) & (steps < t_end)])
+    both = np.concatenate([grid, [t_end]])
+    i = np.clip(np.searchsorted(both, steps), 1, both.size - 1)
+    gap = np.minimum(steps - both[i - 1], both[i] - steps)
+    return np.unique(np.concatenate([both, steps[gap > 0.1 * h]]))
 
 
 def solve_lq_problem(problem: "OptimalControlProblem", weights, x0, *,
@@ -1328,7 +1334,7 @@ def solve_lq_problem(problem: "OptimalControlProblem", weights, x0, *,
         method = ric.method
         if np.isfinite(ric.max_step) and "max_step" not in opts:
             # The closed loop's eigenvalues are within half the Riccati rate:
-            # the same cap keeps DOP853's dense output (t_eval) accurate.
+            # the same cap keeps DOP853's dense output (the samples) accurate.
             opts["max_step"] = ric.max_step
     Rinv = ric._Rinv
     nn = n * n
