@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from _residual_cases import (elastica_observation, first, lqr_case, sq_err,
+from _residual_cases import (elastica_observation, lqr_case, sq_err,
                              time_weighted_double_integrator)
 
 from invoc import IdentifiabilityWarning, IOCSolveError, OptimalControlProblem, Trajectory

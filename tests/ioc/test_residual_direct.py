@@ -143,25 +143,38 @@ def test_banded_assembly_matches_dense():
             assert ab[u + r - c, c] == dense[r, c]
 
 
-def test_blocks_match_problem_jacobians():
+@pytest.mark.parametrize("system", ["lqr", "unicycle"])
+@pytest.mark.parametrize("N", [1, 37, 2500])
+def test_blocks_match_problem_jacobians(system, N):
+    """Against ``problem.eval_jacobians`` (CasADi's own mapped call): LQR has a
+    constant Bbar (broadcast), the unicycle none; 2500 samples span two chunks."""
     rng = np.random.default_rng(2)
-    A, B = rng.normal(size=(3, 3)), rng.normal(size=(3, 2))
-    problem = linear_quadratic(A, B)
+    if system == "lqr":
+        problem = linear_quadratic(rng.normal(size=(3, 3)), rng.normal(size=(3, 2)))
+    else:
+        problem = unicycle()
+    n, m = problem.n_states, problem.n_inputs
     ev = BlockEvaluator(problem)
-    N = 2500                                   # more than one evaluation chunk
+    assert ev.constant == ((False, True) if system == "lqr" else (False, False))
     t = rng.uniform(0, 10, N)
-    x, u = rng.normal(size=(N, 3)), rng.normal(size=(N, 2))
-    abar, bbar, phi, f = ev(t, x, u)
+    x, u = rng.normal(size=(N, n)), rng.normal(size=(N, m))
     J = problem.eval_jacobians(t, x, u)
-    np.testing.assert_array_equal(abar[:, :3], J["phix"].transpose(0, 2, 1))
-    np.testing.assert_array_equal(abar[:, 3:], J["phiu"].transpose(0, 2, 1))
-    np.testing.assert_array_equal(bbar[:, :3], J["fx"].transpose(0, 2, 1))
-    np.testing.assert_array_equal(bbar[:, 3:], J["fu"].transpose(0, 2, 1))
-    np.testing.assert_array_equal(phi, problem.eval_basis(t, x, u))
-    np.testing.assert_array_equal(f, problem.eval_dynamics(t, x, u))
-    a1, b1, p1, f1 = ev.at(t[7], x[7], u[7])
-    np.testing.assert_array_equal(a1, abar[7])
-    np.testing.assert_array_equal(b1, bbar[7])
+    for hamiltonian in (False, True):
+        abar, bbar, phi, f = ev(t, x, u, hamiltonian=hamiltonian)
+        np.testing.assert_array_equal(abar[:, :n], J["phix"].transpose(0, 2, 1))
+        np.testing.assert_array_equal(abar[:, n:], J["phiu"].transpose(0, 2, 1))
+        np.testing.assert_array_equal(bbar[:, :n], J["fx"].transpose(0, 2, 1))
+        np.testing.assert_array_equal(bbar[:, n:], J["fu"].transpose(0, 2, 1))
+        if hamiltonian:
+            np.testing.assert_array_equal(phi, problem.eval_basis(t, x, u))
+            np.testing.assert_array_equal(f, problem.eval_dynamics(t, x, u))
+        else:
+            assert phi is None and f is None
+    j = N // 2
+    a1, b1, p1, f1 = ev.at(t[j], x[j], u[j])
+    np.testing.assert_array_equal(a1, abar[j])
+    np.testing.assert_array_equal(b1, bbar[j])
+    np.testing.assert_array_equal(p1, phi[j])
     import pickle
     ev2 = pickle.loads(pickle.dumps(ev))
-    np.testing.assert_array_equal(ev2(t[:10], x[:10], u[:10])[0], abar[:10])
+    np.testing.assert_array_equal(ev2(t, x, u)[0], abar)

@@ -11,10 +11,15 @@ the convention ``H = c^T phi + p^T f``,
     \\bar C = \\begin{bmatrix} I \\\\ 0 \\end{bmatrix},
 
 and, for a free final time, ``H = phi^T c + f^T p = 0``.  This module
-compiles one CasADi Function ``(t, x, u) -> (Abar, Bbar, phi, f)`` with dense
-outputs and evaluates it on many samples through CasADi's buffer interface,
-which reads and writes NumPy memory directly: the usual ``DM`` conversions
-cost several times the evaluation itself on thousands of samples.
+compiles CasADi Functions ``(t, x, u) -> (Abar, Bbar)`` and
+``(t, x, u) -> (Abar, Bbar, phi, f)`` with dense outputs and evaluates them on
+many samples through CasADi's buffer interface, which reads and writes NumPy
+memory directly: the usual ``DM`` conversions cost several times the
+evaluation itself on thousands of samples.  ``phi`` and ``f`` are only
+needed for the free-final-time row, and on a 5x3 LQR problem they are 60% of
+the evaluation, hence two Functions.  A block that does not depend on
+``(t, x, u)`` at all (``Bbar`` of a linear system) is evaluated once and
+broadcast.
 
 The evaluator pickles (it carries serialized CasADi Functions, not the
 problem's symbolic expressions), so that joblib worker processes can use it.
@@ -32,14 +37,14 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["BlockEvaluator"]
 
-#: Samples per mapped CasADi call.  Building ``Function.map(N)`` costs time
-#: proportional to N, so one fixed chunk is built once and reused for any
-#: observation length (the last chunk is padded).
+#: Most samples per mapped CasADi call.  Building ``Function.map(N)`` costs
+#: time proportional to N, so a few chunk sizes are built once and reused for
+#: any observation length (the last chunk is padded).
 CHUNK = 2048
 
 
 class BlockEvaluator:
-    """Evaluate ``Abar (N, n+m, k)``, ``Bbar (N, n+m, n)``, ``phi (N, k)``, ``f (N, n)``.
+    """Evaluate ``Abar (N, n+m, k)``, ``Bbar (N, n+m, n)`` and optionally ``phi``, ``f``.
 
     Parameters
     ----------
@@ -57,25 +62,39 @@ class BlockEvaluator:
         f = problem.f(t, x, u)
         abar = ca.densify(ca.vertcat(phix.T, phiu.T))
         bbar = ca.densify(ca.vertcat(fx.T, fu.T))
+        txu = ca.vertcat(t, x, u)
         self.n, self.m, self.k = n, m, k
         self.time_invariant = not (ca.depends_on(phi, t) or ca.depends_on(f, t))
+        self.constant = (not ca.depends_on(abar, txu), not ca.depends_on(bbar, txu))
         # Transposed outputs: CasADi writes column-major, so the transpose of
         # each block lands in memory as the block itself in C order.
-        self.function = ca.Function("residual_blocks", [t, x, u],
-                                    [abar.T, bbar.T, ca.densify(phi), ca.densify(f)])
-        self._buffers = None
+        blocks = [b.T for b, const in zip((abar, bbar), self.constant) if not const]
+        self.functions = {
+            False: ca.Function("residual_blocks", [t, x, u], blocks),
+            True: ca.Function("residual_blocks_h", [t, x, u],
+                              blocks + [ca.densify(phi), ca.densify(f)]),
+            "all": ca.Function("residual_blocks_1", [t, x, u],
+                               [abar.T, bbar.T, ca.densify(phi), ca.densify(f)]),
+        }
+        self._reset()
+
+    def _reset(self):
+        self._buffers = {}
         self._single = None
+        self._constants = None
 
     def __getstate__(self):
         return {"n": self.n, "m": self.m, "k": self.k, "time_invariant": self.time_invariant,
-                "function": self.function.serialize()}
+                "constant": self.constant,
+                "functions": {key: fn.serialize() for key, fn in self.functions.items()}}
 
     def __setstate__(self, state):
         self.n, self.m, self.k = state["n"], state["m"], state["k"]
         self.time_invariant = state["time_invariant"]
-        self.function = ca.Function.deserialize(state["function"])
-        self._buffers = None
-        self._single = None
+        self.constant = tuple(state["constant"])
+        self.functions = {key: ca.Function.deserialize(s)
+                          for key, s in state["functions"].items()}
+        self._reset()
 
     def at(self, t: float, x: np.ndarray, u: np.ndarray):
         """Blocks at one sample: ``abar (n+m, k)``, ``bbar (n+m, n)``, ``phi (k,)``, ``f (n,)``.
@@ -84,75 +103,102 @@ class BlockEvaluator:
         right-hand side copies what it keeps).
         """
         if self._single is None:
-            n, m, k = self.n, self.m, self.k
-            r = n + m
-            buf, evaluate = self.function.buffer()
-            args = [np.zeros(1), np.zeros(n), np.zeros(m)]
-            res = [np.zeros(r * k), np.zeros(r * n), np.zeros(k), np.zeros(n)]
-            for i, a in enumerate(args):
-                buf.set_arg(i, memoryview(a))
-            for i, a in enumerate(res):
-                buf.set_res(i, memoryview(a))
-            self._single = (buf, evaluate, args, res)
-        _, evaluate, args, res = self._single
+            self._single = self._make_buffers(self.functions["all"], 1)
+        evaluate, args, res = self._single
         args[0][0] = t
         args[1][:] = x
         args[2][:] = u
         evaluate()
-        n, m, k = self.n, self.m, self.k
-        r = n + m
-        return res[0].reshape(r, k), res[1].reshape(r, n), res[2], res[3]
+        r = self.n + self.m
+        return res[0].reshape(r, self.k), res[1].reshape(r, self.n), res[2], res[3]
 
-    def _chunk_buffers(self):
+    def _make_buffers(self, fn: ca.Function, size: int):
         # The buffers of one mapped call, allocated once: the Function reads
         # its inputs from and writes its outputs into these arrays.
-        if self._buffers is None:
-            n, m, k = self.n, self.m, self.k
-            r = n + m
-            fmap = self.function.map(CHUNK)
-            buf, evaluate = fmap.buffer()
-            args = [np.zeros(CHUNK), np.zeros(CHUNK * n), np.zeros(CHUNK * m)]
-            res = [np.zeros(CHUNK * r * k), np.zeros(CHUNK * r * n), np.zeros(CHUNK * k),
-                   np.zeros(CHUNK * n)]
-            for i, a in enumerate(args):
-                buf.set_arg(i, memoryview(a))
-            for i, a in enumerate(res):
-                buf.set_res(i, memoryview(a))
-            self._buffers = (fmap, buf, evaluate, args, res)
-        return self._buffers
+        fmap = fn if size == 1 else fn.map(size)
+        buf, evaluate = fmap.buffer()
+        args = [np.zeros(size), np.zeros(size * self.n), np.zeros(size * self.m)]
+        res = [np.zeros(fmap.nnz_out(i)) for i in range(fmap.n_out())]
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(res):
+            buf.set_res(i, memoryview(a))
+        # The buffer object must outlive every evaluate() call.
+        return _Call(buf, evaluate), args, res
 
-    def __call__(self, t: np.ndarray, x: np.ndarray, u: np.ndarray):
+    def _chunk(self, hamiltonian: bool, N: int):
+        # One full-size chunk, and power-of-two sizes for short observations
+        # (so a 100-sample observation does not pay for 2048 lanes).
+        size = CHUNK if N >= CHUNK else max(64, 1 << (N - 1).bit_length())
+        key = (hamiltonian, size)
+        if key not in self._buffers:
+            self._buffers[key] = self._make_buffers(self.functions[hamiltonian], size)
+        return size, self._buffers[key]
+
+    def _constant_blocks(self):
+        if self._constants is None:
+            abar, bbar, _, _ = self.at(0.0, np.zeros(self.n), np.zeros(self.m))
+            self._constants = (abar.copy(), bbar.copy())
+        return self._constants
+
+    def __call__(self, t: np.ndarray, x: np.ndarray, u: np.ndarray, hamiltonian: bool = False):
         """Blocks at samples ``t (N,)``, ``x (N, n)``, ``u (N, m)``.
 
         Returns
         -------
         abar : ndarray, shape (N, n+m, k)
         bbar : ndarray, shape (N, n+m, n)
-        phi : ndarray, shape (N, k)
-        f : ndarray, shape (N, n)
+        phi : ndarray, shape (N, k), or None
+        f : ndarray, shape (N, n), or None
+            Only with ``hamiltonian=True``.
+
+        Notes
+        -----
+        A constant block is returned as a read-only broadcast view.
         """
         n, m, k = self.n, self.m, self.k
         r = n + m
         N = t.shape[0]
-        _, _, evaluate, args, res = self._chunk_buffers()
-        abar = np.empty((N, r, k))
-        bbar = np.empty((N, r, n))
-        phi = np.empty((N, k))
-        f = np.empty((N, n))
-        for start in range(0, N, CHUNK):
-            stop = min(start + CHUNK, N)
+        const_a, const_b = self.constant
+        if const_a or const_b:
+            ca_, cb_ = self._constant_blocks()
+        abar = np.broadcast_to(ca_, (N, r, k)) if const_a else np.empty((N, r, k))
+        bbar = np.broadcast_to(cb_, (N, r, n)) if const_b else np.empty((N, r, n))
+        targets = [(a, w) for a, w, const in ((abar, k, const_a), (bbar, n, const_b))
+                   if not const]
+        phi = np.empty((N, k)) if hamiltonian else None
+        f = np.empty((N, n)) if hamiltonian else None
+        start = 0
+        while start < N:
+            size, (evaluate, args, res) = self._chunk(hamiltonian, N - start)
+            stop = min(start + size, N)
             L = stop - start
             args[0][:L] = t[start:stop]
             args[1][:L * n] = x[start:stop].ravel()
             args[2][:L * m] = u[start:stop].ravel()
-            if L < CHUNK:
+            if L < size:
                 # Pad with the last sample so the unused lanes stay finite.
                 args[0][L:] = t[stop - 1]
-                args[1][L * n:] = np.tile(x[stop - 1], CHUNK - L)
-                args[2][L * m:] = np.tile(u[stop - 1], CHUNK - L)
+                args[1][L * n:] = np.tile(x[stop - 1], size - L)
+                args[2][L * m:] = np.tile(u[stop - 1], size - L)
             evaluate()
-            abar[start:stop] = res[0][:L * r * k].reshape(L, r, k)
-            bbar[start:stop] = res[1][:L * r * n].reshape(L, r, n)
-            phi[start:stop] = res[2][:L * k].reshape(L, k)
-            f[start:stop] = res[3][:L * n].reshape(L, n)
+            for i, (a, w) in enumerate(targets):
+                a[start:stop] = res[i][:L * r * w].reshape(L, r, w)
+            if hamiltonian:
+                j = len(targets)
+                phi[start:stop] = res[j][:L * k].reshape(L, k)
+                f[start:stop] = res[j + 1][:L * n].reshape(L, n)
+            start = stop
         return abar, bbar, phi, f
+
+
+class _Call:
+    """Keep a CasADi FunctionBuffer alive next to its evaluation handle."""
+
+    __slots__ = ("buf", "evaluate")
+
+    def __init__(self, buf, evaluate):
+        self.buf, self.evaluate = buf, evaluate
+
+    def __call__(self):
+        self.evaluate()

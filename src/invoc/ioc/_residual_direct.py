@@ -43,6 +43,7 @@ from numpy.polynomial import legendre as npleg
 from scipy.interpolate import PPoly
 from numpy.linalg import LinAlgError
 from scipy.linalg import cho_solve_banded, cholesky_banded
+from scipy.linalg.lapack import dgeqrf
 
 from ._residual_blocks import BlockEvaluator
 from .normalize import factor_of
@@ -96,6 +97,18 @@ def reference_tables(d: int, q: int):
     return xi, wq, lob, L, D
 
 
+@lru_cache(maxsize=16)
+def _monomial_map(d: int) -> np.ndarray:
+    """Node values at the Lobatto points -> monomial coefficients on [0, 1].
+
+    Row j of the result gives the coefficient of ``sigma^(d - j)``.
+    """
+    sigma = 0.5 * (_gauss_lobatto(d) + 1.0)
+    out = np.linalg.inv(np.vander(sigma, d + 1))
+    out.setflags(write=False)
+    return out
+
+
 @dataclass
 class DirectReduction:
     """The reduced form of one observation and what it takes to recover its costate.
@@ -126,17 +139,14 @@ class DirectReduction:
         """The costate for ``weights`` as a piecewise polynomial (axis 0 = time)."""
         d = self.degree
         P = self.costate_map @ weights                       # (n_nodes, n)
-        Ni = self.breaks.shape[0] - 1
-        n = P.shape[1]
-        lob = _gauss_lobatto(d)
-        idx = np.arange(Ni)[:, None] * d + np.arange(d + 1)[None, :]
-        vals = P[idx]                                        # (Ni, d+1, n)
-        # Monomial coefficients in s = t - b_i, highest power first (PPoly).
-        half = 0.5 * np.diff(self.breaks)
-        s_nodes = (lob[None, :] + 1.0) * half[:, None]       # (Ni, d+1)
-        V = s_nodes[:, :, None] ** np.arange(d, -1, -1)[None, None, :]
-        coef = np.linalg.solve(V, vals)                      # (Ni, d+1, n)
-        return PPoly(coef.transpose(1, 0, 2).reshape(d + 1, Ni, n), self.breaks)
+        vals = np.lib.stride_tricks.sliding_window_view(P, d + 1, axis=0)[::d]  # (Ni, n, d+1)
+        # Monomial coefficients in sigma = (t - b_i) / h_i on [0, 1] from one
+        # shared inverse Vandermonde matrix, then rescaled to powers of t - b_i
+        # (highest power first, as PPoly wants).
+        h = np.diff(self.breaks)
+        coef = np.einsum("ja,ina->jin", _monomial_map(d), vals)       # (d+1, Ni, n)
+        coef /= h[None, :, None] ** np.arange(d, -1, -1)[:, None, None]
+        return PPoly(coef, self.breaks)
 
 
 def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
@@ -171,7 +181,12 @@ def _triangular_factor(rows: np.ndarray, k: int) -> np.ndarray:
     """``R`` (k x k, upper triangular) with ``R^T R = rows^T rows``."""
     if rows.shape[0] < k:
         rows = np.vstack([rows, np.zeros((k - rows.shape[0], k))])
-    return np.linalg.qr(rows, mode="r")
+    # LAPACK's dgeqrf directly: numpy.linalg.qr(mode="r") spends four times
+    # as long on the tall, narrow matrices met here (32000 x 8 for LQR 5x3).
+    qr, _, _, info = dgeqrf(rows)
+    if info != 0:  # pragma: no cover - only for invalid arguments
+        raise ValueError(f"dgeqrf failed with info={info}")
+    return np.triu(qr[:k, :k])
 
 
 def _assemble_vector(Vb: np.ndarray, step: int, size: int) -> np.ndarray:
@@ -237,8 +252,11 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     W = (half[:, None] * wq[None, :])                        # (Ni, q)
     s = 1.0 / half                                           # d(xi)/dt
 
-    abar, bbar, phi, f = evaluator(tq, obs.state_at(tq), obs.input_at(tq))
+    abar, bbar, phi, f = evaluator(tq, obs.state_at(tq), obs.input_at(tq),
+                                   hamiltonian=hamiltonian_weight is not None)
     for name, arr in (("dphi/dx, dphi/du", abar), ("df/dx, df/du", bbar)):
+        if arr.strides[0] == 0:           # a constant block, broadcast
+            arr = arr[:1]
         bad = ~np.isfinite(arr.reshape(arr.shape[0], -1)).all(axis=1)
         if bad.any():
             raise ValueError(f"{name} is not finite at t = {tq[np.argmax(bad)]:.6g}")
@@ -249,15 +267,12 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     bbar_t = bbar.transpose(0, 2, 1)
     BtB = np.matmul(bbar_t, bbar)                            # (P, n, n)
     BtA = np.matmul(bbar_t, abar)                            # (P, n, k)
-    Hcc = abar.reshape(-1, k).T @ (abar * Wf[:, None, None]).reshape(-1, k)
     if hamiltonian_weight is not None:
         if not (np.isfinite(phi).all() and np.isfinite(f).all()):
             raise ValueError("phi or f is not finite along the observation")
         eta2 = float(hamiltonian_weight) ** 2
         BtB += eta2 * f[:, :, None] * f[:, None, :]
         BtA += eta2 * f[:, :, None] * phi[:, None, :]
-        Hcc += eta2 * (phi.T @ (Wf[:, None] * phi))
-    Hcc = 0.5 * (Hcc + Hcc.T)
     E = bbar[:, :n, :]                                       # Cbar^T Bbar = fx^T, (P, n, n)
     Ax = abar[:, :n, :]                                      # Cbar^T Abar = phix^T, (P, n, k)
 
@@ -274,8 +289,9 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     K += T2
     K += T2.transpose(0, 2, 1, 4, 3)                         # D_a L_b E
     DD = D.T @ (wq[:, None] * D)                             # (d+1, d+1)
-    eye = np.eye(n)
-    K += (s * s * half)[:, None, None, None, None] * (DD[:, :, None, None] * eye)[None]
+    diag = np.arange(n)
+    # The pdot^T pdot term is a multiple of the identity in (x, y).
+    K[:, :, :, diag, diag] += ((s * s * half)[:, None, None] * DD[None])[..., None]
     blk = d1 * n
     Kb = K.transpose(0, 1, 3, 2, 4).reshape(Ni, blk, blk)
 
@@ -310,7 +326,7 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     def residuals(cm):
         # The residual at every quadrature node for each unit weight vector
         # (columns k), the costate being cm @ e.
-        nodes = cm.reshape(n_nodes, n * k)[idx]              # (Ni, d+1, n*k)
+        nodes = cm.reshape(n_nodes, n * k)[idx]              # (Ni, d+1, n*k), a copy
         pq = (L @ nodes).reshape(Ni * q, n, k)               # p at the Gauss points
         dpq = ((D @ nodes) * s[:, None, None]).reshape(Ni * q, n, k)
         r = abar + np.matmul(bbar, pq)                       # (P, n+m, k)
@@ -336,6 +352,9 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
         r, rh = residuals(cmap)
     cmap = cmap.reshape(n_nodes, n, k)
     if form == "schur":
+        Hcc = abar.reshape(-1, k).T @ (abar * Wf[:, None, None]).reshape(-1, k)
+        if hamiltonian_weight is not None:
+            Hcc += eta2 * (phi.T @ (Wf[:, None] * phi))
         H = Hcc - G[:nfree].T @ (-cmap.reshape(Nn, k)[:nfree])
         R = factor_of(0.5 * (H + H.T))
     else:
