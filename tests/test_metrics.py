@@ -108,11 +108,38 @@ def test_trajectory_error_matches_adaptive_quadrature_twin():
                for a, b in zip(breaks[:-1], breaks[1:]))
     fast = trajectory_error(pred, obs)
     assert fast == pytest.approx(twin, rel=1e-10)
-    # The cached evaluator used inside Mombaur's method gives the same number.
+
+
+def test_projection_evaluator_matches_direct_quadrature():
+    """The fast path of Mombaur's objective against trajectory_error itself."""
+    problem = double_integrator()
+    c = np.array([1.0, 0.5, 0.3])
+    # A dense observation (3000 spline pieces) on a grid unrelated to the mesh.
+    obs = riccati_observation(c, np.array([1.0, -0.5]), samples=3001)
     ev = TrajectoryErrorEvaluator(obs)
-    assert ev(pred) == pytest.approx(fast, rel=1e-13)
-    pred2 = solve_forward(problem, [1.0, 2.0, 0.3], [1.0, -0.5], warm_start=pred)
-    assert ev(pred2) == pytest.approx(trajectory_error(pred2, obs), rel=1e-13)
+    preds = [solve_forward(problem, c * s, [1.0, -0.5]) for s in
+             ([1.0, 1.0, 1.0], [1.0, 1.3, 1.0], [1.0, 1.0, 0.7], [1.0, 1.0001, 1.0])]
+    for pred in preds:
+        slow = trajectory_error(pred, obs)
+        assert ev(pred) == pytest.approx(slow, rel=1e-10, abs=1e-18)
+    assert all(isinstance(v, tuple) for v in ev._cache.values())   # fast path in use
+    # Near the optimum the two terms of the split stay accurate (no cancellation).
+    assert ev(preds[0]) < 1e-12 and ev(preds[3]) > ev(preds[0])
+
+
+def test_projection_evaluator_falls_back_when_not_polynomial():
+    # Cubic-spline interpolants declared with a 2-point rule: the prediction
+    # is not of degree < 2 on its pieces, so the split does not hold and the
+    # first-call check must send this mesh to the direct computation.
+    t = np.linspace(0.0, 2.0, 9)
+    base = poly_traj(t, [P([0, 0, 0, 1]), P([1, 1])], [P([0, 1, 1])])
+    pred = Trajectory._from_interpolants(base.t, base.x, base.u, None, base._xi, base._ui,
+                                         None, quad_points=2)
+    obs = poly_traj(np.linspace(0.0, 2.0, 6), [P([0, 1]), P([0])], [P([1])])
+    ev = TrajectoryErrorEvaluator(obs)
+    first, second = ev(pred), ev(pred)
+    assert list(ev._cache.values()) == ["direct"]
+    assert first == second == trajectory_error(pred, obs)
 
 
 def test_trajectory_error_bad_input():

@@ -163,45 +163,110 @@ def trajectory_error(predicted: Trajectory, observed: Trajectory,
 class TrajectoryErrorEvaluator:
     """:func:`trajectory_error` against one observation, for many predictions.
 
-    The bi-level methods compare many predicted trajectories on the same
-    mesh with one observation; the observation's values at the quadrature
-    nodes are computed once per set of breakpoints and kept.  The result
-    equals ``trajectory_error(predicted, observed, points)``.
+    The bi-level methods compare many predicted trajectories, all on the same
+    mesh, with one observation.  For a prediction that is piecewise
+    polynomial of degree below ``q`` on its breaks (``q`` its quadrature
+    points per piece, as every invoc solver's trajectories are), split the
+    observation into its L2 projection ``P obs`` onto that space and the rest
+    ``r``.  By orthogonality
+
+    .. math::
+
+        \\int \\|pred - obs\\|^2 = \\int \\|pred - P obs\\|^2 + \\int \\|r\\|^2,
+
+    where the first term is integrated exactly by the prediction's own
+    ``q``-point Gauss rule and the second is a constant.  Both ``P obs`` at
+    the Gauss nodes and the constant are computed once per mesh on the merged
+    breakpoints, so each call costs one evaluation of the prediction at its
+    own nodes, however finely the observation is sampled.  The first call
+    for each mesh is checked against :func:`trajectory_error` and, should the
+    prediction not be polynomial of that degree, that mesh falls back to the
+    direct computation.
 
     Parameters
     ----------
     observed : Trajectory
-    points : int, optional
-        As in :func:`trajectory_error`.
+    rtol : float
+        Agreement required by the first-call check: relative, plus 1e-13
+        times ``integral ||[x_obs; u_obs]||^2`` for rounding.  Default 1e-9.
     """
 
-    def __init__(self, observed: Trajectory, points: int | None = None):
+    def __init__(self, observed: Trajectory, rtol: float = 1e-9):
         if not isinstance(observed, Trajectory):
             raise ValueError(f"observed must be a Trajectory, got {type(observed).__name__}")
         self.observed = observed
-        self.points = points
+        self.rtol = float(rtol)
         self._obs_points = _points_per_piece(observed)
-        self._cache: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._cache: dict[tuple, Any] = {}
+
+    def _projection(self, predicted: Trajectory, q: int):
+        """Gauss nodes/weights of the prediction, ``P obs`` there, and ``int ||r||^2``."""
+        obs = self.observed
+        b = predicted.breaks
+        nodes, w = predicted.quadrature(q)                      # (Ni*q,)
+        # Fine rule on merged breaks, exact for obs (degree < q_obs) times a
+        # Legendre polynomial of degree < q.
+        fine_q = max(q, self._obs_points)
+        fn, fw = predicted.quadrature(fine_q, breaks=obs.breaks)
+        piece = np.clip(np.searchsorted(b, fn, side="right") - 1, 0, b.shape[0] - 2)
+        a, h = b[piece], b[piece + 1] - b[piece]
+        z_fine = 2.0 * (fn - a) / h - 1.0                       # local coordinate in [-1, 1]
+        leg_fine = np.polynomial.legendre.legvander(z_fine, q - 1)   # (F, q)
+        vals = np.hstack([obs.state_at(fn), obs.input_at(fn)])       # (F, n+m)
+        Ni, dim = b.shape[0] - 1, vals.shape[1]
+        # <L_p, obs> on each piece, divided by <L_p, L_p> = h / (2p + 1).
+        moments = np.zeros((Ni, q, dim))
+        np.add.at(moments, piece, (fw[:, None] * leg_fine)[:, :, None] * vals[:, None, :])
+        coef = moments * ((2 * np.arange(q) + 1)[None, :, None] / _piece_lengths(b)[:, None, None])
+        proj_fine = np.einsum("fp,fpd->fd", leg_fine, coef[piece])
+        rest = float(fw @ np.sum((vals - proj_fine) ** 2, axis=1))
+        piece_n = np.repeat(np.arange(Ni), q)
+        z = 2.0 * (nodes - b[piece_n]) / _piece_lengths(b)[piece_n] - 1.0
+        proj = np.einsum("np,npd->nd", np.polynomial.legendre.legvander(z, q - 1),
+                         coef[piece_n])
+        return nodes, w, proj, rest
 
     def __call__(self, predicted: Trajectory) -> float:
         obs = self.observed
+        if not isinstance(predicted, Trajectory):
+            raise ValueError(f"predicted must be a Trajectory, got {type(predicted).__name__}")
         if (predicted.n_states, predicted.n_inputs) != (obs.n_states, obs.n_inputs):
             raise ValueError(f"predicted has (n, m) = ({predicted.n_states}, "
                              f"{predicted.n_inputs}) but observed has ({obs.n_states}, "
                              f"{obs.n_inputs})")
         _check_same_horizon(predicted, obs, "predicted", "observed")
-        points = self.points
-        if points is None:
-            points = max(_points_per_piece(predicted), self._obs_points)
-        key = (predicted.breaks.tobytes(), points)
+        q = _points_per_piece(predicted)
+        key = (predicted.breaks.tobytes(), q)
         hit = self._cache.get(key)
         if hit is None:
-            nodes, w = predicted.quadrature(points, breaks=obs.breaks)
-            hit = self._cache[key] = (nodes, w, obs.state_at(nodes), obs.input_at(nodes))
-        nodes, w, xo, uo = hit
-        dx = predicted.state_at(nodes) - xo
-        du = predicted.input_at(nodes) - uo
-        return float(w @ (np.sum(dx * dx, axis=1) + np.sum(du * du, axis=1)))
+            nodes, w, proj, rest = self._projection(predicted, q)
+            fast = self._fast(predicted, nodes, w, proj, rest)
+            slow = trajectory_error(predicted, obs)
+            # Rounding in the projection is relative to the signals' size,
+            # which matters when the prediction all but equals the observation.
+            ok = abs(fast - slow) <= self.rtol * abs(slow) + 1e-13 * self._energy()
+            self._cache[key] = (nodes, w, proj, rest) if ok else "direct"
+            return slow
+        if isinstance(hit, str):
+            return trajectory_error(predicted, obs)
+        return self._fast(predicted, *hit)
+
+    def _energy(self) -> float:
+        """``integral ||[x_obs; u_obs]||^2 dt``."""
+        obs = self.observed
+        n, w = obs.quadrature()
+        return float(w @ (np.sum(obs.state_at(n) ** 2, axis=1)
+                          + np.sum(obs.input_at(n) ** 2, axis=1)))
+
+    @staticmethod
+    def _fast(predicted, nodes, w, proj, rest) -> float:
+        d = np.hstack([predicted.state_at(nodes), predicted.input_at(nodes)]) - proj
+        return float(w @ np.sum(d * d, axis=1)) + rest
+
+
+def _piece_lengths(breaks: np.ndarray) -> np.ndarray:
+    """Lengths of the pieces between consecutive breaks."""
+    return np.diff(breaks)
 
 
 def feature_error(problem: "OptimalControlProblem", predicted: Trajectory,
