@@ -1,10 +1,11 @@
-"""``invoc demo``: the unicycle of eq. (2.48), solved forward."""
+"""``invoc demo``: the unicycle of eq. (2.48), solved forward, then its weights learned back."""
 
 from __future__ import annotations
 
 import numpy as np
 
-HELP = "solve the unicycle of eq. (2.48) forward and print the optimal cost"
+HELP = ("solve the unicycle of eq. (2.48) forward and print the optimal cost, then learn "
+        "its weights back from that trajectory by the residual IOC method")
 
 
 def add_parser(sub):
@@ -14,7 +15,7 @@ def add_parser(sub):
 
 
 def run(args) -> int:
-    from .. import solve_forward
+    from .. import fit, solve_forward
     from ..systems import unicycle
 
     rng = np.random.default_rng(args.seed)
@@ -37,4 +38,13 @@ def run(args) -> int:
           f"difference {abs(cost_ind - s.objective) / abs(cost_ind):.1e})")
     print(f"  x(tf)          = {np.array2string(traj.xf, precision=4)}, "
           f"|p(tf)| = {np.linalg.norm(indirect.costate[-1]):.1e}")
+    # The inverse problem: the weights back from the trajectory alone.
+    res = fit(problem, indirect, method="residual")
+    truth = weights / weights[0]
+    print("Residual IOC (section 2.2): weights from the indirect trajectory, weights[0] = 1")
+    print(f"  learned c      = {np.array2string(res.weights, precision=6)}")
+    print(f"  true c         = {np.array2string(truth, precision=6)}")
+    print(f"  error          = {np.sum((res.weights - truth) ** 2):.1e} (sum of squares), "
+          f"{1e3 * res.elapsed:.1f} ms, {res.n_forward_solves} forward solves, "
+          f"condition {res.condition:.3g}")
     return 0
