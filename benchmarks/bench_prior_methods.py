@@ -8,7 +8,8 @@ planning) and the residual method with their default options and prints,
 per method: wall time of the fit, forward solves (failed ones in brackets),
 iterations, and the Table 2.1 errors (parameter error after unit-norm
 scaling, feature error, trajectory error; predictions by the most exact
-forward method, as the experiments do).  The figure to watch is the last
+forward method, as the experiments do; a prediction that fails is flagged
+and its errors print as nan).  The figure to watch is the last
 column, the ratio of each method's time to the residual method's measured in
 the same run (the dissertation's was about 70 for LQR, Table 2.1).  Every
 method is run once on the walk-through first, untimed, so that per-process
@@ -85,7 +86,8 @@ def main() -> None:
             print(f"{r['system']:9s} {r['method']:9s} {r['time']:9.3f} {solves:>10s} "
                   f"{r['iterations']:5d} {r['parameter_error']:10.2e} "
                   f"{r['feature_error']:10.2e} {r['trajectory_error']:10.2e} "
-                  f"{'y' if r['success'] else 'n':>3s} {r['ratio']:10.1f}")
+                  f"{'y' if r['success'] else 'n':>3s} {r['ratio']:10.1f}"
+                  + ("  (prediction failed)" if r["n_failed_predictions"] else ""))
 
 
 if __name__ == "__main__":
