@@ -70,10 +70,11 @@ __all__ = ["fit_residual", "reduced_forms", "SOLVERS", "DEFAULT_DEGREE", "MIN_SA
            "IDENTIFIABILITY_RTOL", "plot_spectrum"]
 
 SOLVERS = ("direct", "riccati")
-#: Costate polynomial degree of the direct solver.  On observations sampled
-#: at 1000 points, degree 3 recovers the weights to ~1e-15 (squared error);
-#: degree 2 loses four to six digits, degree 4 and up gain nothing and cost
-#: 40% more (docs/residual.md).
+#: Costate polynomial degree of the direct solver.  Against the Riccati
+#: solver on the same observation, degree 3 is within 7e-11 (1000 samples)
+#: and 3e-7 (101 samples, 5x3 LQR) in the weights; degree 2 loses 3 to 5
+#: digits, degree 4 gains nothing at 1000 samples and costs 40% more
+#: (docs/residual.md).
 DEFAULT_DEGREE = 3
 #: Fewest samples an observation may have: its cubic-spline interpolant (and
 #: hence the residual's coefficients) is a genuine cubic only from 4 samples.
