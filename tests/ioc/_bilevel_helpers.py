@@ -20,7 +20,6 @@ from scipy.integrate import solve_ivp
 
 from invoc import ForwardSolveError, Trajectory
 from invoc.ioc import _bilevel
-from invoc.systems import linear_quadratic
 
 
 def lqr_observation(A, B, weights, x0, tf=10.0, samples=501) -> Trajectory:
@@ -82,10 +81,6 @@ def walkthrough():
     costs = [np.array([1.0, 0.5, 0.5]), np.array([1.0, 2.0, 0.25]),
              np.array([1.0, 0.2, 2.0])]
     return A, B, x0, costs
-
-
-def lqr_problem(A, B, tf=10.0):
-    return linear_quadratic(A, B, tf)
 
 
 class CountingSolver:

@@ -109,6 +109,16 @@ def test_cone_program_matches_slsqp():
     np.testing.assert_allclose(c, ref.x[:4], atol=1e-5)
     # The margin is what the weights achieve.
     assert m == pytest.approx(np.min((mus - mu_star) @ c), abs=1e-7)
+    # Without c >= 0, and with every candidate well below the observation in
+    # feature 0, the best margin needs a negative weight there: the direction
+    # that would make the forward problem unbounded.
+    mus[:, 0] -= 1.5
+    c, m, _ = _max_margin(mu_star, mus, True, {})
+    c_free, m_free, _ = _max_margin(mu_star, mus, False, {})
+    ref_free = minimize(lambda z: -z[4], np.r_[np.full(4, 0.25), -1.0], method="SLSQP",
+                        constraints=cons, options={"ftol": 1e-12, "maxiter": 500})
+    assert m_free == pytest.approx(ref_free.x[4], abs=1e-7)
+    assert m_free > m + 1e-3 and np.min(c_free) < 0
 
 
 def test_lqr_5x3():

@@ -38,7 +38,6 @@ Eq. (2.22) writes ``lambda ||c||^2``, eq. (2.20) ``lambda/2 ||c||^2`` and eq.
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
@@ -48,9 +47,6 @@ from ..trajectory import Trajectory
 from ._bilevel import (ForwardSolves, check_count, check_normalization, check_positive,
                        finish_weights, initial_guess, prepare)
 from .result import IOCResult
-
-if TYPE_CHECKING:  # pragma: no cover
-    pass
 
 __all__ = ["fit_ratliff", "loss_augmented_problem", "project_weights"]
 
