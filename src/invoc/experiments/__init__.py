@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import pandas as pd
 
 from .common import COLORS, METHODS, SYSTEMS
+from .figures import NOISE_METHODS
 
 __all__ = ["EXPERIMENTS", "run_experiment", "COLORS", "METHODS", "SYSTEMS"]
 
@@ -25,6 +26,7 @@ class _Spec:
     description: str
     trials: int          # default trials per system
     quick_trials: int
+    methods: tuple = METHODS
 
 
 EXPERIMENTS = {
@@ -41,6 +43,9 @@ EXPERIMENTS = {
     "fig-2.9": _Spec("figures:fig_2_9", "sampled then noisy observations rebuilt by smoothing "
                      "splines", 1, 1),
     "scaling": _Spec("figures:scaling", "fit time against the number of observations", 1, 1),
+    "noise-robustness": _Spec("figures:noise_robustness", "parameter error against noise: "
+                              "residual, errors-in-variables and bi-level methods (unicycle)",
+                              10, 2, NOISE_METHODS),
 }
 
 
@@ -52,13 +57,13 @@ def run_experiment(name: str, *, out: str, trials: int | None = None, systems=No
         raise ValueError(f"unknown experiment {name!r}; choose from {sorted(EXPERIMENTS)}")
     spec = EXPERIMENTS[name]
     systems = tuple(systems) if systems else SYSTEMS
-    methods = tuple(methods) if methods else METHODS
+    methods = tuple(methods) if methods else spec.methods
     for s in systems:
         if s not in SYSTEMS:
             raise ValueError(f"unknown system {s!r}; choose from {SYSTEMS}")
     for m in methods:
-        if m not in METHODS:
-            raise ValueError(f"unknown method {m!r}; choose from {METHODS}")
+        if m not in spec.methods:
+            raise ValueError(f"unknown method {m!r} for {name}; choose from {spec.methods}")
     if trials is None:
         trials = spec.quick_trials if quick else spec.trials
     module, func = spec.target.split(":")

@@ -14,9 +14,10 @@ SYSTEMS = ("lqr", "unicycle", "elastica")
 METHODS = ("mombaur", "abbeel", "ratliff", "residual")
 #: The dissertation's colours (fig. 2.7 caption), used by every figure.
 COLORS = {"mombaur": "tab:blue", "abbeel": "tab:green", "ratliff": "tab:red",
-          "residual": "magenta", "eiv": "tab:orange"}
+          "residual": "magenta", "eiv": "tab:orange", "eiv_positions": "tab:brown"}
 LABELS = {"mombaur": "Mombaur", "abbeel": "Abbeel", "ratliff": "Ratliff",
-          "residual": "Residual (new)", "eiv": "Errors-in-variables"}
+          "residual": "Residual (new)", "eiv": "Errors-in-variables",
+          "eiv_positions": "Errors-in-variables, positions only"}
 SYSTEM_LABELS = {"lqr": "LQR", "unicycle": "Unicycle", "elastica": "Elastica"}
 #: Stable indices: a trial's random numbers depend on (seed, system, trial) only.
 SYSTEM_IDS = {"lqr": 0, "unicycle": 1, "elastica": 2, "walkthrough": 3}

@@ -400,3 +400,92 @@ def scaling(out, *, trials, systems, methods, jobs, seed, quick, progress):
     _save(fig, out, "scaling", df)
     plt.close(fig)
     return df
+
+
+# ------------------------------------------------------- noise robustness
+NOISE_METHODS = ("residual", "eiv", "eiv_positions", "mombaur", "abbeel", "ratliff")
+
+
+def _noise_worker(unit):
+    import time
+
+    from ..ioc import fit
+    from ..metrics import parameter_error
+    from ..observe import from_samples, sample_trajectory
+    trial, obs, _ = draw_trial("unicycle", unit["seed"], unit["trial"])
+    problem = trial.problem
+    ranges = np.ptp(np.hstack([obs.x, obs.u]), axis=0)
+    smp = sample_trajectory(obs, 0.01 * (obs.tf - obs.t0), noise_std=unit["noise"] * ranges,
+                            seed=unit_seed(unit["seed"], 11, unit["trial"],
+                                           int(round(1e9 * unit["noise"]))))
+    method = unit["method"]
+    if method in ("eiv", "eiv_positions"):
+        data = smp if method == "eiv" else sample_trajectory(
+            obs, 0.01 * (obs.tf - obs.t0), channels=["x1", "x2"],
+            noise_std=unit["noise"] * ranges[:2],
+            seed=unit_seed(unit["seed"], 11, unit["trial"], int(round(1e9 * unit["noise"]))))
+        start = time.perf_counter()
+        res = fit(problem, data, method="eiv")
+        return {"computation": time.perf_counter() - start,
+                "parameter_error": parameter_error(res.weights, trial.weights, "unit"),
+                "parameter_error_first": parameter_error(res.weights, trial.weights, "first"),
+                "goodness_of_fit": res.goodness_of_fit, "success": bool(res.success),
+                "forward_problems": 0}
+    rebuilt = from_samples(smp.t, smp.values[:, :3], smp.values[:, 3:], problem=problem)
+    return fit_and_evaluate(problem, [rebuilt], method, trial.weights, quick=unit["quick"],
+                            seed=unit["seed"] + unit["trial"], system="unicycle",
+                            evaluate_on=[obs])
+
+
+def noise_robustness(out, *, trials, systems, methods, jobs, seed, quick, progress):
+    """Parameter error against noise for the residual, errors-in-variables and bi-level methods.
+
+    Unicycle, samples every 1% of tf with Gaussian noise of standard deviation
+    ``noise`` times each channel's range; the residual and bi-level methods
+    learn from smoothing-spline reconstructions, the errors-in-variables
+    method from the raw samples (all channels, and positions only).
+    """
+    noises = [0.0, 1e-3, 1e-2] if quick else [0.0, 1e-3, 3e-3, 1e-2, 2e-2, 5e-2]
+    units = [{"key": f"{m}/{v:g}/{i}", "method": m, "noise": float(v), "trial": i,
+              "seed": seed, "quick": quick}
+             for m in methods for v in noises for i in range(trials)]
+    config = {"methods": list(methods), "noises": noises, "trials": trials, "seed": seed,
+              "quick": quick}
+    df = _run("noise-robustness", out, config, units, _noise_worker, jobs, progress)
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    ok = _ok(df)
+    floor = 1e-3 * min(v for v in noises if v > 0)
+    for method in methods:
+        sub = ok[ok["method"] == method]
+        if sub.empty:
+            continue
+        x = sub.groupby("noise").mean(numeric_only=True)
+        xs = np.where(x.index > 0, x.index, floor)
+        style = "s--" if method == "eiv_positions" else "o-"
+        axes[0].loglog(xs, x["parameter_error"], style, color=COLORS[method],
+                       label=LABELS[method])
+        axes[1].loglog(xs, x["computation"], style, color=COLORS[method], label=LABELS[method])
+    axes[0].set_ylabel("parameter error (unit-norm weights)")
+    axes[1].set_ylabel("fit time per observation (s)")
+    for ax in axes:
+        ax.set_xlabel(f"noise std / channel range (0 plotted at {floor:g})")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.suptitle("Noise robustness on the unicycle (samples every 1% of tf)")
+    fig.tight_layout()
+    _save(fig, out, "noise-robustness", df)
+    plt.close(fig)
+    lines = ["| method | noise | parameter error (mean) | time (s) | trials | failed |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    for (method, noise), g in df.groupby(["method", "noise"], sort=False):
+        good = g[g["status"] == "ok"]
+        pe = pd.to_numeric(good["parameter_error"], errors="coerce").mean()
+        tm = pd.to_numeric(good["computation"], errors="coerce").mean()
+        lines.append(f"| {LABELS[method]} | {noise:g} | {pe:.2e} | {tm:.3g} | {len(g)} | "
+                     f"{int((g['status'] != 'ok').sum())} |")
+    md = "\n".join(lines) + "\n"
+    with open(os.path.join(out, "noise-robustness.md"), "w") as fh:
+        fh.write(md)
+    df.attrs["markdown"] = md
+    return df
