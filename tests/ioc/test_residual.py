@@ -287,6 +287,24 @@ def test_property_random_stable_lqr(seed, n, m):
     assert np.sum((res.weights - truth) ** 2) <= 1e-10
 
 
+def test_mesh_options(unicycle_obs):
+    """Other costate meshes solve the same continuous problem."""
+    problem, weights, exact = unicycle_obs
+    coll = solve_forward(problem, weights, [1.5, -2.0, 0.7])      # 20 pieces of degree 6
+    ref = fit(problem, coll, method="residual")
+    assert sq_err(ref.weights, weights) <= 1e-10
+    # Only the interpolants' 21 break points, with a degree to match them.
+    coarse = fit(problem, coll, method="residual", mesh="breaks", degree=8)
+    assert np.abs(coarse.weights - ref.weights).max() <= 1e-7
+    # 50 equal intervals merged with the break points.
+    uniform = fit(problem, coll, method="residual", mesh=50, degree=5)
+    assert np.abs(uniform.weights - ref.weights).max() <= 1e-7
+    assert np.all(np.isin(coll.breaks, uniform.costates[0].breaks))
+    lean = fit(problem, coll, method="residual", costates=False)
+    assert lean.costates is None
+    np.testing.assert_allclose(lean.weights, ref.weights, rtol=1e-12)
+
+
 # ---------------------------------------------------------------------------
 # Bad input
 # ---------------------------------------------------------------------------

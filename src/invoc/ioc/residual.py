@@ -101,10 +101,16 @@ def _mesh(obs: Trajectory, mesh) -> np.ndarray:
         return np.asarray(obs.t, float)
     if isinstance(mesh, str) and mesh == "breaks":
         return np.asarray(obs.breaks, float)
-    uniform = np.linspace(obs.t0, obs.tf, int(mesh) + 1)
-    # Keep the observation's own break points: its interpolants are only
-    # piecewise smooth, and Gauss quadrature across a break loses its order.
-    return np.union1d(uniform, obs.breaks)
+    breaks = np.asarray(obs.breaks, float)
+    uniform = np.linspace(obs.t0, obs.tf, int(mesh) + 1)[1:-1]
+    # Keep the observation's own break points (its interpolants are only
+    # piecewise smooth, and Gauss quadrature across a break loses its order),
+    # and drop uniform points that nearly coincide with one: a sliver interval
+    # would make the costate block singular in floating point.
+    tol = 1e-6 * (obs.tf - obs.t0) / max(int(mesh), breaks.size)
+    j = np.clip(np.searchsorted(breaks, uniform), 1, breaks.size - 1)
+    gap = np.minimum(np.abs(uniform - breaks[j - 1]), np.abs(uniform - breaks[j]))
+    return np.union1d(breaks, uniform[gap > tol])
 
 
 def _reduce_one(evaluator, obs, settings, index):
