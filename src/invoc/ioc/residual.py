@@ -59,6 +59,7 @@ import numpy as np
 from ..errors import ForwardSolveError, IdentifiabilityWarning, IOCSolveError
 from ..trajectory import Trajectory
 from . import check_observations
+from ._blas_threads import single_blas_thread
 from ._residual_blocks import BlockEvaluator
 from .normalize import NORMALIZATIONS, describe_direction, normalize_reduced_form
 from .result import IOCResult
@@ -139,11 +140,12 @@ def _reduce_one(evaluator, obs, settings, index):
 
 def _reduce_chunk(evaluator, observations, indices, settings):
     out = []
-    for obs, i in zip(observations, indices):
-        red = _reduce_one(evaluator, obs, settings, i)
-        if not settings["costates"]:
-            red.costate_map = None  # don't ship what nobody asked for
-        out.append(red)
+    with single_blas_thread():
+        for obs, i in zip(observations, indices):
+            red = _reduce_one(evaluator, obs, settings, i)
+            if not settings["costates"]:
+                red.costate_map = None  # don't ship what nobody asked for
+            out.append(red)
     return out
 
 
