@@ -7,7 +7,10 @@ Prints three tables:
    solver measured in the same run, their ratio, and the difference of
    their weights;
 2. M = 1, 10, 100, 1000 pooled unicycle observations (1000 samples each):
-   fit time in process and with ``n_jobs=2``, and time(1000) / time(100);
+   fit time in process and with ``n_jobs=2``, time(1000) / time(100), and the
+   share of a core the two workers actually got (their CPU time over their
+   busy wall time: on a machine shared with other work it falls below 1 and
+   the speed-up with it);
 3. where the time of one direct fit goes (blocks, elimination, rest).
 
 Targets (issue 3): one observation <= 20 ms; 1000 observations <= 10 s with
@@ -122,17 +125,21 @@ def table_pooled(repeats, distinct, sizes):
     print(f"\n2. Pooled unicycle observations ({SAMPLES} samples each; {distinct} distinct "
           f"collocation solves, made in {gen:.1f} s, cycled)")
     print(f"{'M':>6} {'n_jobs=1 s':>20} {'per obs ms':>11} {'n_jobs=2 s':>20} {'speed-up':>9} "
-          f"{'err':>9}")
+          f"{'core share':>11} {'err':>9}")
     fit(problem, obs[:2], method="residual", n_jobs=2)                # start the workers
     serial, parallel = {}, {}
     for M in sizes:
         reps = repeats if M <= 100 else max(1, repeats // 3)
         s_min, s_med, s = timed(lambda: fit(problem, obs[:M], method="residual"), reps)
-        p_min, p_med, _ = timed(lambda: fit(problem, obs[:M], method="residual", n_jobs=2),
+        p_min, p_med, p = timed(lambda: fit(problem, obs[:M], method="residual", n_jobs=2),
                                 reps)
         serial[M], parallel[M] = s_min, p_min
+        # CPU seconds the workers got per second they were busy: 1.0 means a
+        # whole core each; below that, other load took the rest.
+        share = p.extra["reduction_cpu_time"] / p.extra["reduction_busy_time"]
         print(f"{M:6d} {s_min:9.3f} [{s_med:8.3f}] {1e3 * s_min / M:11.2f} {p_min:9.3f} "
-              f"[{p_med:8.3f}] {s_min / p_min:9.2f} {sq_err(s.weights, truth):9.1e}")
+              f"[{p_med:8.3f}] {s_min / p_min:9.2f} {share:11.2f} "
+              f"{sq_err(s.weights, truth):9.1e}")
     if 100 in serial and 1000 in serial:
         print(f"   time(1000) / time(100): n_jobs=1 {serial[1000] / serial[100]:.2f}, "
               f"n_jobs=2 {parallel[1000] / parallel[100]:.2f}   (linear: 10; target <= 12)")

@@ -140,13 +140,16 @@ def _reduce_one(evaluator, obs, settings, index):
 
 def _reduce_chunk(evaluator, observations, indices, settings):
     out = []
+    cpu, wall = time.process_time(), time.perf_counter()
     with single_blas_thread():
         for obs, i in zip(observations, indices):
             red = _reduce_one(evaluator, obs, settings, i)
             if not settings["costates"]:
                 red.costate_map = None  # don't ship what nobody asked for
             out.append(red)
-    return out
+    # CPU and wall time of this chunk: their ratio shows how much of a core a
+    # worker process actually got.
+    return out, time.process_time() - cpu, time.perf_counter() - wall
 
 
 # ---------------------------------------------------------------------------
@@ -263,7 +266,7 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
         from joblib import effective_n_jobs
         workers = min(effective_n_jobs(n_jobs), M)
     if workers <= 1:
-        reductions = _reduce_chunk(evaluator, obs_list, range(M), settings)
+        reductions, cpu, wall = _reduce_chunk(evaluator, obs_list, range(M), settings)
     else:
         from joblib import Parallel, delayed
         # A few chunks per worker balance the load without paying the task
@@ -274,8 +277,10 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
                   if b > a]
         parts = Parallel(n_jobs=workers, backend="loky")(
             delayed(_reduce_chunk)(evaluator, obs, idx, settings) for obs, idx in chunks)
-        reductions = [r for part in parts for r in part]
+        reductions = [r for part, _, _ in parts for r in part]
+        cpu, wall = sum(p[1] for p in parts), sum(p[2] for p in parts)
     settings["workers"] = workers
+    settings["cpu_time"], settings["busy_time"] = cpu, wall
     return reductions, settings
 
 
@@ -360,7 +365,11 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         ``n_forward_solves == 0``; ``elapsed``.  ``extra`` holds ``H``,
         ``H_per_observation (M, k, k)``, ``reduced_eigenvalues``,
         ``transversality`` per observation, ``normalization_detail``,
-        ``reduction_time`` and, for the Riccati solver, its integrator stats.
+        ``reduction_time`` (wall), ``reduction_cpu_time`` and
+        ``reduction_busy_time`` (CPU and wall seconds summed over the
+        per-observation work, in the workers when ``n_jobs != 1``: their
+        ratio is the share of a core the workers got) and, for the Riccati
+        solver, its integrator stats.
 
     Raises
     ------
@@ -403,6 +412,13 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
             or not 0 <= normalization_index < k):
         raise ValueError(f"normalization_index must be an integer in [0, {k}), got "
                          f"{normalization_index!r}")
+    try:
+        value = float(normalization_value)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if not np.isfinite(value) or value == 0.0:
+        raise ValueError(f"normalization_value must be finite and nonzero, got "
+                         f"{normalization_value!r}")
     rtol = float(identifiability_rtol)
     if not (np.isfinite(rtol) and 0 < rtol < 1):
         raise ValueError(f"identifiability_rtol must be in (0, 1), got {identifiability_rtol!r}")
@@ -469,6 +485,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         "H": H, "H_per_observation": Hi, "R": R, "reduced_eigenvalues": norm.reduced_eigenvalues,
         "normalization_detail": norm.detail, "transversality": settings["transversality"],
         "solver": solver, "workers": settings["workers"], "reduction_time": reduction_time,
+        "reduction_cpu_time": settings["cpu_time"], "reduction_busy_time": settings["busy_time"],
     }
     if solver == "riccati":
         extra["riccati_stats"] = [r.stats for r in reductions]
