@@ -23,11 +23,15 @@ mean the same thing for any data scale.  The initial state is unknown like
 every other value.  One sparse NLP, exact derivatives, IPOPT through CasADi.
 
 Initialization needs no unobserved truth: (1) a dynamics-constrained fit of
-each observation (the same objective, plus a tiny input regularization,
-subject only to ``xdot = f``) reconstructs the missing channels where the
-dynamics determine them; (2) the residual method on those fits gives
-starting weights and costates; (3) the full problem.  If step (2) fails the
-start falls back to unit weights and zero costates, and the result says so.
+each observation on a coarse mesh (the same objective, plus a tiny input
+regularization, subject only to ``xdot = f``) reconstructs the missing
+channels where the dynamics determine them; (2) the residual method on those
+fits gives starting weights and costates; (3) the full problem from that
+start.  If the residual start fails, does not converge, or converges with a
+misfit above the noise level (goodness of fit above :data:`ACCEPT_FIT`), the
+problem is solved again from unit weights and zero costates and the
+converged solution of least misfit is kept; ``extra["start"]`` and
+``extra["starts_tried"]`` say what happened.
 
 References
 ----------
@@ -57,7 +61,11 @@ from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
 from ..trajectory import SolverStats, Trajectory
 from .result import IOCResult
 
-__all__ = ["fit_eiv", "estimate_noise_levels"]
+__all__ = ["fit_eiv", "estimate_noise_levels", "ACCEPT_FIT"]
+
+#: A converged solution whose goodness of fit is at most this is accepted
+#: without trying further starts (the statistic is about 1 at the noise level).
+ACCEPT_FIT = 1.5
 
 
 @dataclass
@@ -289,7 +297,10 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
             raise ValueError(f"observation {i} has samples outside the horizon "
                              f"[{problem.t0}, {problem.tf}]")
     sigma = _noise_levels(problem, data, noise_levels)
-    opts = dict(DEFAULT_IPOPT_OPTIONS)
+    # A solve that has not converged in 200 iterations is going astray (it
+    # converges in 5-40 from a good start); the next start is a better use of
+    # the time.
+    opts = dict(DEFAULT_IPOPT_OPTIONS, max_iter=200)
     opts.update(ipopt_options or {})
     grids = []
     for d in data:
@@ -322,13 +333,15 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         fits.append((x_pp(grid.t_nodes), u_pp(grid.t_colloc), u_pp(grid.t_nodes)))
         n_values += blk.n_values
 
-    # (2) starting weights and costates.
-    start_kind = "residual"
+    # (2) starting weights and costates: the residual method's on the fits,
+    # then, if the solve from it fails, unit weights with zero costates.
+    zeros = [np.zeros((g.Nc + 1, n)) for g in grids]
+    unit = np.ones(k) * normalization_value
     if initial_weights is not None:
-        c0 = problem.check_weights(initial_weights, "initial_weights")
-        P0s = [np.zeros((g.Nc + 1, n)) for g in grids]
-        start_kind = "given weights"
+        starts = [("given weights", problem.check_weights(initial_weights, "initial_weights"),
+                   zeros)]
     else:
+        starts = []
         try:
             from .residual import fit_residual
             trajs = [Trajectory(g.t_nodes, X, Un) for g, (X, _, Un) in zip(grids, fits)]
@@ -338,19 +351,18 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                                    normalization_index=normalization_index,
                                    normalization_value=normalization_value,
                                    transversality=transversality, final_time=final_time)
-            c0 = np.asarray(res.weights, float)
-            P0s = [cs.costate_at(g.t_nodes) for g, cs in zip(grids, res.costates)]
-            if not np.all(np.isfinite(c0)):
+            if not np.all(np.isfinite(res.weights)):
                 raise IOCSolveError("non-finite starting weights")
-        except Exception as exc:  # documented fallback: unit weights, zero costates
-            c0 = np.ones(k)
-            c0 *= normalization_value / c0[normalization_index]
-            P0s = [np.zeros((g.Nc + 1, n)) for g in grids]
-            start_kind = f"fallback (unit weights, zero costates): residual start failed: {exc}"
-    if nonnegative:
-        c0 = np.maximum(c0, 0.0)
+            starts.append(("residual", np.asarray(res.weights, float),
+                           [cs.costate_at(g.t_nodes) for g, cs in zip(grids, res.costates)]))
+            fallback = "fallback (unit weights, zero costates): the solve from the residual " \
+                       "start did not converge"
+        except Exception as exc:
+            fallback = f"fallback (unit weights, zero costates): residual start failed: {exc}"
+        starts.append((fallback, unit, zeros))
 
-    # (3) the full errors-in-variables problem.
+    # (3) the full errors-in-variables problem, built once, solved from each
+    # start in turn until one converges.
     c = ca.MX.sym("c", k)
     blocks = [_Block(problem, g, d, sigma, c, transversality=transversality,
                      free_final_time=free_final_time, optimality=True, input_reg=0.0)
@@ -358,22 +370,38 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     J = sum(b.sq for b in blocks) / n_values
     g_all = ca.vertcat(*[b.g for b in blocks])
     w = ca.vertcat(c, *[v for b in blocks for v in b.vars])
-    w0 = np.concatenate([c0] + [np.concatenate([X.ravel(), U.ravel(), P.ravel()])
-                                for (X, U, _), P in zip(fits, P0s)])
     lbx = np.full(w.shape[0], -np.inf)
     ubx = np.full(w.shape[0], np.inf)
     if nonnegative:
         lbx[:k] = 0.0
     lbx[normalization_index] = ubx[normalization_index] = normalization_value
-    w0[normalization_index] = normalization_value
-    sol, st = _solve({"x": w, "f": J, "g": g_all}, w0, lbx, ubx, g_all.shape[0], opts, "eiv")
+    apply_solver_threads()
+    solver = ca.nlpsol("eiv", "ipopt", {"x": w, "f": J, "g": g_all},
+                       {"expand": True, "print_time": False, "ipopt": opts})
+    tried, best = [], None
+    for start_kind, c0, P0s in starts:
+        c0 = np.maximum(c0, 0.0) if nonnegative else np.asarray(c0, float).copy()
+        c0[normalization_index] = normalization_value
+        w0 = np.concatenate([c0] + [np.concatenate([X.ravel(), U.ravel(), P.ravel()])
+                                    for (X, U, _), P in zip(fits, P0s)])
+        sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        st = solver.stats()
+        ok = bool(st.get("success", False))
+        tried.append(f"{start_kind.split(':')[0]}: {st.get('return_status')} "
+                     f"({st.get('iter_count')} iterations, objective {float(sol['f']):.3g})")
+        # Keep the converged solution of least misfit; one whose misfit is
+        # already at the noise level (goodness of fit <= ACCEPT_FIT) ends the search.
+        if best is None or (ok and (not best[0] or float(sol["f"]) < float(best[1]["f"]))):
+            best = (ok, sol, st, start_kind, c0)
+        if ok and float(sol["f"]) <= ACCEPT_FIT:
+            break
+    success, sol, st, start_kind, c0 = best
     status = st.get("return_status", "unknown")
-    success = bool(st.get("success", False))
     wopt = np.asarray(sol["x"]).ravel()
     weights = wopt[:k].copy()
     if not success and raise_on_failure:
-        raise IOCSolveError(f"errors-in-variables IOC did not converge: IPOPT status "
-                            f"{status!r} after {st.get('iter_count')} iterations")
+        raise IOCSolveError(f"errors-in-variables IOC did not converge from any start: IPOPT "
+                            f"status {status!r}; tried {'; '.join(tried)}")
 
     trajectories, per_obs, off = [], [], k
     for b in blocks:
@@ -408,5 +436,5 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                      normalization_index=normalization_index, normalization_value=normalization_value,
                      nonnegative=nonnegative, transversality=transversality,
                      final_time=final_time),
-        extra={"start": start_kind, "initial_weights": c0,
+        extra={"start": start_kind, "initial_weights": c0, "starts_tried": tried,
                "initialization_failures": init_failures})
