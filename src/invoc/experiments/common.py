@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from ..systems import TRIAL_GENERATORS, perfect_observation
@@ -23,28 +25,33 @@ SYSTEM_LABELS = {"lqr": "LQR", "unicycle": "Unicycle", "elastica": "Elastica"}
 SYSTEM_IDS = {"lqr": 0, "unicycle": 1, "elastica": 2, "walkthrough": 3}
 
 
-def draw_trial(system: str, seed: int, index: int, *salt: int):
-    """The ``index``-th random trial of ``system`` and its perfect observation."""
-    rng = np.random.default_rng(unit_seed(seed, SYSTEM_IDS[system], index, *salt))
+@lru_cache(maxsize=32)
+def draw_trial(system: str, seed: int, index: int):
+    """The ``index``-th random trial of ``system`` and its perfect observation.
+
+    Cached per process: the units of one trial (one per method) share it.
+    """
+    rng = np.random.default_rng(unit_seed(seed, SYSTEM_IDS[system], index))
     trial = TRIAL_GENERATORS[system](rng)
-    return trial, perfect_observation(trial), rng
+    return trial, perfect_observation(trial)
 
 
 def method_options(method: str, *, quick: bool, seed: int) -> dict:
-    """Options of each method in the experiments (the dissertation's defaults).
+    """Options of each method in the experiments.
 
-    The bi-level methods get a seeded random initial guess and, in quick mode,
-    smaller iteration caps; the residual method needs none.
+    The bi-level methods get a seeded random initial guess and their own
+    default termination rules (the dissertation's), with smaller iteration
+    caps in quick mode; the residual method needs none.
     """
     if method == "residual":
         return {}
     opts: dict = {"seed": int(seed)}
+    if not quick:
+        return opts          # the methods' own defaults (the dissertation's rules)
     if method == "mombaur":
-        opts["max_evaluations"] = 60 if quick else 400
-    elif method == "abbeel":
-        opts["max_iterations"] = 10 if quick else 40
-    elif method == "ratliff":
-        opts["max_iterations"] = 10 if quick else 100
+        opts["max_evaluations"] = 150
+    elif method in ("abbeel", "ratliff"):
+        opts["max_iterations"] = 10
     return opts
 
 

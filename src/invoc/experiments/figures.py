@@ -209,7 +209,7 @@ def _perturbed_observation(system, seed, magnitude):
     from ..systems.perturbations import (elastica_higher_order_terms,
                                          fourier_perturbation_basis, random_perturbation,
                                          with_perturbed_cost)
-    trial, nominal, rng = draw_trial(system, seed, 0)
+    trial, nominal = draw_trial(system, seed, 0)
     p = trial.problem
     if system == "elastica":
         rho, size = elastica_higher_order_terms(p.n_basis)
@@ -252,7 +252,7 @@ def fig_2_7(out, *, trials, systems, methods, jobs, seed, quick, progress):
 def _inaccurate_observation(system, seed, delta):
     from ..forward import solve_forward
     from ..systems import elastica, linear_quadratic, unicycle
-    trial, nominal, rng = draw_trial(system, seed, 0)
+    trial, nominal = draw_trial(system, seed, 0)
     r = np.random.default_rng(unit_seed(seed, 8, int(round(1e6 * delta))))
     if system == "lqr":
         Ap = r.normal(size=trial.extra["A"].shape)
@@ -294,7 +294,7 @@ def fig_2_8(out, *, trials, systems, methods, jobs, seed, quick, progress):
 # ----------------------------------------------------------------- fig 2.9
 def _sampled_worker(unit):
     from ..observe import from_samples, sample_trajectory
-    trial, obs, _ = draw_trial(unit["system"], unit["seed"], 0)
+    trial, obs = draw_trial(unit["system"], unit["seed"], 0)
     span = obs.tf - obs.t0
     if unit["mode"] == "period":
         smp = sample_trajectory(obs, unit["value"] * span)
@@ -359,7 +359,7 @@ def _scaling_worker(unit):
     import time
 
     from ..forward import solve_forward
-    trial, _, rng = draw_trial("lqr", unit["seed"], 0)
+    trial, _ = draw_trial("lqr", unit["seed"], 0)
     r = np.random.default_rng(unit_seed(unit["seed"], 10))
     x0s = r.normal(0.0, np.sqrt(5.0), (unit["M"], trial.problem.n_states))
     obs = [solve_forward(trial.problem, trial.weights, x0, method="riccati") for x0 in x0s]
@@ -412,7 +412,7 @@ def _noise_worker(unit):
     from ..ioc import fit
     from ..metrics import parameter_error
     from ..observe import from_samples, sample_trajectory
-    trial, obs, _ = draw_trial("unicycle", unit["seed"], unit["trial"])
+    trial, obs = draw_trial("unicycle", unit["seed"], unit["trial"])
     problem = trial.problem
     ranges = np.ptp(np.hstack([obs.x, obs.u]), axis=0)
     smp = sample_trajectory(obs, 0.01 * (obs.tf - obs.t0), noise_std=unit["noise"] * ranges,

@@ -45,7 +45,7 @@ _PUB_ORDER = ("mombaur", "abbeel", "ratliff", "residual")
 
 
 def table_worker(unit: dict) -> dict:
-    trial, obs, _ = draw_trial(unit["system"], unit["seed"], unit["trial"])
+    trial, obs = draw_trial(unit["system"], unit["seed"], unit["trial"])
     return fit_and_evaluate(trial.problem, [obs], unit["method"], trial.weights,
                             quick=unit["quick"], seed=unit["seed"] * 100003 + unit["trial"],
                             system=unit["system"])
