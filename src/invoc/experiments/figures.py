@@ -13,7 +13,10 @@ Choices the text leaves open, recorded here:
   unicycle use the Fourier basis (2.39) with frequencies 1 and 2 on each
   component of ``[x; u]``; the elastica adds the next two orders of its own
   basis (2.50).  Perturbed observations come from collocation refined by the
-  indirect method.
+  indirect method; where a large perturbation of the terms in ``u`` makes
+  the Hamiltonian non-convex in ``u`` and the indirect method cannot
+  eliminate ``u``, from collocation on a 40 x 8 mesh (the record's
+  ``observation`` field says which).
 * fig-2.8: LQR ``A + A_p`` with ``A_p`` N(0,1) scaled to spectral radius
   ``eps``; unicycle speed and elastica length ``1 + eps`` with
   ``eps ~ U(0, delta)``; ``delta`` swept.
@@ -33,6 +36,7 @@ import os
 import numpy as np
 import pandas as pd
 
+from ..errors import ForwardSolveError
 from ..systems import perfect_observation, walkthrough_trials
 from .common import COLORS, LABELS, SYSTEM_LABELS, draw_trial, fit_and_evaluate
 from .runner import run_units, unit_seed
@@ -51,6 +55,13 @@ def _pyplot():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
+
+
+def _log_axes(ax):
+    """Grid, and no minor tick labels (they collide on short log ranges)."""
+    from matplotlib.ticker import NullFormatter
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.grid(True, which="both", alpha=0.3)
 
 
 def _run(name, out, config, units, worker, jobs, progress):
@@ -89,7 +100,7 @@ def _sweep_plot(df, out, name, param, xlabel, metrics, systems, methods, title):
                 ax.loglog(g.index, g.values, "o-", color=COLORS[method], label=LABELS[method])
             ax.set_xlabel(xlabel)
             ax.set_ylabel(label)
-            ax.grid(True, which="both", alpha=0.3)
+            _log_axes(ax)
             if i == 0:
                 ax.set_title(SYSTEM_LABELS.get(system, system))
     axes[0, 0].legend(fontsize=8)
@@ -220,14 +231,26 @@ def _perturbed_observation(system, seed, magnitude):
     w = np.concatenate([trial.weights, d])
     xf = trial.xf if p.terminal == "fixed" else None
     seed_traj = solve_forward(true_problem, w, trial.x0, xf, warm_start=nominal)
-    obs = solve_forward(true_problem, w, trial.x0, xf, method="indirect", warm_start=seed_traj)
-    return trial, obs
+    try:
+        obs = solve_forward(true_problem, w, trial.x0, xf, method="indirect",
+                            warm_start=seed_traj)
+        kind = "indirect"
+    except ForwardSolveError:
+        # Large perturbations of the terms in u make H non-convex in u, where
+        # the indirect method's elimination of u fails; the direct method still
+        # finds the minimum, on a fine mesh.
+        obs = solve_forward(true_problem, w, trial.x0, xf, intervals=40, degree=8,
+                            warm_start=seed_traj)
+        kind = "collocation 40x8"
+    return trial, obs, kind
 
 
 def _perturbation_worker(unit):
-    trial, obs = _perturbed_observation(unit["system"], unit["seed"], unit["magnitude"])
-    return fit_and_evaluate(trial.problem, [obs], unit["method"], trial.weights,
-                            quick=unit["quick"], seed=unit["seed"], system=unit["system"])
+    trial, obs, kind = _perturbed_observation(unit["system"], unit["seed"], unit["magnitude"])
+    rec = fit_and_evaluate(trial.problem, [obs], unit["method"], trial.weights,
+                           quick=unit["quick"], seed=unit["seed"], system=unit["system"])
+    rec["observation"] = kind
+    return rec
 
 
 def _grid(quick, full, fast):
@@ -344,7 +367,7 @@ def fig_2_9(out, *, trials, systems, methods, jobs, seed, quick, progress):
                 ax.loglog(g.index, g.values, "o-", color=COLORS[method], label=LABELS[method])
             ax.set_xlabel(xlabel)
             ax.set_ylabel("parameter error")
-            ax.grid(True, which="both", alpha=0.3)
+            _log_axes(ax)
             ax.set_title(f"{SYSTEM_LABELS[system]}: ({'ab'[i]}) {mode}", fontsize=9)
     axes[0, 0].legend(fontsize=8)
     fig.suptitle("Sampled (a) and noisy sampled (b) observations, cubic splines (fig. 2.9)")
@@ -393,7 +416,7 @@ def scaling(out, *, trials, systems, methods, jobs, seed, quick, progress):
         ax.loglog(Mref, base * Mref, "k:", label="linear growth")
     ax.set_xlabel("number of observations M")
     ax.set_ylabel("fit time (s)")
-    ax.grid(True, which="both", alpha=0.3)
+    _log_axes(ax)
     ax.legend(fontsize=8)
     ax.set_title("Scaling with the number of observations (LQR 5x3)")
     fig.tight_layout()
@@ -470,7 +493,7 @@ def noise_robustness(out, *, trials, systems, methods, jobs, seed, quick, progre
     axes[1].set_ylabel("fit time per observation (s)")
     for ax in axes:
         ax.set_xlabel(f"noise std / channel range (0 plotted at {floor:g})")
-        ax.grid(True, which="both", alpha=0.3)
+        _log_axes(ax)
     axes[0].legend(fontsize=8)
     fig.suptitle("Noise robustness on the unicycle (samples every 1% of tf)")
     fig.tight_layout()

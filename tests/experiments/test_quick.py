@@ -1,0 +1,60 @@
+"""Quick mode of the chapter-2 experiments: artifacts exist, numbers are sane.
+
+Sane, on perfect observations with the known basis: the residual method
+learns the weights to near machine precision with no forward solve, far
+better than any bi-level method (Table 2.1's pattern); on sampled data its
+error grows with the sample period and with the noise (fig. 2.9's pattern).
+"""
+
+import os
+
+import numpy as np
+import pytest
+
+from invoc.experiments import run_experiment
+
+
+@pytest.fixture(scope="module")
+def table(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("table"))
+    return out, run_experiment("table-2.1", out=out, quick=True, progress=False)
+
+
+def test_table_2_1_quick(table):
+    out, df = table
+    for name in ("table-2.1.md", "table-2.1.csv", "results.sqlite"):
+        assert os.path.exists(os.path.join(out, name))
+    assert (df["status"] == "ok").all(), df.loc[df["status"] != "ok", "reason"].tolist()
+    md = open(os.path.join(out, "table-2.1.md")).read()
+    assert "(6.35e-08)" in md and "| Elastica | trajectory error |" in md
+    res = df[df["method"] == "residual"]
+    assert (res["forward_problems"] == 0).all()
+    assert res["parameter_error"].max() < 1e-12
+    for system in ("lqr", "unicycle", "elastica"):
+        sub = df[df["system"] == system]
+        bilevel = sub[sub["method"] != "residual"]
+        assert (bilevel["forward_problems"] > 0).all()
+        assert res[res["system"] == system]["parameter_error"].max() < \
+            1e-3 * bilevel["parameter_error"].min()
+
+
+def test_fig_2_9_quick(tmp_path):
+    out = str(tmp_path)
+    df = run_experiment("fig-2.9", out=out, quick=True, methods=["residual"],
+                        systems=["lqr", "unicycle"], progress=False)
+    assert os.path.exists(os.path.join(out, "fig-2.9.png"))
+    assert (df["status"] == "ok").all()
+    for system in ("lqr", "unicycle"):
+        for mode in ("period", "noise"):
+            sub = df[(df["system"] == system) & (df["mode"] == mode)].sort_values("value")
+            err = sub["parameter_error"].to_numpy()
+            assert np.all(np.isfinite(err)) and err[0] < err[-1]
+    noisy = df[df["mode"] == "noise"]
+    assert noisy["parameter_error"].max() < 1e-2
+
+
+def test_unknown_names_rejected(tmp_path):
+    with pytest.raises(ValueError, match="unknown experiment"):
+        run_experiment("table-9", out=str(tmp_path))
+    with pytest.raises(ValueError, match="unknown method"):
+        run_experiment("table-2.1", out=str(tmp_path), methods=["eiv"])
