@@ -247,6 +247,18 @@ class OptimalControlProblem:
             raise ValueError(f"{arg} must be finite, got {v}")
         return v
 
+    def check_boundary(self, x0, xf) -> tuple[np.ndarray, np.ndarray | None]:
+        """Validated ``(x0, xf)``: ``xf`` required for a fixed, None for a free endpoint."""
+        x0 = self.check_state(x0, "x0")
+        if self.terminal == "fixed":
+            if xf is None:
+                raise ValueError("xf is required when problem.terminal == 'fixed'")
+            return x0, self.check_state(xf, "xf")
+        if xf is not None:
+            raise ValueError("xf must be None when problem.terminal == 'free' "
+                             "(the final state is free)")
+        return x0, None
+
     # ------------------------------------------------------ vectorized evaluation
     def _mapped(self, name: str, n: int) -> ca.Function:
         # One mapped Function per (function, length), built once: evaluating a

@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
+from ._validate import check_times, check_values
+
 if TYPE_CHECKING:  # pragma: no cover
     from .problem import OptimalControlProblem
 
@@ -57,20 +59,6 @@ class SolverStats:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def _as_samples(values, N: int, arg: str) -> np.ndarray:
-    a = np.asarray(values, dtype=float)
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2 or a.shape[0] != N:
-        raise ValueError(f"{arg} must have shape (N, .) with N={N} samples matching t, "
-                         f"got shape {np.shape(values)}")
-    if not np.all(np.isfinite(a)):
-        bad = np.argwhere(~np.isfinite(a))[0]
-        raise ValueError(f"{arg} has a non-finite value at sample {bad[0]}, "
-                         f"channel {bad[1]}")
-    return a
-
-
 def _spline(t: np.ndarray, values: np.ndarray):
     k = min(3, t.shape[0] - 1)
     return make_interp_spline(t, values, k=k, axis=0)
@@ -102,21 +90,11 @@ class Trajectory:
     """
 
     def __init__(self, t, x, u, *, costate=None, stats: SolverStats | None = None):
-        t = np.asarray(t, dtype=float)
-        if t.ndim != 1 or t.shape[0] < 2:
-            raise ValueError(f"t must be a 1-D array of at least 2 times, got shape {t.shape}")
-        if not np.all(np.isfinite(t)):
-            raise ValueError(f"t has a non-finite value at sample "
-                             f"{int(np.argmax(~np.isfinite(t)))}")
-        steps = np.diff(t)
-        if np.any(steps <= 0):
-            i = int(np.argmax(steps <= 0))
-            raise ValueError(f"t must be strictly increasing: t[{i + 1}]={t[i + 1]!r} "
-                             f"<= t[{i}]={t[i]!r}")
+        t = check_times(t, "t", min_samples=2)
         N = t.shape[0]
-        x = _as_samples(x, N, "x")
-        u = _as_samples(u, N, "u")
-        p = None if costate is None else _as_samples(costate, N, "costate")
+        x = check_values(x, N, "x")
+        u = check_values(u, N, "u")
+        p = None if costate is None else check_values(costate, N, "costate")
         if p is not None and p.shape[1] != x.shape[1]:
             raise ValueError(f"costate must have n={x.shape[1]} columns like x, "
                              f"got {p.shape[1]}")

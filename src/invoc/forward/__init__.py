@@ -111,14 +111,7 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     c = problem.check_weights(weights)
-    x0 = problem.check_state(x0, "x0")
-    if problem.terminal == "fixed":
-        if xf is None:
-            raise ValueError("xf is required when problem.terminal == 'fixed'")
-        xf = problem.check_state(xf, "xf")
-    elif xf is not None:
-        raise ValueError("xf must be None when problem.terminal == 'free' "
-                         "(the final state is free)")
+    x0, xf = problem.check_boundary(x0, xf)
     if warm_start is not None:
         if not isinstance(warm_start, Trajectory):
             raise ValueError("warm_start must be a Trajectory")

@@ -383,13 +383,7 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     ('indirect', True)
     """
     c = problem.check_weights(weights)
-    x0 = problem.check_state(x0, "x0")
-    if problem.terminal == "fixed":
-        if xf is None:
-            raise ValueError("xf is required when problem.terminal == 'fixed'")
-        xf = problem.check_state(xf, "xf")
-    elif xf is not None:
-        raise ValueError("xf must be None when problem.terminal == 'free'")
+    x0, xf = problem.check_boundary(x0, xf)
     if problem.has_input_bounds:
         raise ValueError("the indirect method assumes an unconstrained input, but the "
                          "problem has input_bounds; use method='collocation'")

@@ -16,6 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._validate import check_times, check_values
+
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
     from ..trajectory import Trajectory
@@ -85,18 +87,7 @@ class Samples:
     """
 
     def __init__(self, t, values, channels: Sequence[str]):
-        t = np.array(t, dtype=float)
-        if t.ndim != 1 or t.shape[0] < 1:
-            raise ValueError(f"t must be a non-empty 1-D array of times, got shape {t.shape}")
-        if not np.all(np.isfinite(t)):
-            raise ValueError(f"t has a non-finite value at sample "
-                             f"{int(np.argmax(~np.isfinite(t)))}")
-        steps = np.diff(t)
-        if np.any(steps <= 0):
-            i = int(np.argmax(steps <= 0))
-            what = "duplicate time stamp" if steps[i] == 0 else "times not increasing"
-            raise ValueError(f"t must be strictly increasing ({what}): t[{i + 1}]="
-                             f"{t[i + 1]!r} <= t[{i}]={t[i]!r}")
+        t = check_times(t)
         values = np.array(values, dtype=float)
         if values.ndim == 1:
             values = values[:, None]
@@ -119,11 +110,7 @@ class Samples:
         if len(set(channels)) != len(channels):
             dup = next(c for c in channels if channels.count(c) > 1)
             raise ValueError(f"channels must be distinct, {dup!r} appears twice")
-        bad = ~np.isfinite(values)
-        if np.any(bad):
-            i, j = np.argwhere(bad)[0]
-            raise ValueError(f"values has a non-finite value at sample {i}, "
-                             f"channel {channels[j]!r}")
+        values = check_values(values, t.shape[0], "values", channels)
         t.setflags(write=False)
         values.setflags(write=False)
         self._t, self._values, self._channels = t, values, channels

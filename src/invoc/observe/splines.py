@@ -57,6 +57,7 @@ import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline, make_smoothing_spline
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
+from .._validate import check_times, check_values
 from ..trajectory import SolverStats, Trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -410,38 +411,6 @@ def smooth_channels(t, y, smoothing="auto", noise_scale=None) -> tuple[ChannelSp
     return splines, info
 
 
-def _check_times(t) -> np.ndarray:
-    t = np.asarray(t, dtype=float)
-    if t.ndim != 1:
-        raise ValueError(f"t must be a 1-D array of sample times, got shape {t.shape}")
-    if not np.all(np.isfinite(t)):
-        raise ValueError(f"t has a non-finite value at sample {int(np.argmax(~np.isfinite(t)))}")
-    steps = np.diff(t)
-    if np.any(steps <= 0):
-        i = int(np.argmax(steps <= 0))
-        what = "duplicate time stamp" if steps[i] == 0 else "times not increasing"
-        raise ValueError(f"t must be strictly increasing ({what}): t[{i + 1}]={t[i + 1]!r} "
-                         f"<= t[{i}]={t[i]!r}")
-    return t
-
-
-def _check_values(v, N: int, arg: str, allow_nan_columns: bool = False) -> np.ndarray:
-    a = np.asarray(v, dtype=float)
-    if a.ndim == 1:
-        a = a[:, None]
-    if a.ndim != 2 or a.shape[0] != N:
-        raise ValueError(f"{arg} must have shape (N, .) with N={N} rows matching t, got "
-                         f"shape {np.shape(v)}")
-    bad = ~np.isfinite(a)
-    if allow_nan_columns:
-        # A column entirely NaN marks an unobserved input.
-        bad &= ~np.all(np.isnan(a), axis=0)[None, :]
-    if np.any(bad):
-        i, j = np.argwhere(bad)[0]
-        raise ValueError(f"{arg} has a non-finite value at sample {i}, column {j}")
-    return a
-
-
 def from_samples(t, x, u=None, *, problem: "OptimalControlProblem | None" = None,
                  smoothing="auto", noise_scale=None,
                  input_recovery_options: dict | None = None) -> Trajectory:
@@ -513,12 +482,12 @@ def from_samples(t, x, u=None, *, problem: "OptimalControlProblem | None" = None
     from .samples import Samples, channel_names
 
     start = time.perf_counter()
-    t = _check_times(t)
+    t = check_times(t)
     N = t.shape[0]
-    x = _check_values(x, N, "x")
+    x = check_values(x, N, "x")
     n = x.shape[1]
     if u is not None:
-        u = _check_values(u, N, "u", allow_nan_columns=True)
+        u = check_values(u, N, "u", allow_nan_columns=True)
     if problem is not None:
         if n != problem.n_states:
             raise ValueError(f"x has {n} columns but the problem has n_states="
