@@ -24,7 +24,7 @@ from invoc.forward.collocation import DEFAULT_IPOPT_OPTIONS, _radau_tables
 from invoc.systems import linear_quadratic, unicycle
 
 
-def opti_baseline(problem, x0, intervals=20, degree=6):
+def opti_baseline(problem, x0, intervals=30, degree=8):
     """The LGR transcription of ``problem`` written directly with Opti."""
     n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
     tau, C, w = _radau_tables(degree)

@@ -91,7 +91,7 @@ def test_trajectory_error_closed_form_on_different_grids():
 
 
 def test_trajectory_error_matches_adaptive_quadrature_twin():
-    # A solver trajectory (degree-6 pieces on 20 intervals) against a spline
+    # A solver trajectory (polynomial pieces on the mesh intervals) against a spline
     # on an unrelated grid: only merged breakpoints integrate this exactly.
     problem = double_integrator()
     pred = solve_forward(problem, [1.0, 0.5, 0.3], [1.0, -0.5])

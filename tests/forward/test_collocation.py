@@ -13,10 +13,11 @@ N(0, 1), controllable, ``Q = diag U[0, 1]``, ``R = diag U[0.05, 1]``,
 Mesh.  The accuracy targets (relative cost 1e-8, state 1e-6) need 40
 intervals of degree 9 on this class: closed-loop eigenvalues reach ~10 in
 magnitude (hypothesis found one at -9.6, where 30 x 8 gave a state error of
-2.2e-6 and 40 x 9 1.4e-8).  The default mesh (20 x 6) is coarser: on 11
-random instances its relative cost error reached 1.4e-8, its state error
-2.6e-5 and its relative costate error 4.5e-5; ``test_default_mesh_accuracy``
-pins its level on one instance.
+2.2e-6 and 40 x 9 1.4e-8).  The default mesh (30 x 8) is coarser than that;
+the former default 20 x 6 reached, on 11 random instances, a relative cost
+error of 1.4e-8, a state error of 2.6e-5 and a relative costate error of
+4.5e-5; ``test_default_mesh_accuracy`` holds the default to the bounds
+measured for 20 x 6.
 """
 
 from __future__ import annotations
@@ -87,8 +88,9 @@ def test_random_lqr_property(seed):
 
 
 def test_default_mesh_accuracy():
-    # The default 20 x 6 mesh on one instance of this class (measured: relative
-    # cost 2.0e-10, state 3.2e-6, relative costate 7.3e-6); bounds ~10x above.
+    # The default mesh on one instance of this class; the bounds are ~10x
+    # above what the coarser former default 20 x 6 gave (relative cost
+    # 2.0e-10, state 3.2e-6, relative costate 7.3e-6).
     problem, weights, x0 = random_lqr(np.random.default_rng(7))
     exact = solve_lq_problem(problem, weights, x0)
     traj = solve_forward(problem, weights, x0)

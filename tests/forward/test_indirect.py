@@ -232,7 +232,7 @@ def test_elastica_endpoint_from_an_extremal_is_recovered():
     for traj in (col, ind):
         np.testing.assert_allclose(traj.xf, b, atol=1e-8)
         np.testing.assert_allclose(traj.x0, 0.0, atol=1e-12)
-    # Collocation (20 x 6 LGR) is accurate to ~2e-9 in the state here; the BVP
+    # Collocation (20 x 6 LGR) was accurate to ~2e-9 in the state here; the BVP
     # at tol 1e-10 to ~5e-12 (measured); both are held to a margin above.
     np.testing.assert_allclose(col.state_at(ts), ext.state_at(ts), atol=1e-7)
     np.testing.assert_allclose(ind.state_at(ts), ext.state_at(ts), atol=1e-9)

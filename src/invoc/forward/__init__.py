@@ -42,7 +42,7 @@ METHODS = ("collocation", "indirect", "riccati")
 
 
 def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
-                  method: str = "collocation", intervals=20, degree: int = 6,
+                  method: str = "collocation", intervals=30, degree: int = 8,
                   refine: bool = False, refine_tol: float = 1e-7, max_refinements: int = 6,
                   warm_start: Trajectory | None = None, ipopt_options: dict | None = None,
                   bvp_tol: float = 1e-10, max_nodes: int = 100_000,
@@ -65,10 +65,14 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         See the module docstring.
     intervals : int or sequence of float
         Collocation mesh: number of equal intervals, or boundaries as
-        fractions of the horizon.  Default 20.
+        fractions of the horizon.  Default 30.
     degree : int
-        Collocation points per interval.  Default 6.  With the default mesh
-        the relative cost error on the unicycle of eq. (2.48) is below 1e-8.
+        Collocation points per interval, 1 to 9.  Default 8.  With the default
+        mesh the relative cost error on random unicycle trials of eq. (2.48)
+        was at most 3e-11 (20 x 6 reached 7.6e-9 on the same trials and
+        4.6e-7 on one with a small input weight).  Fast closed-loop modes
+        (some random LQR instances of eq. 2.40) need 40 x 9 for states
+        accurate to 1e-6, or ``refine=True``.
     refine : bool
         Refine the mesh by splitting intervals whose dynamics defect between
         the collocation points exceeds ``refine_tol`` (relative), re-solving

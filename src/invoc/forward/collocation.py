@@ -80,7 +80,7 @@ class Mesh:
     degree: int
 
     @classmethod
-    def make(cls, intervals=20, degree: int = 6) -> "Mesh":
+    def make(cls, intervals=30, degree: int = 8) -> "Mesh":
         if isinstance(intervals, (int, np.integer)) and not isinstance(intervals, bool):
             if intervals < 1:
                 raise ValueError(f"intervals must be >= 1, got {intervals}")
@@ -90,8 +90,10 @@ class Mesh:
             if (fr.ndim != 1 or fr.shape[0] < 2 or fr[0] != 0.0 or fr[-1] != 1.0
                     or np.any(np.diff(fr) <= 0)):
                 raise ValueError("intervals must be an int or increasing fractions from 0 to 1")
-        if isinstance(degree, bool) or not isinstance(degree, (int, np.integer)) or degree < 1:
-            raise ValueError(f"degree must be a positive integer, got {degree!r}")
+        if (isinstance(degree, bool) or not isinstance(degree, (int, np.integer))
+                or not 1 <= degree <= 9):
+            # CasADi tabulates Radau points up to degree 9.
+            raise ValueError(f"degree must be an integer from 1 to 9, got {degree!r}")
         return cls(tuple(float(v) for v in fr), int(degree))
 
     @property
