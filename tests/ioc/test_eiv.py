@@ -66,6 +66,40 @@ def test_zero_noise_all_channels_unicycle(unicycle_obs):
     assert np.sum((res.weights - ref.weights) ** 2) <= 1e-8
 
 
+def test_identifiability_diagnostics_at_the_solution(unicycle_obs):
+    # A constant feature does nothing to the necessary conditions under a fixed
+    # final time (the residual method's test case): the warning must say so.
+    import casadi as ca
+    import warnings
+
+    from invoc import IdentifiabilityWarning, OptimalControlProblem
+    problem, obs = unicycle_obs
+    timed = OptimalControlProblem(
+        dynamics=lambda t, x, u: [ca.cos(x[2]), ca.sin(x[2]), u[0]],
+        basis=lambda t, x, u: [x[0] ** 2, x[1] ** 2, x[2] ** 2, u[0] ** 2, 1 + 0 * x[0]],
+        n_states=3, n_inputs=1, tf=10.0, terminal="free")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = fit(timed, sample_trajectory(obs, 0.1), method="eiv",
+                  initial_weights=np.r_[_first(C_UNI), 0.0])
+    assert any(issubclass(w.category, IdentifiabilityWarning) for w in caught)
+    assert len(res.unidentified) == 1
+    np.testing.assert_allclose(np.abs(res.unidentified[0]), [0, 0, 0, 0, 1], atol=1e-6)
+    ok = fit(problem, sample_trajectory(obs, 0.1), method="eiv")
+    assert ok.unidentified == [] and np.isfinite(ok.condition)
+    assert ok.eigenvalues.shape == (4,)
+
+
+def test_docs_example_runs():
+    import pathlib
+    import re
+    doc = pathlib.Path(__file__).resolve().parents[2] / "docs" / "eiv.md"
+    (block,) = re.findall(r"```python\n(.*?)```", doc.read_text(), flags=re.S)
+    namespace: dict = {}
+    exec(compile(block, "docs/eiv.md", "exec"), namespace)
+    assert namespace["result"].success
+
+
 def test_zero_noise_all_channels_lqr():
     rng = np.random.default_rng(3)
     A, B = random_stable_lqr(rng)

@@ -264,7 +264,10 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     Returns
     -------
     IOCResult
-        With ``trajectories`` (the estimated, denoised and completed
+        With the residual method's identifiability diagnostics evaluated at
+        the estimated trajectories (``eigenvalues``, ``condition``,
+        ``unidentified``, and an ``IdentifiabilityWarning`` when some weight
+        combination is not determined), ``trajectories`` (the estimated, denoised and completed
         trajectories with their costates), ``noise_levels`` (by channel
         name), ``goodness_of_fit`` (mean squared normalized residual at the
         solution; about 1 when the model explains the data) and
@@ -421,12 +424,16 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         per_obs.append(float(np.sum(((model - b.data.values) / sigma[b.data.channels]) ** 2)
                              / b.n_values))
     gof = float(sol["f"])
+    diag = _identifiability(problem, trajectories, normalization_index, normalization_value,
+                            transversality, final_time)
     names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
     measured = sorted({int(ch) for d in data for ch in d.channels})
     return IOCResult(
         weights=weights, method="eiv", success=success,
         message=f"IPOPT: {status}", normalization=f"c[{normalization_index}] = {normalization_value:g}",
         residual=gof, residual_per_observation=np.array(per_obs), costates=trajectories,
+        eigenvalues=diag.eigenvalues, condition=diag.condition,
+        unidentified=list(diag.unidentified),
         n_forward_solves=0, n_iterations=int(st.get("iter_count", -1)),
         elapsed=time.perf_counter() - start_time, basis_names=tuple(problem.basis_names),
         trajectories=trajectories,
@@ -438,3 +445,25 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                      final_time=final_time),
         extra={"start": start_kind, "initial_weights": c0, "starts_tried": tried,
                "initialization_failures": init_failures})
+
+
+def _identifiability(problem, trajectories, index, value, transversality, final_time):
+    """The residual method's diagnostics (spectrum of H) at the estimated trajectories.
+
+    At the solution the estimated trajectories satisfy the necessary
+    conditions, so the quadratic form ``H`` of the residual method on them
+    tells which weight combinations the estimate pins down.  Its warning is
+    re-issued as this method's.
+    """
+    from .residual import fit_residual
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", IdentifiabilityWarning)
+        res = fit_residual(problem, trajectories, normalization="first",
+                           normalization_index=index, normalization_value=value,
+                           transversality=transversality, final_time=final_time,
+                           costates=False)
+    if any(issubclass(w.category, IdentifiabilityWarning) for w in caught):
+        warnings.warn(IdentifiabilityWarning(
+            f"errors-in-variables IOC: at the estimated trajectories {res.message}"),
+            stacklevel=4)    # the caller of invoc.fit
+    return res
