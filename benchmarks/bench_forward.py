@@ -5,8 +5,8 @@ prints the first-solve time (NLP build included), the repeated-solve time
 with new weights (cached NLP, warm start from the previous solution), and
 the same two figures for the same Legendre-Gauss-Radau discretization written
 directly with ``casadi.Opti`` (weights as ``opti.parameter``, warm start by
-``opti.set_initial`` from the previous solution), measured in the same run.
-The ratio ours/baseline is the figure to watch.
+``opti.set_initial`` from the previous solution), measured in the same run, the repeated solves of the two alternating.  The
+ratio ours/baseline is the figure to watch.
 
 Run:  python benchmarks/bench_forward.py [--repeats 20]
 """
@@ -47,35 +47,37 @@ def opti_baseline(problem, x0, intervals=30, degree=8):
     return opti, c, X, U
 
 
-def time_ours(problem, weight_sets, x0, repeats):
+def time_both(problem, weight_sets, x0, repeats):
+    """First solves, then repeated solves alternating invoc and Opti per weight set.
+
+    Alternating puts both solvers under the same background load, which on
+    a shared machine moves more than the difference being measured.
+    """
     start = time.perf_counter()
     traj = solve_forward(problem, weight_sets[0], x0)
-    first = time.perf_counter() - start
-    times, iters = [], []
-    for wts in weight_sets[1:repeats + 1]:
-        start = time.perf_counter()
-        traj = solve_forward(problem, wts, x0, warm_start=traj)
-        times.append(time.perf_counter() - start)
-        iters.append(traj.stats.iterations)
-    return first, float(np.median(times)), float(np.mean(iters)), traj.stats.objective
-
-
-def time_opti(problem, weight_sets, x0, repeats):
+    first_ours = time.perf_counter() - start
     start = time.perf_counter()
     opti, c, X, U = opti_baseline(problem, x0)
     opti.set_value(c, weight_sets[0])
     sol = opti.solve()
-    first = time.perf_counter() - start
-    times, iters = [], []
+    first_opti = time.perf_counter() - start
+    t_ours, t_opti, it_ours, it_opti = [], [], [], []
     for wts in weight_sets[1:repeats + 1]:
+        start = time.perf_counter()
+        traj = solve_forward(problem, wts, x0, warm_start=traj)
+        t_ours.append(time.perf_counter() - start)
+        it_ours.append(traj.stats.iterations)
         start = time.perf_counter()
         opti.set_initial(X, sol.value(X))
         opti.set_initial(U, sol.value(U))
         opti.set_value(c, wts)
         sol = opti.solve()
-        times.append(time.perf_counter() - start)
-        iters.append(sol.stats()["iter_count"])
-    return first, float(np.median(times)), float(np.mean(iters)), float(sol.value(opti.f))
+        t_opti.append(time.perf_counter() - start)
+        it_opti.append(sol.stats()["iter_count"])
+    ours = (first_ours, float(np.median(t_ours)), float(np.mean(it_ours)), traj.stats.objective)
+    base = (first_opti, float(np.median(t_opti)), float(np.mean(it_opti)),
+            float(sol.value(opti.f)))
+    return ours, base
 
 
 def random_lqr(rng, n=5, m=3):
@@ -104,8 +106,7 @@ def main(argv=None):
     for name, problem, k, n, x0 in cases:
         wsets = [np.concatenate([rng.uniform(0, 1, n), rng.uniform(0.05, 1, k - n)])
                  for _ in range(args.repeats + 1)]
-        ours = time_ours(problem, wsets, x0, args.repeats)
-        base = time_opti(problem, wsets, x0, args.repeats)
+        ours, base = time_both(problem, wsets, x0, args.repeats)
         for label, r in (("invoc", ours), ("Opti", base)):
             print(f"{name:10s} {label:9s} {1e3 * r[0]:11.1f} {1e3 * r[1]:12.2f} "
                   f"{r[2]:6.1f} {r[3]:16.10g}")
