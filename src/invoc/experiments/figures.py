@@ -259,7 +259,7 @@ def _grid(quick, full, fast):
 
 def fig_2_7(out, *, trials, systems, methods, jobs, seed, quick, progress):
     """Feature and trajectory error against the perturbation size ``||d||`` (fig. 2.7)."""
-    mags = _grid(quick, np.logspace(-4, 0, 9), [1e-3, 1e-1])
+    mags = _grid(quick, np.logspace(-4, 0, 5), [1e-3, 1e-1])
     units = [{"key": f"{s}/{m}/{v:.3e}", "system": s, "method": m, "magnitude": float(v),
               "seed": seed, "quick": quick} for s in systems for v in mags for m in methods]
     config = {"systems": list(systems), "methods": list(methods), "mags": mags, "seed": seed,
@@ -302,7 +302,7 @@ def _dynamics_worker(unit):
 
 def fig_2_8(out, *, trials, systems, methods, jobs, seed, quick, progress):
     """Trajectory prediction error under inaccurate dynamics (fig. 2.8)."""
-    deltas = _grid(quick, np.logspace(-4, -1, 7), [1e-3, 1e-1])
+    deltas = _grid(quick, np.logspace(-4, -1, 4), [1e-3, 1e-1])
     units = [{"key": f"{s}/{m}/{v:.3e}", "system": s, "method": m, "delta": float(v),
               "seed": seed, "quick": quick} for s in systems for v in deltas for m in methods]
     config = {"systems": list(systems), "methods": list(methods), "deltas": deltas,
@@ -337,8 +337,8 @@ def _sampled_worker(unit):
 
 def fig_2_9(out, *, trials, systems, methods, jobs, seed, quick, progress):
     """Parameter error against sample period (a) and noise level (b) (fig. 2.9)."""
-    periods = _grid(quick, [0.001, 0.002, 0.005, 0.01, 0.02, 0.05], [0.002, 0.02])
-    noises = _grid(quick, [1e-5, 1e-4, 1e-3, 1e-2, 5e-2], [1e-4, 1e-2])
+    periods = _grid(quick, [0.001, 0.003, 0.01, 0.03], [0.002, 0.02])
+    noises = _grid(quick, [1e-4, 1e-3, 1e-2, 5e-2], [1e-4, 1e-2])
     units = []
     for s in systems:
         for m in methods:
@@ -396,7 +396,7 @@ def _scaling_worker(unit):
 
 def scaling(out, *, trials, systems, methods, jobs, seed, quick, progress):
     """Fit time against the number of pooled observations M, per method (section 2.4.4)."""
-    Ms = [1, 2, 4] if quick else [1, 2, 5, 10, 20, 50, 100, 200]
+    Ms = [1, 2, 4] if quick else [1, 2, 5, 10, 30, 100, 300]
     units = [{"key": f"{m}/{M}", "method": m, "M": M, "seed": seed, "quick": quick}
              for m in methods for M in Ms if m == "residual" or M <= 10]
     config = {"methods": list(methods), "Ms": Ms, "seed": seed, "quick": quick}
@@ -468,7 +468,7 @@ def noise_robustness(out, *, trials, systems, methods, jobs, seed, quick, progre
     learn from smoothing-spline reconstructions, the errors-in-variables
     method from the raw samples (all channels, and positions only).
     """
-    noises = [0.0, 1e-3, 1e-2] if quick else [0.0, 1e-3, 3e-3, 1e-2, 2e-2, 5e-2]
+    noises = [0.0, 1e-3, 1e-2] if quick else [0.0, 1e-3, 1e-2, 5e-2]
     units = [{"key": f"{m}/{v:g}/{i}", "method": m, "noise": float(v), "trial": i,
               "seed": seed, "quick": quick}
              for m in methods for v in noises for i in range(trials)]
