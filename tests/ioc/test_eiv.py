@@ -137,6 +137,19 @@ def test_positions_only(unicycle_obs):
         fit(problem, smp, method="residual")
 
 
+def test_pooled_partial_observations_share_the_weights(unicycle_obs):
+    # Two positions-only observations from different initial states, one fit.
+    problem, obs = unicycle_obs
+    other = solve_forward(problem, C_UNI, [-1.0, 1.5, -0.4], method="indirect")
+    data = [sample_trajectory(o, 0.1, channels=["x1", "x2"], noise_std=1e-3, seed=s)
+            for s, o in enumerate((obs, other))]
+    res = fit(problem, data, method="eiv")
+    assert res.success and len(res.trajectories) == 2
+    assert parameter_error(res.weights, C_UNI, "first") <= 1e-3
+    assert res.residual_per_observation.shape == (2,)
+    np.testing.assert_allclose(res.trajectories[1].x0, other.x0, atol=1e-2)
+
+
 def test_goodness_of_fit_detects_a_wrong_cost_model(unicycle_obs):
     problem, obs = unicycle_obs
     ranges = np.ptp(np.hstack([obs.x, obs.u]), axis=0)
