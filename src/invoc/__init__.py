@@ -8,7 +8,7 @@ plan with that cost.
 from .errors import ForwardSolveError, IdentifiabilityWarning, InvocError, IOCSolveError
 from .forward import Mesh, solve_forward
 from .forward import check_second_order, integrate_extremal
-from .forward._threads import set_solver_threads
+from ._blas import set_solver_threads
 from .ioc import IOCResult, fit
 from .observe import (ObservationFileError, Samples, read_observations, read_samples,
                       write_observations)

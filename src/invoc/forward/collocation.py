@@ -41,7 +41,7 @@ from scipy.interpolate import PPoly
 
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
-from ._threads import apply_solver_threads
+from .._blas import apply_solver_threads
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem

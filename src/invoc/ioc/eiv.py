@@ -56,7 +56,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import IdentifiabilityWarning, IOCSolveError
-from ..forward._threads import apply_solver_threads
+from .._blas import apply_solver_threads
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
 from ..trajectory import SolverStats, Trajectory
 from .result import IOCResult

@@ -59,7 +59,7 @@ import numpy as np
 from ..errors import ForwardSolveError, IdentifiabilityWarning, IOCSolveError
 from ..trajectory import Trajectory
 from . import check_observations
-from ._blas_threads import single_blas_thread
+from .._blas import single_blas_thread
 from ._residual_blocks import BlockEvaluator
 from .normalize import NORMALIZATIONS, describe_direction, normalize_reduced_form
 from .result import IOCResult
