@@ -114,3 +114,23 @@ def install_counter(monkeypatch, **kwargs) -> CountingSolver:
     counter = CountingSolver(_bilevel.solve_forward, **kwargs)
     monkeypatch.setattr(_bilevel, "solve_forward", counter)
     return counter
+
+
+def walkthrough_case():
+    """The walk-through problem, its three exact observations and their costs."""
+    from invoc.systems import double_integrator
+    A, B, x0, costs = walkthrough()
+    return double_integrator(), [lqr_observation(A, B, c, x0) for c in costs], costs
+
+
+def fit_each_counted(problem, observations, method: str, **options):
+    """One fit per observation, each with its forward solves counted: [(result, calls)]."""
+    import pytest
+
+    from invoc import fit
+    fits = []
+    with pytest.MonkeyPatch.context() as mp:
+        for obs in observations:
+            counter = install_counter(mp)
+            fits.append((fit(problem, obs, method=method, **options), counter.calls))
+    return fits

@@ -10,32 +10,26 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _bilevel_helpers import install_counter, lqr_observation, random_lqr, walkthrough
+from _bilevel_helpers import fit_each_counted, walkthrough_case, install_counter, lqr_observation, random_lqr, walkthrough
 
 from invoc import Trajectory, fit
 from invoc.ioc.mombaur import fit_mombaur
 from invoc.metrics import evaluate, predict, trajectory_error
-from invoc.systems import double_integrator, linear_quadratic
+from invoc.systems import linear_quadratic
 
 HISTORY_FIELDS = {"iteration", "weights", "trajectory_error", "n_forward_solves"}
 
 
 @pytest.fixture(scope="module")
 def walk():
-    A, B, x0, costs = walkthrough()
-    return double_integrator(), [lqr_observation(A, B, c, x0) for c in costs], costs
+    return walkthrough_case()
 
 
 @pytest.fixture(scope="module")
 def walk_fits(walk):
     """One fit per observation of the walk-through, with the solves counted."""
-    problem, observations, costs = walk
-    fits = []
-    with pytest.MonkeyPatch.context() as mp:
-        for obs in observations:
-            counter = install_counter(mp)
-            fits.append((fit(problem, obs, method="mombaur"), counter.calls))
-    return fits
+    problem, observations, _ = walk
+    return fit_each_counted(problem, observations, "mombaur")
 
 
 def test_walkthrough_recovers_each_cost(walk, walk_fits):

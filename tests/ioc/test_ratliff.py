@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _bilevel_helpers import install_counter, lqr_observation, random_lqr, walkthrough
+from _bilevel_helpers import fit_each_counted, walkthrough_case, install_counter, lqr_observation, random_lqr, walkthrough
 
 from invoc import IOCSolveError, fit, solve_forward
 from invoc.ioc.ratliff import fit_ratliff, loss_augmented_problem, project_weights
 from invoc.metrics import evaluate
-from invoc.systems import double_integrator, linear_quadratic
+from invoc.systems import linear_quadratic
 
 HISTORY_FIELDS = {"iteration", "weights", "feature_error", "objective", "step_size",
                   "n_forward_solves"}
@@ -23,19 +23,14 @@ HISTORY_FIELDS = {"iteration", "weights", "feature_error", "objective", "step_si
 
 @pytest.fixture(scope="module")
 def walk():
-    A, B, x0, costs = walkthrough()
-    return double_integrator(), [lqr_observation(A, B, c, x0) for c in costs], costs
+    return walkthrough_case()
 
 
 @pytest.fixture(scope="module")
 def walk_fits(walk):
+    """One fit per observation of the walk-through, with the solves counted."""
     problem, observations, _ = walk
-    fits = []
-    with pytest.MonkeyPatch.context() as mp:
-        for obs in observations:
-            counter = install_counter(mp)
-            fits.append((fit(problem, obs, method="ratliff"), counter.calls))
-    return fits
+    return fit_each_counted(problem, observations, "ratliff")
 
 
 def test_walkthrough_feature_error(walk, walk_fits):

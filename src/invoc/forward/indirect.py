@@ -439,7 +439,7 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         return evaluate(t, ys, True).A.transpose(1, 2, 0) * d_ratio
 
     I, Z = np.eye(n), np.zeros((n, n))
-    dx, dp = d[:n], d[n:]
+    dx = d[:n]
     # Boundary conditions in the scaled variables, each row divided by the
     # scale of the variable it constrains.
     if xf is None:

@@ -1166,7 +1166,6 @@ def lq_from_problem(problem: "OptimalControlProblem", weights) -> LinearQuadrati
     f, phi = sym["f"], sym["phi"]
     n, m = problem.n_states, problem.n_inputs
     xu = ca.vertcat(x, u)
-    var_names = list(problem.state_names) + list(problem.input_names)
 
     J = ca.jacobian(f, xu)
     bad = [i for i in range(n) if ca.depends_on(J[i, :], xu)]

@@ -231,7 +231,7 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
     normalization = check_normalization(normalization)
     c = project_weights(initial_guess(problem, initial_weights, seed, positive=False))
     c_init = c.copy()
-    k, M = problem.n_basis, len(obs)
+    k = problem.n_basis
 
     mu_star = np.array([o.feature_vector(problem) for o in obs])          # (M, k)
     augmented = [loss_augmented_problem(problem, o, sigma=loss_sigma, samples=loss_samples)
