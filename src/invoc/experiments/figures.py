@@ -337,7 +337,7 @@ def _sampled_worker(unit):
 
 def fig_2_9(out, *, trials, systems, methods, jobs, seed, quick, progress):
     """Parameter error against sample period (a) and noise level (b) (fig. 2.9)."""
-    periods = _grid(quick, [0.001, 0.003, 0.01, 0.03], [0.002, 0.02])
+    periods = _grid(quick, [0.001, 0.0025, 0.01, 0.025], [0.002, 0.02])
     noises = _grid(quick, [1e-4, 1e-3, 1e-2, 5e-2], [1e-4, 1e-2])
     units = []
     for s in systems:
