@@ -12,11 +12,9 @@ Choices the text leaves open, recorded here:
   has a uniformly random direction and norm ``||d||`` swept; LQR and
   unicycle use the Fourier basis (2.39) with frequencies 1 and 2 on each
   component of ``[x; u]``; the elastica adds the next two orders of its own
-  basis (2.50).  Perturbed observations come from collocation refined by the
-  indirect method; where a large perturbation of the terms in ``u`` makes
-  the Hamiltonian non-convex in ``u`` and the indirect method cannot
-  eliminate ``u``, from collocation on a 40 x 8 mesh (the record's
-  ``observation`` field says which).
+  basis (2.50).  Perturbed observations come from collocation on a 40 x 9
+  mesh (relative cost accuracy about 1e-10, which floors the errors at the
+  smallest perturbations, as the forward solver did in the dissertation).
 * fig-2.8: LQR ``A + A_p`` with ``A_p`` N(0,1) scaled to spectral radius
   ``eps``; unicycle speed and elastica length ``1 + eps`` with
   ``eps ~ U(0, delta)``; ``delta`` swept.
@@ -32,11 +30,11 @@ Choices the text leaves open, recorded here:
 from __future__ import annotations
 
 import os
+from functools import lru_cache
 
 import numpy as np
 import pandas as pd
 
-from ..errors import ForwardSolveError
 from ..systems import perfect_observation, walkthrough_trials
 from .common import COLORS, LABELS, SYSTEM_LABELS, draw_trial, fit_and_evaluate
 from .runner import run_units, unit_seed
@@ -215,6 +213,7 @@ def fig_2_6(out, *, trials, systems, methods, jobs, seed, quick, progress):
 
 
 # ----------------------------------------------------------------- fig 2.7
+@lru_cache(maxsize=16)
 def _perturbed_observation(system, seed, magnitude):
     from ..forward import solve_forward
     from ..systems.perturbations import (elastica_higher_order_terms,
@@ -230,18 +229,13 @@ def _perturbed_observation(system, seed, magnitude):
     true_problem = with_perturbed_cost(p, rho)
     w = np.concatenate([trial.weights, d])
     xf = trial.xf if p.terminal == "fixed" else None
-    seed_traj = solve_forward(true_problem, w, trial.x0, xf, warm_start=nominal)
-    try:
-        obs = solve_forward(true_problem, w, trial.x0, xf, method="indirect",
-                            warm_start=seed_traj)
-        kind = "indirect"
-    except ForwardSolveError:
-        # Large perturbations of the terms in u make H non-convex in u, where
-        # the indirect method's elimination of u fails; the direct method still
-        # finds the minimum, on a fine mesh.
-        obs = solve_forward(true_problem, w, trial.x0, xf, intervals=40, degree=8,
-                            warm_start=seed_traj)
-        kind = "collocation 40x8"
+    # The direct method on a fine mesh, not the indirect one: with 17-33
+    # basis functions the BVP of the perturbed LQR needed meshes that took up
+    # to 6 minutes per observation, and large perturbations of the terms in
+    # u make H non-convex in u, where the indirect method cannot eliminate u.
+    obs = solve_forward(true_problem, w, trial.x0, xf, intervals=40, degree=9,
+                        warm_start=nominal)
+    kind = "collocation 40x9"
     return trial, obs, kind
 
 
