@@ -44,6 +44,21 @@ __all__ = ["fig_2_5", "fig_2_6", "fig_2_7", "fig_2_8", "fig_2_9", "scaling"]
 
 ITERATIVE = ("mombaur", "abbeel", "ratliff")
 
+#: Caps on the bi-level methods in the fig-2.7 and fig-2.9 sweeps: Mombaur's
+#: search on noisy elastica observations, where many forward solves fail
+#: (each failure spending IPOPT's full iteration budget), ran for more than
+#: ten minutes per unit; 300 evaluations and 200 IPOPT iterations per forward
+#: solve bound it without changing the converged results elsewhere.
+SWEEP_CAPS = {"mombaur": {"max_evaluations": 300}}
+SWEEP_FORWARD = {"ipopt_options": {"max_iter": 200}}
+
+
+def _sweep_options(method: str, quick: bool) -> dict:
+    if method == "residual":
+        return {}
+    caps = {} if quick else SWEEP_CAPS.get(method, {})    # quick mode's caps are smaller
+    return {**caps, "forward_options": SWEEP_FORWARD}
+
 
 def _pyplot():
     try:
@@ -242,7 +257,8 @@ def _perturbed_observation(system, seed, magnitude):
 def _perturbation_worker(unit):
     trial, obs, kind = _perturbed_observation(unit["system"], unit["seed"], unit["magnitude"])
     rec = fit_and_evaluate(trial.problem, [obs], unit["method"], trial.weights,
-                           quick=unit["quick"], seed=unit["seed"], system=unit["system"])
+                           quick=unit["quick"], seed=unit["seed"], system=unit["system"],
+                           options=_sweep_options(unit["method"], unit["quick"]))
     rec["observation"] = kind
     return rec
 
@@ -257,7 +273,7 @@ def fig_2_7(out, *, trials, systems, methods, jobs, seed, quick, progress):
     units = [{"key": f"{s}/{m}/{v:.3e}", "system": s, "method": m, "magnitude": float(v),
               "seed": seed, "quick": quick} for s in systems for v in mags for m in methods]
     config = {"systems": list(systems), "methods": list(methods), "mags": mags, "seed": seed,
-              "quick": quick}
+              "quick": quick, "caps": [SWEEP_CAPS, SWEEP_FORWARD]}
     df = _run("fig-2.7", out, config, units, _perturbation_worker, jobs, progress)
     _sweep_plot(df, out, "fig-2.7", "magnitude", "perturbation ||d||",
                 [("feature_error", "feature error"), ("trajectory_error", "trajectory error")],
@@ -326,7 +342,7 @@ def _sampled_worker(unit):
                            smoothing=smoothing)
     return fit_and_evaluate(trial.problem, [rebuilt], unit["method"], trial.weights,
                             quick=unit["quick"], seed=unit["seed"], system=unit["system"],
-                            evaluate_on=[obs])
+                            evaluate_on=[obs], options=_sweep_options(unit["method"], unit["quick"]))
 
 
 def fig_2_9(out, *, trials, systems, methods, jobs, seed, quick, progress):
@@ -343,7 +359,8 @@ def fig_2_9(out, *, trials, systems, methods, jobs, seed, quick, progress):
                        "mode": "noise", "value": float(v), "seed": seed, "quick": quick}
                       for v in noises]
     config = {"systems": list(systems), "methods": list(methods), "periods": periods,
-              "noises": noises, "seed": seed, "quick": quick}
+              "noises": noises, "seed": seed, "quick": quick,
+              "caps": [SWEEP_CAPS, SWEEP_FORWARD]}
     df = _run("fig-2.9", out, config, units, _sampled_worker, jobs, progress)
     plt = _pyplot()
     fig, axes = plt.subplots(2, len(systems), figsize=(4.2 * len(systems), 6.6), squeeze=False)
