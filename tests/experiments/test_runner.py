@@ -75,10 +75,16 @@ def _table(out):
 
 
 def _rows(out):
-    con = sqlite3.connect(os.path.join(out, "results.sqlite"))
-    n = con.execute("SELECT COUNT(*) FROM units").fetchone()[0]
-    con.close()
-    return n
+    path = os.path.join(out, "results.sqlite")
+    if not os.path.exists(path):
+        return 0
+    con = sqlite3.connect(path, timeout=30)
+    try:
+        return con.execute("SELECT COUNT(*) FROM units").fetchone()[0]
+    except sqlite3.OperationalError:      # the store is being created
+        return 0
+    finally:
+        con.close()
 
 
 def test_killed_experiment_resumes_to_the_same_table(tmp_path):
@@ -91,7 +97,7 @@ def test_killed_experiment_resumes_to_the_same_table(tmp_path):
                             stderr=subprocess.DEVNULL)
     deadline = time.time() + 300
     while time.time() < deadline:
-        if os.path.exists(os.path.join(out, "results.sqlite")) and _rows(out) >= 2:
+        if _rows(out) >= 2:
             break
         time.sleep(0.2)
     proc.send_signal(signal.SIGKILL)
