@@ -59,6 +59,7 @@ from ..errors import IdentifiabilityWarning, IOCSolveError
 from .._blas import apply_solver_threads
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
 from ..trajectory import SolverStats, Trajectory
+from ._uncertainty import weight_covariance
 from .result import IOCResult
 
 __all__ = ["fit_eiv", "estimate_noise_levels", "ACCEPT_FIT"]
@@ -173,6 +174,7 @@ class _Block:
         model = ca.vertcat(ca.mtimes(self.X, Ex.T), ca.mtimes(self.U, Eu.T))   # (n+m, S)
         rows = [int(j) for j in data.channels]
         resid = (model[rows, :] - ca.DM(data.values.T)) / ca.DM(sigma[rows])
+        self.resid = ca.vec(resid)      # normalized misfit: unit noise variance per entry
         self.sq = ca.sumsqr(resid)
         self.n_values = data.values.size
         self.reg = input_reg * ca.sumsqr(self.U) / max(Nc * m, 1)
@@ -270,8 +272,12 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         combination is not determined), ``trajectories`` (the estimated, denoised and completed
         trajectories with their costates), ``noise_levels`` (by channel
         name), ``goodness_of_fit`` (mean squared normalized residual at the
-        solution; about 1 when the model explains the data) and
-        ``extra["start"]`` (which initialization was used).
+        solution; about 1 when the model explains the data),
+        ``standard_errors`` and ``covariance`` of the weights (Gauss-Newton,
+        from the curvature of the misfit under the constraints and the
+        normalization, :mod:`invoc.ioc._uncertainty`; 0 for the fixed
+        weight, NaN with ``extra["standard_errors_message"]`` saying why when
+        undetermined) and ``extra["start"]`` (which initialization was used).
     """
     start_time = time.perf_counter()
     if isinstance(observations, (list, tuple)):
@@ -424,6 +430,10 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         per_obs.append(float(np.sum(((model - b.data.values) / sigma[b.data.channels]) ** 2)
                              / b.n_values))
     gof = float(sol["f"])
+    fixed = [normalization_index]
+    if nonnegative:    # a weight at its bound 0 is held there, like the normalized one
+        fixed += [j for j in range(k) if j != normalization_index and weights[j] <= 1e-9]
+    unc = weight_covariance(w, ca.vertcat(*[b.resid for b in blocks]), g_all, wopt, fixed, k)
     diag = _identifiability(problem, trajectories, normalization_index, normalization_value,
                             transversality, final_time)
     names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
@@ -438,13 +448,14 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         elapsed=time.perf_counter() - start_time, basis_names=tuple(problem.basis_names),
         trajectories=trajectories,
         noise_levels={names[j]: float(sigma[j]) for j in measured},
-        goodness_of_fit=gof,
+        goodness_of_fit=gof, standard_errors=unc.standard_errors, covariance=unc.covariance,
         options=dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
                      normalization_index=normalization_index, normalization_value=normalization_value,
                      nonnegative=nonnegative, transversality=transversality,
                      final_time=final_time),
         extra={"start": start_kind, "initial_weights": c0, "starts_tried": tried,
-               "initialization_failures": init_failures})
+               "initialization_failures": init_failures,
+               "standard_errors_message": unc.message})
 
 
 def _identifiability(problem, trajectories, index, value, transversality, final_time):

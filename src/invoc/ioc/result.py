@@ -66,6 +66,17 @@ class IOCResult:
     goodness_of_fit : float or None
         Mean squared residual normalized by the noise levels (``"eiv"``):
         about 1 when the model explains the data, much larger when it does not.
+    standard_errors : ndarray, shape (k,), or None
+        Standard errors of ``weights`` (``"eiv"``, and methods that estimate
+        them): the square roots of the diagonal of ``covariance``; 0 for the
+        weight fixed by the normalization, NaN where the data do not
+        determine a weight.  They describe the spread of the estimate over
+        repeated noise draws at the given (or estimated) noise levels; they do
+        not include a model error (check ``goodness_of_fit`` first).
+    covariance : ndarray, shape (k, k), or None
+        The estimate's covariance (Gauss-Newton: from the curvature of the
+        misfit at the solution, under the necessary conditions and the
+        normalization; :mod:`invoc.ioc._uncertainty`).
     options : dict
         The options the method ran with.
     extra : dict
@@ -92,6 +103,8 @@ class IOCResult:
     trajectories: list | None = None
     noise_levels: dict | None = None
     goodness_of_fit: float | None = None
+    standard_errors: np.ndarray | None = None
+    covariance: np.ndarray | None = None
     options: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -158,6 +171,22 @@ class IOCResult:
             row["trajectory_error"] = ev["trajectory_error"]
             row["failed_predictions"] = ev["n_failed_predictions"]
         return row
+
+    def confidence_intervals(self, level: float = 0.95) -> np.ndarray:
+        """Normal-approximation intervals ``weights -/+ z * standard_errors``, shape (k, 2).
+
+        Raises ValueError when the method reported no standard errors.
+        """
+        from scipy.stats import norm
+
+        if self.standard_errors is None:
+            raise ValueError(f"method {self.method!r} reported no standard errors")
+        if not 0 < level < 1:
+            raise ValueError(f"level must be in (0, 1), got {level!r}")
+        z = norm.ppf(0.5 + 0.5 * level)
+        w = np.asarray(self.weights, float)
+        se = np.asarray(self.standard_errors, float)
+        return np.column_stack([w - z * se, w + z * se])
 
     def __repr__(self) -> str:
         w = np.array2string(np.asarray(self.weights), precision=6)
