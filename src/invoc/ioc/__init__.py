@@ -82,8 +82,11 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
     -------
     IOCResult
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
-    module, func = METHODS[method].split(":")
+    # A problem class may bring its own implementations of the methods (the
+    # geometric rod of invoc.systems.rod): its ``ioc_methods`` table.
+    table = getattr(problem, "ioc_methods", None) or METHODS
+    if method not in table:
+        raise ValueError(f"method must be one of {sorted(table)}, got {method!r}")
+    module, func = table[method].split(":")
     fn = getattr(importlib.import_module(module), func)
     return fn(problem, observations, **options)

@@ -110,13 +110,15 @@ def magnus6_steps(xi_nodes: np.ndarray, h: np.ndarray) -> np.ndarray:
     -------
     ndarray, shape (N, 6)
     """
-    A1, A2, A3 = (h[:, None] * xi_nodes[:, j] for j in range(3))
+    # The classical formula is for Y' = A(s) Y; q' = q A is Y = q^{-1} with
+    # Y' = -A Y, so Omega_q = -Omega(-A) (the single brackets change sign).
+    A1, A2, A3 = (-h[:, None] * xi_nodes[:, j] for j in range(3))
     a1 = A2
     a2 = np.sqrt(15.0) / 3.0 * (A3 - A1)
     a3 = 10.0 / 3.0 * (A3 - 2.0 * A2 + A1)
     C1 = bracket(a1, a2)
     C2 = -bracket(a1, 2.0 * a3 + C1) / 60.0
-    return a1 + a3 / 12.0 + bracket(-20.0 * a1 - a3 + C1, a2 + C2) / 240.0
+    return -(a1 + a3 / 12.0 + bracket(-20.0 * a1 - a3 + C1, a2 + C2) / 240.0)
 
 
 def prefix_product(E: np.ndarray) -> np.ndarray:
