@@ -142,6 +142,30 @@ def _compiled_rhs(sensitivity: bool):
     return ca.Function("rod_variational", [y, c, uo], [out])
 
 
+def _integrate(c, y0, times, want, u_offset, rtol, scale):
+    """The costate (and variational) solution at the increasing ``times``: (P, len(y0)).
+
+    DOP853 with dense output.  (CVODES through CasADi was 5 to 20 times
+    faster but, at the same tolerances, its Jacobi matrix near s = 0 and
+    its dense output were not accurate enough for the stability test and
+    the 1e-8 stiffness recovery.)
+    """
+    fn = _compiled_rhs(want)
+
+    zero = np.zeros(3)
+
+    def rhs(t, y):
+        uo = zero if u_offset is None else np.asarray(u_offset(np.atleast_1d(t)), float)[0]
+        return fn.call([y, c, uo])[0].full().ravel()
+
+    sol = solve_ivp(rhs, (0.0, 1.0), y0, method="DOP853", rtol=rtol, atol=rtol * scale,
+                    dense_output=True)
+    if not sol.success:
+        raise ForwardSolveError(f"rod costate integration failed: {sol.message}",
+                                status=str(sol.status))
+    return sol.sol(times).T, int(sol.nfev)
+
+
 @dataclass
 class RodShape:
     """An equilibrium shape sampled along the rod.
@@ -240,8 +264,9 @@ def solve_shape(c, a, s=None, *, steps: int = DEFAULT_STEPS, jacobi: bool = Fals
     Notes
     -----
     The costate (an ODE of its own, independent of ``q``) is integrated by
-    DOP853 with dense output; ``q`` by sixth-order Magnus steps between grid
-    points, each an exact SE(3) exponential, multiplied by a prefix scan.
+    DOP853 with dense output, its right-hand side a compiled CasADi
+    Function; ``q`` by sixth-order Magnus steps between grid points, each an
+    exact SE(3) exponential, multiplied by a prefix scan.
     """
     c = check_stiffness(c)
     a = check_costate(a)
@@ -258,30 +283,21 @@ def solve_shape(c, a, s=None, *, steps: int = DEFAULT_STEPS, jacobi: bool = Fals
         t = np.atleast_1d(t)
         return np.zeros((t.size, 3)) if u_offset is None else np.asarray(u_offset(t), float)
 
-    fn = _compiled_rhs(want)
-    zero = np.zeros(3)
-
-    def rhs(t, y):
-        uo = zero if u_offset is None else off(t)[0]
-        return fn.call([y, c, uo])[0].full().ravel()
-
-    sol = solve_ivp(rhs, (0.0, 1.0), y0, method="DOP853", rtol=rtol,
-                    atol=rtol * scale, dense_output=True)
-    if not sol.success:
-        raise ForwardSolveError(f"rod costate integration failed: {sol.message}",
-                                status=str(sol.status))
     h = np.diff(grid)
-    nodes = grid[:-1, None] + GAUSS3[None, :] * h[:, None]          # (N-1, 3)
-    mu_nodes = sol.sol(nodes.ravel())[:6].T.reshape(-1, 3, 6)
-    u_nodes = mu_nodes[..., :3] / c + off(nodes.ravel()).reshape(-1, 3, 3)
-    xi_nodes = np.concatenate([u_nodes, np.broadcast_to(_E1, mu_nodes.shape[:2]
-                                                                      + (3,))], -1)
+    nodes = (grid[:-1, None] + GAUSS3[None, :] * h[:, None]).ravel()      # (3 (N-1),)
+    times = np.concatenate([nodes, grid[out]])
+    order = np.argsort(times, kind="stable")
+    Yall = np.empty((times.size, y0.size))
+    Yall[order], nfev = _integrate(c, y0, times[order], want, u_offset, rtol, scale)
+    mu_nodes = Yall[:nodes.size, :6].reshape(-1, 3, 6)
+    u_nodes = mu_nodes[..., :3] / c + off(nodes).reshape(-1, 3, 3)
+    xi_nodes = np.concatenate([u_nodes, np.broadcast_to(_E1, mu_nodes.shape[:2] + (3,))], -1)
     q = prefix_product(exp_se3(magnus6_steps(xi_nodes, h)))[out]
-    Y = sol.sol(grid[out]).T
+    Y = Yall[nodes.size:]
     mu = Y[:, :6]
     R = q[:, :3, :3]
     orth = float(np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max())
-    stats = {"nfev": int(sol.nfev), "steps": int(grid.size - 1), "orthogonality_error": orth}
+    stats = {"nfev": nfev, "steps": int(grid.size - 1), "orthogonality_error": orth}
     sens = Y[:, 60:].reshape(-1, 6, 9) if want else None
     return RodShape(s=grid[out], R=R, p=q[:, :3, 3], u=mu[:, :3] / c + off(grid[out]), mu=mu,
                     c=c, a=a,
