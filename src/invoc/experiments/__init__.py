@@ -46,6 +46,13 @@ EXPERIMENTS = {
     "noise-robustness": _Spec("figures:noise_robustness", "parameter error against noise: "
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
+    "table-3.1": _Spec("rod:table_3_1", "Kirchhoff rod, perfect observations, all four methods "
+                       "(Table 3.1)", 50, 2, ("mombaur", "abbeel", "ratliff", "residual")),
+    "table-3.2": _Spec("rod:table_3_2", "lab-like steel cable: Tables 3.2 and 3.3, gravity / "
+                       "noise / sparsity ablation, precision against markers", 3, 1,
+                       ("mombaur", "abbeel", "ratliff", "residual", "eiv")),
+    "fig-3.4": _Spec("rod:fig_3_4", "3-D plot: markers, reconstructed and predicted cable",
+                     1, 1, ("residual", "eiv")),
 }
 
 

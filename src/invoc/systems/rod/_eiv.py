@@ -12,7 +12,8 @@ global chart, to the nonlinear least-squares problem
     + \\sum_l \\frac{|\\log(\\hat R_{il}^T R(s_l; c, a_i))|^2}{\\sigma_R^2},
     \\qquad c_{\\text{index}} = \\text{value},
 
-solved by SciPy's trust-region reflective method (``c > 0``) with the exact
+solved by Levenberg-Marquardt (SciPy / MINPACK) in the logarithms of the
+free stiffnesses (so ``c > 0``) and the costates, with the exact
 Jacobian from the variational equations in ``(a, c)``.  The standard errors
 are the Gauss-Newton covariance at the solution
 (:func:`invoc.ioc._uncertainty.constrained_least_squares_covariance`), with
@@ -151,8 +152,8 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
         and the residual method, each costate then shot to the measured end
         placement.
     least_squares_options : dict, optional
-        Passed to :func:`scipy.optimize.least_squares` (defaults
-        ``xtol = ftol = gtol = 1e-12``, ``max_nfev = 200``).
+        Passed to :func:`scipy.optimize.least_squares` (method ``"lm"``;
+        defaults ``xtol = ftol = gtol = 1e-12``, ``max_nfev = 100``).
     raise_on_failure : bool
 
     Returns
@@ -187,30 +188,35 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
     c0 = np.array(c0, float)
     c0[normalization_index] = normalization_value
     theta0 = np.concatenate([c0] + list(a0))
-    free = np.array([j for j in range(theta0.size) if j != normalization_index])
-    lb = np.full(free.size, -np.inf)
-    lb[: 2] = 1e-8 * normalization_value        # the two free stiffnesses stay positive
+    # Unknowns: log of the two free stiffnesses (positive without bounds, and
+    # scale-free) and the costates; Levenberg-Marquardt (MINPACK).
+    cfree = np.array([j for j in range(3) if j != normalization_index])
     misfit = _Misfit(data, problem.steps)
     pos_rows, rot_rows = misfit.groups()
-    opts = {"xtol": 1e-12, "ftol": 1e-12, "gtol": 1e-12, "max_nfev": 200}
+    opts = {"xtol": 1e-12, "ftol": 1e-12, "gtol": 1e-12, "max_nfev": 100}
     opts.update(least_squares_options or {})
 
     def full(x):
         th = theta0.copy()
-        th[free] = x
+        th[cfree] = np.exp(np.clip(x[:2], -30.0, 30.0))
+        th[3:] = x[2:]
         return th
 
-    def solve(x0):
-        return least_squares(lambda x: misfit._eval(full(x))[0], x0,
-                             jac=lambda x: misfit._eval(full(x))[1][:, free],
-                             bounds=(lb, np.inf), method="trf", x_scale="jac", **opts)
+    def jac(x):
+        th = full(x)
+        J = misfit._eval(th)[1]
+        return np.hstack([J[:, cfree] * th[cfree], J[:, 3:]])
 
-    x0 = np.maximum(theta0[free], lb + 1e-12 * normalization_value)
+    def solve(x0):
+        return least_squares(lambda x: misfit._eval(full(x))[0], x0, jac=jac, method="lm",
+                             x_scale="jac", **opts)
+
+    x0 = np.concatenate([np.log(theta0[cfree]), theta0[3:]])
     if sig is None:
         misfit.sigma = (1e-3, 1e-2)          # a first pass: relative weights only
         sol = solve(x0)
         r = sol.fun
-        dof = max(r.size - free.size, 1) / r.size
+        dof = max(r.size - x0.size, 1) / r.size
 
         def group_sigma(mask, scale):
             if not mask.any():

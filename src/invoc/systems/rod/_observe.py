@@ -249,21 +249,28 @@ def reconstruct(m: RodMarkers, s=None, *, smoothing="gcv") -> RodObservation:
         Arc lengths of the result (default 201 points on [0, 1]).
     smoothing : "gcv" or float
         Smoothing parameter of the position splines
-        (``scipy.interpolate.make_smoothing_spline``'s ``lam``); "gcv" chooses
-        it by generalized cross-validation per coordinate.
+        (``scipy.interpolate.make_smoothing_spline``'s ``lam``, natural cubic
+        smoothing splines); "gcv" chooses it by generalized cross-validation
+        per coordinate; 0 interpolates (not-a-knot cubic, for exact data).
 
     Returns
     -------
     RodObservation
     """
-    from scipy.interpolate import make_smoothing_spline
+    from scipy.interpolate import make_interp_spline, make_smoothing_spline
 
     s = np.linspace(0.0, 1.0, 201) if s is None else _check_arclength(s, "s", 8)
     ms, pos = m.marker_s, m.positions
     if ms[0] > 1e-12:          # the clamp: position 0 at s = 0
         ms, pos = np.concatenate([[0.0], ms]), np.vstack([np.zeros(3), pos])
-    lam = None if smoothing == "gcv" else float(smoothing)
-    splines = [make_smoothing_spline(ms, pos[:, j], lam=lam) for j in range(3)]
+    if smoothing == "gcv":
+        splines = [make_smoothing_spline(ms, pos[:, j]) for j in range(3)]
+    elif float(smoothing) == 0.0:
+        # Exact data: interpolate, with not-a-knot ends (a natural spline's zero
+        # second derivative at the ends would bend the tangent there).
+        splines = [make_interp_spline(ms, pos[:, j], k=3) for j in range(3)]
+    else:
+        splines = [make_smoothing_spline(ms, pos[:, j], lam=float(smoothing)) for j in range(3)]
     p = np.column_stack([sp(s) for sp in splines])
     dp = np.column_stack([sp.derivative()(s) for sp in splines])
     t = dp / np.linalg.norm(dp, axis=1, keepdims=True)

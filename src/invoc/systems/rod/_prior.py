@@ -72,7 +72,8 @@ class RodForward:
         for a0 in starts:
             self.n_solves += 1
             try:
-                a, _, _ = shoot(c, o.b, a0, tol=1e-10, steps=self.steps, u_offset=u_offset)
+                a, _, _ = shoot(c, o.b, a0, tol=1e-10, max_iterations=15, steps=self.steps,
+                                u_offset=u_offset)
                 shape = solve_shape(c, a, o.s, steps=self.steps, u_offset=u_offset)
             except (ValueError, ForwardSolveError) as exc:
                 self.failures.append({"observation": i, "weights": np.array(c), "status": str(exc)})

@@ -1,0 +1,358 @@
+"""The chapter-3 experiments: Table 3.1 (simulation) and Tables 3.2-3.3, fig. 3.4 (lab-like cable).
+
+``table-3.1``
+    Random stiffnesses and stable equilibria, one perfect observation each
+    (frames at 201 arc lengths, ``u`` from the frames), all four methods;
+    mean / median over trials beside the published means.
+``table-3.2``
+    The lab-like synthetic steel cable (:mod:`invoc.systems.rod._cable`):
+    a few gripper placements observed by sparse noisy markers under gravity.
+    Table 3.2 (errors per method, prior methods and the residual method on
+    the spline reconstruction, the errors-in-variables fit on the raw
+    markers), Table 3.3 (learned stiffnesses against the ideal model, with
+    standard errors), the ablation (gravity, noise, sparsity switched off
+    one at a time, and all together) and the precision a number of markers
+    and frames buys (standard errors of the EIV fit).
+``fig-3.4``
+    Markers, reconstructed rod and predicted rod in 3-D.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+import pandas as pd
+
+from ..metrics import parameter_error
+from .runner import run_units, unit_seed
+from .store import ResultStore
+
+__all__ = ["table_3_1", "table_3_2", "fig_3_4", "ROD_METHODS", "PUBLISHED_3_1",
+           "PUBLISHED_3_2", "ABLATION"]
+
+ROD_METHODS = ("mombaur", "abbeel", "ratliff", "residual")
+#: Table 3.1 of the dissertation (means over 50 trials).
+PUBLISHED_3_1 = {
+    "computation_s": (95, 9, 15, 1), "forward_problems": (71, 5, 10, 0),
+    "parameter_error": (3.38e-2, 8.92e-1, 9.71e-1, 3.96e-5),
+    "feature_error": (6.77e-7, 6.24e-3, 4.48e-3, 4.87e-7),
+    "trajectory_error": (1.94e-5, 7.95e-3, 8.82e-3, 6.14e-6),
+}
+#: Table 3.2 (hardware, averaged over two observations).
+PUBLISHED_3_2 = {
+    "computation_s": (424, 132, 93, 1), "forward_problems": (26, 15, 13, 0),
+    "feature_error": (0.521, 0.618, 0.715, 0.532),
+    "trajectory_error": (11.4, 12.3, 13.6, 12.5),
+}
+METRIC_LABELS = {"computation_s": "computation (s)", "forward_problems": "forward problems",
+                 "parameter_error": "parameter error", "feature_error": "feature error",
+                 "trajectory_error": "trajectory error"}
+LABELS = {"mombaur": "Mombaur", "abbeel": "Abbeel", "ratliff": "Ratliff",
+          "residual": "Residual (new)", "eiv": "Errors-in-variables (raw markers)"}
+_ROD = 7     # system id of the rod in the seeds
+
+
+def _options(method: str, quick: bool, seed: int) -> dict:
+    if method in ("residual", "eiv"):
+        return {}
+    opts = {"seed": int(seed)}
+    if method == "mombaur":
+        opts["max_evaluations"] = 30 if quick else 150
+    else:
+        opts["max_iterations"] = 5 if quick else 30
+    return opts
+
+
+# ----------------------------------------------------------------------------- Table 3.1
+
+def draw_rod_trial(seed: int, index: int):
+    """Random stiffnesses ``U[0.3, 1.5]^3`` and a stable equilibrium (``a`` in [-4, 4]^6)."""
+    from ..systems.rod._cable import random_placement
+    from ..systems.rod import observation, solve_shape
+    rng = np.random.default_rng(unit_seed(seed, _ROD, index))
+    c = rng.uniform(0.3, 1.5, 3)
+    a, _ = random_placement(rng, c)
+    sh = solve_shape(c, a, np.linspace(0.0, 1.0, 201))
+    return c, a, observation(sh.s, sh.R, sh.p)
+
+
+def _prediction_errors(c, observations):
+    from ..systems.rod._prior import feature_error, predict, trajectory_error
+    fe, te, unstable = [], [], 0
+    for o in observations:
+        pred, stable = predict(c, o)
+        unstable += int(not stable)
+        fe.append(feature_error(pred, o))
+        te.append(trajectory_error(pred, o))
+    return float(np.mean(fe)), float(np.mean(te)), unstable
+
+
+def table31_worker(unit: dict) -> dict:
+    import invoc
+    from ..systems import rod
+    c, a, obs = draw_rod_trial(unit["seed"], unit["trial"])
+    start = time.perf_counter()
+    r = invoc.fit(rod.problem(), obs, method=unit["method"], normalization_index=1,
+                  **_options(unit["method"], unit["quick"], unit["seed"] + unit["trial"]))
+    elapsed = time.perf_counter() - start
+    fe, te, unstable = _prediction_errors(r.weights, [obs])
+    return {"computation_s": elapsed, "forward_problems": r.n_forward_solves,
+            "parameter_error": parameter_error(r.weights, c, "unit"),
+            "parameter_error_c2": float(np.sum((r.weights - c / c[1]) ** 2)),
+            "feature_error": fe, "trajectory_error": te, "unstable_predictions": unstable,
+            "success": bool(r.success), "weights": [float(w) for w in r.weights],
+            "true_weights": [float(w) for w in c]}
+
+
+def _fmt(v, metric):
+    if v is None or not np.isfinite(v):
+        return "n/a"
+    if metric == "forward_problems":
+        return f"{v:.0f}"
+    if metric == "computation_s":
+        return f"{v:.3g}"
+    return f"{v:.2e}"
+
+
+def _method_table(df, methods, published, metrics, title):
+    ok = df[df["status"] == "ok"]
+    lines = [title, "", "| metric | " + " | ".join(LABELS[m] for m in methods) + " |",
+             "|" + " --- |" * (1 + len(methods))]
+    for metric in metrics:
+        cells = []
+        for j, m in enumerate(methods):
+            g = pd.to_numeric(ok[ok["method"] == m][metric], errors="coerce")
+            pub = published.get(metric)
+            pub_s = f" ({_fmt(pub[j], metric)})" if pub is not None and j < len(pub) else ""
+            failed = int((df[df["method"] == m]["status"] != "ok").sum())
+            fail_s = f", {failed} failed" if failed and metric == metrics[0] else ""
+            cells.append((f"{_fmt(g.mean(), metric)} / {_fmt(g.median(), metric)}"
+                          if len(g) else "n/a") + pub_s + fail_s)
+        lines.append(f"| {METRIC_LABELS[metric]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def table_3_1(out: str, *, trials: int = 50, systems=None, methods=ROD_METHODS, jobs: int = 1,
+              seed: int = 0, quick: bool = False, progress: bool = True) -> pd.DataFrame:
+    """Reproduce Table 3.1: perfect observations, known basis, all four methods."""
+    os.makedirs(out, exist_ok=True)
+    methods = [m for m in ROD_METHODS if m in methods]
+    units = [{"key": f"{t}:{m}", "trial": t, "method": m, "seed": seed, "quick": quick}
+             for t in range(trials) for m in methods]
+    config = {"trials": trials, "methods": methods, "seed": seed, "quick": quick}
+    with ResultStore(os.path.join(out, "results.sqlite")) as store:
+        df = run_units("table-3.1", config, units, table31_worker, store=store, jobs=jobs,
+                       progress=progress)
+    md = _method_table(df, methods, PUBLISHED_3_1, list(METRIC_LABELS),
+                       f"Table 3.1 reproduced (elastic rod, {trials} trials): mean / median, "
+                       "published mean in parentheses.")
+    with open(os.path.join(out, "table-3.1.md"), "w") as fh:
+        fh.write(md)
+    df.drop(columns=["traceback"], errors="ignore").to_csv(os.path.join(out, "table-3.1.csv"),
+                                                           index=False)
+    df.attrs["markdown"] = md
+    return df
+
+
+# ----------------------------------------------------------------------------- Table 3.2
+
+#: The ablation: which sources of error each configuration keeps.
+ABLATION = {
+    "lab": {},
+    "no gravity": {"gravity": 0.0},
+    "no noise": {"sigma_p": 0.0, "sigma_R": 0.0},
+    "dense": {"dense": True},
+    "ideal": {"gravity": 0.0, "sigma_p": 0.0, "sigma_R": 0.0, "dense": True},
+}
+#: Sparse, noise-only data: markers x frames for the precision table.
+PRECISION = [(6, (0.0, 1.0)), (12, (0.0, 1.0)), (12, (0.0, 1 / 3, 2 / 3, 1.0)),
+             (24, (0.0, 1 / 3, 2 / 3, 1.0)), (24, (0.0, 0.2, 0.4, 0.6, 0.8, 1.0))]
+
+
+def _cable_trials(config_name: str, seed: int, placements: int, setup=None):
+    from ..systems.rod._cable import CableSetup, cable_trial
+    setup = setup or CableSetup(**ABLATION[config_name])
+    # The same placements (rng) in every configuration, fresh noise per configuration.
+    return [cable_trial(np.random.default_rng(unit_seed(seed, _ROD, 100 + i)), setup,
+                        noise_rng=np.random.default_rng(unit_seed(seed, _ROD, 200 + i,
+                                                                  hash(config_name) % 1000)))
+            for i in range(placements)]
+
+
+def _smoothing(trial):
+    """Interpolate exact data, smooth (GCV) noisy data."""
+    return 0.0 if trial.setup.sigma_p == 0 else "gcv"
+
+
+def table32_worker(unit: dict) -> dict:
+    import invoc
+    from ..systems import rod
+    from ..systems.rod._cable import CABLE_STIFFNESS, CableSetup
+    setup = None
+    if unit["config"].startswith("precision"):
+        n, fs = PRECISION[unit["precision_index"]]
+        setup = CableSetup(gravity=0.0, n_markers=n, frame_s=fs)
+    trials = _cable_trials(unit["config"], unit["seed"], unit["placements"], setup)
+    problem = rod.problem()
+    start = time.perf_counter()
+    if unit["method"] == "eiv":
+        r = invoc.fit(problem, [t.markers for t in trials], method="eiv", normalization_index=1)
+    else:
+        recon = [rod.reconstruct(t.markers, smoothing=_smoothing(t)) for t in trials]
+        r = invoc.fit(problem, recon, method=unit["method"], normalization_index=1,
+                      **_options(unit["method"], unit["quick"], unit["seed"]))
+    elapsed = time.perf_counter() - start
+    recon = [rod.reconstruct(t.markers, smoothing=_smoothing(t)) for t in trials]
+    fe, te, unstable = _prediction_errors(r.weights, recon)
+    truth_obs = [rod.observation(t.truth.s, t.truth.R, t.truth.p, t.truth.u) for t in trials]
+    _, te_truth, _ = _prediction_errors(r.weights, truth_obs)
+    se = r.standard_errors if r.standard_errors is not None else np.full(3, np.nan)
+    return {"computation_s": elapsed, "forward_problems": r.n_forward_solves,
+            "feature_error": fe, "trajectory_error": te, "trajectory_error_truth": te_truth,
+            "unstable_predictions": unstable, "success": bool(r.success),
+            "c1": float(r.weights[0]), "c2": float(r.weights[1]), "c3": float(r.weights[2]),
+            "se1": float(se[0]), "se3": float(se[2]),
+            "stiffness_error": float(np.linalg.norm(r.weights - CABLE_STIFFNESS)),
+            "goodness_of_fit": r.goodness_of_fit}
+
+
+def table_3_2(out: str, *, trials: int = 3, systems=None, methods=None, jobs: int = 1,
+              seed: int = 0, quick: bool = False, progress: bool = True) -> pd.DataFrame:
+    """Tables 3.2 and 3.3 on the lab-like cable, the ablation and the precision table.
+
+    ``trials`` is the number of gripper placements (observations) pooled in
+    each fit.  Quick mode: one placement, the lab and ideal configurations
+    with the residual and errors-in-variables methods only.
+    """
+    os.makedirs(out, exist_ok=True)
+    all_methods = ("mombaur", "abbeel", "ratliff", "residual", "eiv")
+    methods = [m for m in all_methods if methods is None or m in methods]
+    configs = ["lab", "ideal"] if quick else list(ABLATION)
+    units = []
+    for cfg in configs:
+        for m in methods:
+            if cfg != "lab" and m not in ("residual", "eiv"):
+                continue       # the prior methods only on the lab data (Table 3.2)
+            units.append({"key": f"{cfg}:{m}", "config": cfg, "method": m, "seed": seed,
+                          "placements": trials, "quick": quick})
+    if not quick and "eiv" in methods:
+        for i in range(len(PRECISION)):
+            units.append({"key": f"precision{i}:eiv", "config": f"precision{i}",
+                          "precision_index": i, "method": "eiv", "seed": seed,
+                          "placements": 1, "quick": quick})
+    config = {"placements": trials, "methods": methods, "seed": seed, "quick": quick}
+    with ResultStore(os.path.join(out, "results.sqlite")) as store:
+        df = run_units("table-3.2", config, units, table32_worker, store=store, jobs=jobs,
+                       progress=progress)
+    md = _table32_markdown(df, methods, trials)
+    with open(os.path.join(out, "table-3.2.md"), "w") as fh:
+        fh.write(md)
+    df.drop(columns=["traceback"], errors="ignore").to_csv(os.path.join(out, "table-3.2.csv"),
+                                                           index=False)
+    df.attrs["markdown"] = md
+    return df
+
+
+def _table32_markdown(df, methods, placements):
+    from ..systems.rod._cable import CableSetup
+    lab = df[df["config"] == "lab"]
+    t2 = _method_table(lab, methods, PUBLISHED_3_2,
+                       ["computation_s", "forward_problems", "feature_error", "trajectory_error"],
+                       f"Table 3.2 reproduced on the lab-like cable ({CableSetup().label()}; "
+                       f"{placements} placements pooled in one fit; errors of the prediction at "
+                       "each placement against the spline reconstruction, as the hardware "
+                       "allowed; published in parentheses).")
+    lines = ["", "Table 3.3: learned stiffnesses (normalized c2 = 1; in brackets scaled to "
+             "c1 = 0.77 as the published row; +- one standard error where the method gives "
+             "one).", "", "| | c1 | c2 | c3 |", "| --- | --- | --- | --- |",
+             "| theoretical model (eq. 3.11) | 0.77 | 1 | 1 |",
+             "| published, hardware | 0.77 | 0.4 | 0.3 |"]
+    ok = df[df["status"] == "ok"]
+
+    def cell(r, j):
+        v = r[f"c{j}"]
+        se = r.get(f"se{j}", np.nan) if j != 2 else np.nan
+        s = f"{v:.3f}" + (f" +- {se:.2g}" if np.isfinite(se) else "")
+        return s
+    for _, r in ok[ok["config"] == "lab"].iterrows():
+        k = 0.77 / r["c1"] if r["c1"] > 0 else np.nan
+        lines.append(f"| {LABELS[r['method']]} | {cell(r, 1)} | 1 [{k:.2f}] | {cell(r, 3)} "
+                     f"[{k * r['c3']:.2f}] |")
+    lines += ["", "Ablation: each source of error switched off in turn (residual method on "
+              "the spline reconstruction; errors-in-variables on the raw markers). "
+              "Stiffness error is |c - (0.77, 1, 1)|.", "",
+              "| configuration | method | c1 | c3 | stiffness error | trajectory error "
+              "(vs truth) | goodness of fit |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for cfg in ABLATION:
+        for m in ("residual", "eiv"):
+            g = ok[(ok["config"] == cfg) & (ok["method"] == m)]
+            if not len(g):
+                continue
+            r = g.iloc[0]
+            gof = r.get("goodness_of_fit")
+            gof_s = f"{gof:.3g}" if gof is not None and np.isfinite(gof) else ""
+            lines.append(f"| {cfg} | {m} | {cell(r, 1)} | {cell(r, 3)} | "
+                         f"{r['stiffness_error']:.2e} | {r['trajectory_error_truth']:.2e} | "
+                         f"{gof_s} |")
+    prec = ok[ok["config"].str.startswith("precision")]
+    if len(prec):
+        lines += ["", "Precision the data buy (errors-in-variables, one placement, noise "
+                  "only: no gravity): standard errors of the learned torsion and bending "
+                  "stiffnesses.", "", "| markers | frames at | c1 | c3 |",
+                  "| --- | --- | --- | --- |"]
+        for _, r in prec.sort_values("config").iterrows():
+            n, fs = PRECISION[int(r["precision_index"])]
+            lines.append(f"| {n} | {', '.join(f'{v:.2g}' for v in fs)} | {cell(r, 1)} | "
+                         f"{cell(r, 3)} |")
+    failed = df[df["status"] != "ok"]
+    if len(failed):
+        lines += ["", "Failed units: " + "; ".join(f"{k}: {v}" for k, v in
+                                                   zip(failed["key"], failed["reason"]))]
+    return t2 + "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------- fig. 3.4
+
+def fig_3_4(out: str, *, trials: int = 1, systems=None, methods=None, jobs: int = 1,
+            seed: int = 0, quick: bool = False, progress: bool = True) -> pd.DataFrame:
+    """Fig. 3.4: markers, reconstructed rod and the rod predicted by the learned stiffnesses."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import invoc
+    from ..systems import rod
+    from ..systems.rod._prior import predict
+    os.makedirs(out, exist_ok=True)
+    trial = _cable_trials("lab", seed, 1)[0]
+    recon = rod.reconstruct(trial.markers)
+    rows = []
+    preds = {}
+    for m in ("residual", "eiv"):
+        data = recon if m == "residual" else trial.markers
+        r = invoc.fit(rod.problem(), data, method=m, normalization_index=1)
+        preds[m] = predict(r.weights, recon)[0]
+        rows.append({"method": m, "c1": r.weights[0], "c3": r.weights[2], "status": "ok"})
+    fig = plt.figure(figsize=(6, 5))
+    ax = fig.add_subplot(projection="3d")
+    mk = trial.markers
+    ax.scatter(*mk.positions.T, color="k", s=14, label="markers")
+    ax.plot(*recon.p.T, color="tab:blue", lw=2, label="reconstruction (splines)")
+    ax.plot(*trial.truth.p.T, color="0.6", ls=":", label="true cable (with gravity)")
+    colors = {"residual": "tab:red", "eiv": "tab:orange"}
+    for m, sh in preds.items():
+        ax.plot(*sh.p.T, color=colors[m], ls="--",
+                label=f"predicted, {'residual' if m == 'residual' else 'errors-in-variables'}")
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    ax.legend(loc="upper left", fontsize=7)
+    ax.set_title("Fig. 3.4: lab-like cable, markers, reconstruction, prediction", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out, "fig-3.4.png"), dpi=130)
+    plt.close(fig)
+    df = pd.DataFrame(rows)
+    df.to_csv(os.path.join(out, "fig-3.4.csv"), index=False)
+    return df
