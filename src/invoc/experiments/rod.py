@@ -59,7 +59,7 @@ def _options(method: str, quick: bool, seed: int) -> dict:
         return {}
     opts = {"seed": int(seed)}
     if method == "mombaur":
-        opts["max_evaluations"] = 30 if quick else 150
+        opts["max_evaluations"] = 30 if quick else 60
     else:
         opts["max_iterations"] = 5 if quick else 30
     return opts
