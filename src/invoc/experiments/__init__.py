@@ -47,7 +47,7 @@ EXPERIMENTS = {
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
     "table-3.1": _Spec("rod:table_3_1", "Kirchhoff rod, perfect observations, all four methods "
-                       "(Table 3.1)", 50, 2, ("mombaur", "abbeel", "ratliff", "residual")),
+                       "(Table 3.1)", 50, 1, ("mombaur", "abbeel", "ratliff", "residual")),
     "table-3.2": _Spec("rod:table_3_2", "lab-like steel cable: Tables 3.2 and 3.3, gravity / "
                        "noise / sparsity ablation, precision against markers", 3, 1,
                        ("mombaur", "abbeel", "ratliff", "residual", "eiv")),

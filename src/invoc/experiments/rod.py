@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import time
+from functools import lru_cache
 
 import numpy as np
 import pandas as pd
@@ -59,9 +60,9 @@ def _options(method: str, quick: bool, seed: int) -> dict:
         return {}
     opts = {"seed": int(seed)}
     if method == "mombaur":
-        opts["max_evaluations"] = 30 if quick else 60
+        opts["max_evaluations"] = 20 if quick else 60
     else:
-        opts["max_iterations"] = 5 if quick else 30
+        opts["max_iterations"] = 4 if quick else 30
     return opts
 
 
@@ -171,9 +172,15 @@ PRECISION = [(6, (0.0, 1.0)), (12, (0.0, 1.0)), (12, (0.0, 1 / 3, 2 / 3, 1.0)),
              (24, (0.0, 1 / 3, 2 / 3, 1.0)), (24, (0.0, 0.2, 0.4, 0.6, 0.8, 1.0))]
 
 
-def _cable_trials(config_name: str, seed: int, placements: int, setup=None):
+@lru_cache(maxsize=8)
+def _cable_trials(config_name: str, seed: int, placements: int, precision_index=None):
+    """The held cables of a configuration (cached per process: its units share them)."""
     from ..systems.rod._cable import CableSetup, cable_trial
-    setup = setup or CableSetup(**ABLATION[config_name])
+    if precision_index is not None:
+        n, fs = PRECISION[precision_index]
+        setup = CableSetup(gravity=0.0, n_markers=n, frame_s=fs)
+    else:
+        setup = CableSetup(**ABLATION[config_name])
     # The same placements (rng) in every configuration, fresh noise per configuration.
     return [cable_trial(np.random.default_rng(unit_seed(seed, _ROD, 100 + i)), setup,
                         noise_rng=np.random.default_rng(unit_seed(seed, _ROD, 200 + i,
@@ -189,12 +196,9 @@ def _smoothing(trial):
 def table32_worker(unit: dict) -> dict:
     import invoc
     from ..systems import rod
-    from ..systems.rod._cable import CABLE_STIFFNESS, CableSetup
-    setup = None
-    if unit["config"].startswith("precision"):
-        n, fs = PRECISION[unit["precision_index"]]
-        setup = CableSetup(gravity=0.0, n_markers=n, frame_s=fs)
-    trials = _cable_trials(unit["config"], unit["seed"], unit["placements"], setup)
+    from ..systems.rod._cable import CABLE_STIFFNESS
+    trials = _cable_trials(unit["config"], unit["seed"], unit["placements"],
+                           unit.get("precision_index"))
     problem = rod.problem()
     start = time.perf_counter()
     if unit["method"] == "eiv":

@@ -28,12 +28,12 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from ...errors import ForwardSolveError, IOCSolveError
+from ...errors import IOCSolveError
 from ...ioc._uncertainty import constrained_least_squares_covariance
 from ...ioc.result import IOCResult
 from ._ioc import as_observations, fit_residual
 from ._observe import RodMarkers, RodObservation, markers, reconstruct
-from ._shape import shoot, solve_shape
+from ._shape import solve_shape
 
 __all__ = ["fit_eiv"]
 
@@ -116,14 +116,15 @@ def _initial_values(data, problem, normalization_index, normalization_value):
     obs = [reconstruct(d) for d in data]
     res = fit_residual(problem, obs, normalization_index=normalization_index,
                        normalization_value=normalization_value)
-    c0 = np.maximum(np.asarray(res.weights, float), 1e-2 * abs(normalization_value))
-    a0 = []
-    for d, a in zip(data, res.extra["initial_costates"]):
-        try:             # a start that reaches the measured gripper placement
-            a, _, _ = shoot(c0, d.b, a, tol=1e-10, max_iterations=30, steps=problem.steps)
-        except (ValueError, ForwardSolveError):
-            pass
-        a0.append(np.asarray(a, float))
+    # A reconstruction from few markers can give a tiny or negative stiffness;
+    # a start within a factor 5 of the fixed one keeps the first shapes tame
+    # (a torsion stiffness of 1e-2 makes the costate equations stiff).
+    c0 = np.clip(np.asarray(res.weights, float), 0.2 * normalization_value,
+                 5.0 * normalization_value)
+    # The residual method's costates (no shooting to the measured placement:
+    # from a poor start that can take many Newton steps, and the least
+    # squares below fits the placement anyway).
+    a0 = [np.asarray(a, float) for a in res.extra["initial_costates"]]
     return c0, a0
 
 
@@ -149,8 +150,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
     initial_weights : array_like (3,), optional
     initial_costates : list of array_like (6,), optional
         Starting values; default from :func:`~invoc.systems.rod.reconstruct`
-        and the residual method, each costate then shot to the measured end
-        placement.
+        and the residual method.
     least_squares_options : dict, optional
         Passed to :func:`scipy.optimize.least_squares` (method ``"lm"``;
         defaults ``xtol = ftol = gtol = 1e-12``, ``max_nfev = 100``).

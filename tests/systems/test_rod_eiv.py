@@ -1,0 +1,69 @@
+"""Errors-in-variables stiffness fit on markers, and the spline reconstruction (issue 12).
+
+References: the stiffnesses and shape that generated the markers; the
+closed-form precision argument that more markers and interior frames can
+only shrink the Gauss-Newton standard errors of the same rod.
+"""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import invoc
+from invoc.systems import rod
+
+C = np.array([0.77, 1.0, 1.0])
+A = np.array([0.5, -2.0, 3.0, -1.0, 4.0, -2.0])
+
+
+def _markers(n, frame_s, sigma_p=0.0, sigma_R=0.0, seed=0):
+    rng = np.random.default_rng(seed)
+    ms = np.linspace(1.0 / n, 1.0, n)
+    fs = np.asarray(frame_s, float)
+    sh = rod.solve_shape(C, A, np.union1d(np.union1d([0.0], ms), fs))
+    pos = sh.p[np.searchsorted(sh.s, ms)] + sigma_p * rng.normal(size=(n, 3))
+    Rf = sh.R[np.searchsorted(sh.s, fs)] @ Rotation.from_rotvec(
+        sigma_R * rng.normal(size=(fs.size, 3))).as_matrix()
+    return rod.markers(ms, pos, {float(s): R for s, R in zip(fs, Rf)})
+
+
+def test_eiv_on_exact_sparse_markers_recovers_stiffnesses():
+    m = _markers(10, (0.0, 0.5, 1.0))
+    r = invoc.fit(rod.problem(), m, method="eiv", normalization_index=1)
+    np.testing.assert_allclose(r.weights, C, atol=1e-6)
+    np.testing.assert_allclose(r.extra["initial_costates"][0], A, atol=1e-5)
+    assert r.standard_errors[1] == 0.0
+
+
+def test_standard_errors_say_when_the_data_determine_a_stiffness_poorly():
+    noise = {"position": 1e-3, "orientation": 1e-2}
+    sparse = invoc.fit(rod.problem(), _markers(6, (0.0, 1.0), 1e-3, 1e-2), method="eiv",
+                       noise_levels=noise)
+    rich = invoc.fit(rod.problem(), _markers(24, (0.0, 0.25, 0.5, 0.75, 1.0), 1e-3, 1e-2),
+                     method="eiv", noise_levels=noise)
+    assert np.all(rich.standard_errors[[0, 2]] < sparse.standard_errors[[0, 2]])
+    # Torsion is seen only through the frames: its standard error is the larger.
+    assert rich.standard_errors[0] > rich.standard_errors[2]
+    for r in (sparse, rich):     # the estimates lie within 4 standard errors
+        assert np.all(np.abs(r.weights - C)[[0, 2]] < 4 * r.standard_errors[[0, 2]])
+
+
+def test_reconstruction_of_dense_exact_markers_is_close():
+    s = np.linspace(0, 1, 101)
+    sh = rod.solve_shape(C, A, s)
+    m = rod.markers(s, sh.p, {float(x): R for x, R in zip(s, sh.R)})
+    rec = rod.reconstruct(m, s, smoothing=0.0)
+    assert np.abs(rec.p - sh.p).max() < 1e-12 and np.abs(rec.R - sh.R).max() < 1e-4
+    r = invoc.fit(rod.problem(), rec, method="residual")
+    np.testing.assert_allclose(r.weights, C, atol=5e-3)
+
+
+def test_bad_marker_input_is_named():
+    with pytest.raises(ValueError, match="marker_s"):
+        rod.markers([0.5, 0.2, 0.7, 0.9], np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="positions"):
+        rod.markers([0.1, 0.2, 0.7, 0.9], np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="rotation"):
+        rod.markers([0.1, 0.2, 0.7, 0.9], np.zeros((4, 3)), {1.0: 2 * np.eye(3)})
+    with pytest.raises(ValueError, match="outside the chart"):
+        rod.solve_shape(C, [1.0, 0.0, 0.0, 2.0, 0.0, 0.0])
