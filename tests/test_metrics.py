@@ -133,8 +133,8 @@ def test_projection_evaluator_falls_back_when_not_polynomial():
     # first-call check must send this mesh to the direct computation.
     t = np.linspace(0.0, 2.0, 9)
     base = poly_traj(t, [P([0, 0, 0, 1]), P([1, 1])], [P([0, 1, 1])])
-    pred = Trajectory._from_interpolants(base.t, base.x, base.u, None, base._xi, base._ui,
-                                         None, quad_points=2)
+    pred = Trajectory.from_interpolants(base.t, base.x, base.u, None, base.state_interpolant,
+                                        base.input_interpolant, None, quad_points=2)
     obs = poly_traj(np.linspace(0.0, 2.0, 6), [P([0, 1]), P([0])], [P([1])])
     ev = TrajectoryErrorEvaluator(obs)
     first, second = ev(pred), ev(pred)

@@ -10,7 +10,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["check_times", "check_values"]
+__all__ = ["check_times", "check_values", "check_int", "check_index", "check_positive",
+           "check_options", "check_horizon", "same_time", "HORIZON_RTOL"]
 
 
 def check_times(t, arg: str = "t", min_samples: int = 1) -> np.ndarray:
@@ -52,3 +53,102 @@ def check_values(values, N: int, arg: str, channels: Sequence[str] | None = None
         ch = repr(channels[j]) if channels is not None else str(j)
         raise ValueError(f"{arg} has a non-finite value at sample {i}, channel {ch}")
     return a
+
+
+# ---------------------------------------------------------------------------
+# Scalars and options
+# ---------------------------------------------------------------------------
+
+def check_int(value, arg: str, minimum: int | None = None,
+              maximum: int | None = None) -> int:
+    """``value`` as an int in ``[minimum, maximum]`` (either end optional).
+
+    Booleans are rejected although Python counts them as integers: ``True``
+    passed as a count is always a mistake.
+    """
+    ok = not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, np.integer))
+    if ok and ((minimum is not None and value < minimum)
+               or (maximum is not None and value > maximum)):
+        ok = False
+    if not ok:
+        if minimum is not None and maximum is not None:
+            what = f"an integer from {minimum} to {maximum}"
+        elif minimum is not None:
+            what = f"an integer >= {minimum}"
+        elif maximum is not None:
+            what = f"an integer <= {maximum}"
+        else:
+            what = "an integer"
+        raise ValueError(f"{arg} must be {what}, got {value!r}")
+    return int(value)
+
+
+def check_index(value, arg: str, size: int) -> int:
+    """``value`` as an index into a sequence of ``size`` items, ``[0, size)``."""
+    if (isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer))
+            or not 0 <= value < size):
+        raise ValueError(f"{arg} must be an integer in [0, {size}), got {value!r}")
+    return int(value)
+
+
+def check_positive(value, arg: str, allow_zero: bool = False) -> float:
+    """``value`` as a finite float > 0 (>= 0 with ``allow_zero``)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{arg} must be a number, got {value!r}") from None
+    if isinstance(value, (bool, np.bool_)) or not np.isfinite(v) or v < 0 \
+            or (v == 0 and not allow_zero):
+        raise ValueError(f"{arg} must be {'nonnegative' if allow_zero else 'positive'} "
+                         f"and finite, got {value!r}")
+    return v
+
+
+#: ``scipy.integrate.solve_ivp`` arguments that invoc's integrations set
+#: themselves (the problem, the output they read, and the stopping events).
+SOLVE_IVP_RESERVED = ("fun", "t_span", "y0", "t_eval", "dense_output", "vectorized", "args",
+                      "events")
+
+
+def check_options(options, reserved: Sequence[str], arg: str, why: str | None = None) -> dict:
+    """A copy of the pass-through options dict ``options`` (None -> ``{}``).
+
+    ``reserved`` are the keys invoc sets itself (the function's own arguments,
+    or what the algorithm depends on); setting one is an error, not a silent
+    override.
+    """
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"{arg} must be a dict, got {type(options).__name__}")
+    clash = sorted(set(options) & set(reserved))
+    if clash:
+        raise ValueError(f"{arg} may not set {clash}: " + (
+            why or "they are set by invoc (use the function's own arguments where there "
+            "is one)"))
+    return dict(options)
+
+
+# ---------------------------------------------------------------------------
+# Horizons
+# ---------------------------------------------------------------------------
+
+#: Relative tolerance (of the horizon length ``tf - t0``) to which two times
+#: count as the same end of a horizon.  Loose enough for time stamps written
+#: with seven significant digits, as recorded data often are; far below any
+#: sample period a solver or a sensor uses.
+HORIZON_RTOL = 1e-6
+
+
+def same_time(a: float, b: float, span: float) -> bool:
+    """Whether ``a`` and ``b`` agree to :data:`HORIZON_RTOL` of ``span``."""
+    return abs(a - b) <= HORIZON_RTOL * span
+
+
+def check_horizon(problem, trajectory, arg: str) -> None:
+    """``trajectory`` (anything with ``t0``, ``tf``) must span ``[problem.t0, problem.tf]``."""
+    span = problem.tf - problem.t0
+    if not (same_time(trajectory.t0, problem.t0, span)
+            and same_time(trajectory.tf, problem.tf, span)):
+        raise ValueError(f"{arg} spans [{trajectory.t0:.10g}, {trajectory.tf:.10g}], but the "
+                         f"problem's horizon is [{problem.t0:.10g}, {problem.tf:.10g}]")

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ._validate import same_time
 from .errors import ForwardSolveError
 from .trajectory import Trajectory
 
@@ -122,7 +123,7 @@ def _points_per_piece(traj: Trajectory) -> int:
 
 def _check_same_horizon(a: Trajectory, b: Trajectory, arg_a: str, arg_b: str) -> None:
     span = max(a.tf - a.t0, b.tf - b.t0)
-    if abs(a.t0 - b.t0) > 1e-9 * span or abs(a.tf - b.tf) > 1e-9 * span:
+    if not (same_time(a.t0, b.t0, span) and same_time(a.tf, b.tf, span)):
         raise ValueError(f"{arg_a} spans [{a.t0}, {a.tf}] but {arg_b} spans "
                          f"[{b.t0}, {b.tf}]; they must cover the same horizon")
 

@@ -21,15 +21,27 @@ Shape notation used throughout: ``t: (N,)``, ``x: (N, n)``, ``u: (N, m)``,
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import warnings
+from collections.abc import Callable, Hashable, Mapping, Sequence
+from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
+from ._cache import LRUCache
+from ._validate import check_int
+
 __all__ = ["OptimalControlProblem"]
 
 _TERMINALS = ("free", "fixed")
+_MAPPABLE = ("f", "phi", "jacobians", "hamiltonian", "pontryagin")
+
+#: Entries :meth:`OptimalControlProblem.cache` keeps per group (least recently
+#: used out first).  128 mapped Functions of every length a refined
+#: ``solve_bvp`` mesh asks for, or 128 collocation meshes, are far more than
+#: one fit uses and bound memory to tens of megabytes.
+CACHE_SIZE = 128
 
 
 def _as_column(expr: Any, what: str) -> ca.SX:
@@ -97,6 +109,20 @@ class OptimalControlProblem:
         ``(t, x, u) -> (fx, fu, phix, phiu)``.
     hamiltonian : casadi.Function
         ``(t, x, u, p, c) -> H = c^T phi + p^T f``.
+    pontryagin : casadi.Function
+        ``(t, x, u, p, c) -> (xdot, pdot, Hu, Huu, Hux, Hup, pdot_x, pdot_u,
+        pdot_p)``.
+    symbols : mapping
+        The CasADi symbols and expressions the Functions are built from (see
+        :attr:`symbols`), for solvers that derive further Functions.
+
+    Notes
+    -----
+    The compile layer other modules build on is public and small:
+    :attr:`symbols` (the traced expressions), :meth:`mapped` (a Function
+    vectorized over N samples), :meth:`cache` (one bounded store for whatever
+    a solver compiles for this problem) and :meth:`with_basis` (the same
+    dynamics with another cost basis).
 
     Examples
     --------
@@ -123,9 +149,8 @@ class OptimalControlProblem:
             raise ValueError("dynamics must be callable as f(t, x, u)")
         if not callable(basis):
             raise ValueError("basis must be callable as phi(t, x, u)")
-        for arg, val in (("n_states", n_states), ("n_inputs", n_inputs)):
-            if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 1:
-                raise ValueError(f"{arg} must be a positive integer, got {val!r}")
+        n_states = check_int(n_states, "n_states", 1)
+        n_inputs = check_int(n_inputs, "n_inputs", 1)
         t0, tf = float(t0), float(tf)
         if not (np.isfinite(t0) and np.isfinite(tf)):
             raise ValueError(f"t0 and tf must be finite, got t0={t0}, tf={tf}")
@@ -186,9 +211,90 @@ class OptimalControlProblem:
              ca.jacobian(-Hx, x), ca.jacobian(-Hx, u), ca.jacobian(-Hx, p)],
             ["t", "x", "u", "p", "c"],
             ["xdot", "pdot", "Hu", "Huu", "Hux", "Hup", "pdot_x", "pdot_u", "pdot_p"])
-        self._map_cache: dict[tuple[str, int], ca.Function] = {}
-        self._symbols = {"t": t, "x": x, "u": u, "p": p, "c": c,
-                         "f": f_expr, "phi": phi_expr}
+        self._compiled = LRUCache(CACHE_SIZE)
+        self._symbol_table = MappingProxyType({"t": t, "x": x, "u": u, "p": p, "c": c,
+                                               "f": f_expr, "phi": phi_expr})
+
+    # ------------------------------------------------------------ compile layer
+    @property
+    def symbols(self) -> Mapping[str, ca.SX]:
+        """The traced CasADi symbols and expressions (read-only mapping).
+
+        Keys ``"t"`` (scalar), ``"x"`` (n), ``"u"`` (m), ``"p"`` (costate, n),
+        ``"c"`` (weights, k) are the SX symbols; ``"f"`` (n) and ``"phi"`` (k)
+        the dynamics and basis expressions in them.  Solvers that need a
+        derived Function (a Newton step on ``H_u``, the LQ coefficients) build
+        it from these and keep it with :meth:`cache`.
+        """
+        return self._symbol_table
+
+    def cache(self, key: Hashable, build: Callable[[], Any]) -> Any:
+        """The object compiled for this problem under ``key``, built by ``build()`` once.
+
+        One bounded store for everything a solver compiles for the problem
+        (an NLP transcription per mesh, mapped Functions per length, a block
+        evaluator).  A tuple key's first element names its group (by
+        convention the module, e.g. ``("collocation", mesh, options)``); each
+        group keeps its :data:`CACHE_SIZE` most recently used entries, so
+        keys that keep changing (a new length at every ``solve_bvp`` mesh, a
+        new mesh per refinement) cannot grow memory without bound.
+        """
+        return self._compiled.get(key, build)
+
+    def cache_count(self, group: Hashable) -> int:
+        """Number of entries :meth:`cache` holds in ``group``."""
+        return self._compiled.count(group)
+
+    def mapped(self, name: str, n: int) -> ca.Function:
+        """The Function ``name`` (``"f"``, ``"phi"``, ``"jacobians"``,
+        ``"hamiltonian"``, ``"pontryagin"``) mapped over ``n`` samples.
+
+        Built once per ``(name, n)`` and kept in :meth:`cache`: evaluating a
+        1000-sample trajectory is then a single CasADi call.  Arguments are
+        column-stacked: ``t (1, n)``, ``x (n_states, n)``, ...
+        """
+        if name not in _MAPPABLE:
+            raise ValueError(f"name must be one of {_MAPPABLE}, got {name!r}")
+        return self.cache(("mapped", name, int(n)), lambda: getattr(self, name).map(int(n)))
+
+    def with_basis(self, basis: Callable, *, name: str | None = None,
+                   basis_names: Sequence[str] | None = None) -> "OptimalControlProblem":
+        """The same problem (dynamics, horizon, terminal condition, bounds, names)
+        with the cost basis ``basis(t, x, u)`` instead.
+
+        ``basis`` receives the same CasADi symbols as the dynamics.  To extend
+        the basis rather than replace it, call the current one through
+        :meth:`basis_function`: ``problem.with_basis(lambda t, x, u:
+        [*problem.basis_function(t, x, u), extra])``.
+        """
+        return OptimalControlProblem(
+            self._user_dynamics, basis, self.n_states, self.n_inputs, self.tf, t0=self.t0,
+            terminal=self.terminal, input_bounds=self.input_bounds,
+            state_names=self.state_names, input_names=self.input_names,
+            basis_names=basis_names, name=name or self.name)
+
+    def basis_function(self, t, x, u) -> list:
+        """The user's basis ``phi(t, x, u)`` as a list of k scalar expressions."""
+        expr = _as_column(self._user_basis(t, x, u), "basis")
+        return [expr[i] for i in range(expr.shape[0])]
+
+    def dynamics_function(self, t, x, u) -> list:
+        """The user's dynamics ``f(t, x, u)`` as a list of n scalar expressions."""
+        expr = _as_column(self._user_dynamics(t, x, u), "dynamics")
+        return [expr[i] for i in range(expr.shape[0])]
+
+    # Deprecated private spellings kept for code written before the compile
+    # layer was public; they warn so that callers move to the public names.
+    @property
+    def _symbols(self):
+        warnings.warn("OptimalControlProblem._symbols is deprecated; use .symbols",
+                      DeprecationWarning, stacklevel=2)
+        return self._symbol_table
+
+    def _mapped(self, name: str, n: int) -> ca.Function:
+        warnings.warn("OptimalControlProblem._mapped is deprecated; use .mapped",
+                      DeprecationWarning, stacklevel=2)
+        return self.mapped(name, n)
 
     # ------------------------------------------------------------------ helpers
     @staticmethod
@@ -260,23 +366,9 @@ class OptimalControlProblem:
         return x0, None
 
     # ------------------------------------------------------ vectorized evaluation
-    def _mapped(self, name: str, n: int) -> ca.Function:
-        # One mapped Function per (function, length), built once: evaluating a
-        # 1000-sample trajectory is then a single CasADi call.
-        # Bounded, least recently used first out: solve_bvp asks for a new
-        # length at every mesh it tries.
-        key = (name, n)
-        fn = self._map_cache.pop(key, None)
-        if fn is None:
-            fn = getattr(self, name).map(n)
-        self._map_cache[key] = fn
-        while len(self._map_cache) > 128:
-            self._map_cache.pop(next(iter(self._map_cache)))
-        return fn
-
     def _call_mapped(self, name: str, *columns: np.ndarray) -> list[np.ndarray]:
         n = columns[0].shape[1]
-        out = self._mapped(name, n).call([ca.DM(col) for col in columns])
+        out = self.mapped(name, n).call([ca.DM(col) for col in columns])
         return [np.asarray(o) for o in out]
 
     def _stack_args(self, t, x, u):

@@ -14,13 +14,15 @@ from __future__ import annotations
 import csv
 import io
 import os
+import warnings
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
-from ._validate import check_times, check_values
+from ._files import atomic_write
+from ._validate import HORIZON_RTOL, check_times, check_values
 
 if TYPE_CHECKING:  # pragma: no cover
     from .problem import OptimalControlProblem
@@ -48,6 +50,12 @@ class SolverStats:
         The optimal cost as the solver computed it.
     extra : dict
         Solver-specific details (mesh, node count, build time, ...).
+    warm_start : object or None
+        What the solver needs to restart from this solution when the
+        trajectory is passed back as ``warm_start=`` (collocation: the
+        primal-dual point of its NLP, a
+        :class:`~invoc.forward.collocation.CollocationWarmStart`).  Not shown
+        in ``repr`` and not compared.
     """
 
     method: str
@@ -57,6 +65,7 @@ class SolverStats:
     wall_time: float
     objective: float | None
     extra: dict[str, Any] = field(default_factory=dict)
+    warm_start: Any = field(default=None, repr=False, compare=False)
 
 
 def _spline(t: np.ndarray, values: np.ndarray):
@@ -118,19 +127,42 @@ class Trajectory:
                             input_recovery_options=input_recovery_options)
 
     @classmethod
-    def _from_interpolants(cls, t, x, u, costate, x_interp, u_interp, p_interp, *,
-                           stats=None, quad_points=4, breaks=None) -> "Trajectory":
-        """Build a trajectory that keeps a solver's own interpolants.
+    def from_interpolants(cls, t, x, u, costate, x_interp, u_interp, p_interp, *,
+                          stats: SolverStats | None = None, quad_points: int = 4,
+                          breaks=None) -> "Trajectory":
+        """A trajectory that keeps a solver's own interpolants.
 
-        Each interpolant is a callable ``interp(t, nu) -> (len(t), dim)`` (a
-        SciPy ``PPoly`` or ``BSpline`` with ``axis=0``).  ``breaks`` are the
-        times between which the interpolants are smooth (quadrature intervals).
+        Parameters
+        ----------
+        t : array_like, shape (N,)
+        x : array_like, shape (N, n)
+        u : array_like, shape (N, m)
+        costate : array_like, shape (N, n), or None
+            The samples, taken as given: the solver that built them vouches
+            for their shapes and finiteness (the IOC methods check
+            observations again).
+        x_interp, u_interp, p_interp : callable
+            ``interp(t, nu) -> (len(t), dim)``, e.g. a SciPy ``PPoly`` or
+            ``BSpline`` with ``axis=0``; ``p_interp`` may be None.
+        stats : SolverStats, optional
+        quad_points : int
+            Gauss-Legendre nodes per smooth piece that integrate the
+            interpolants accurately (their order).
+        breaks : array_like, optional
+            The times between which the interpolants are smooth (quadrature
+            intervals); default ``t``.
         """
         self = cls.__new__(cls)
         self._set(np.asarray(t, float), np.asarray(x, float), np.asarray(u, float),
                   None if costate is None else np.asarray(costate, float),
                   x_interp, u_interp, p_interp, stats, quad_points, breaks)
         return self
+
+    @classmethod
+    def _from_interpolants(cls, *args, **kwargs) -> "Trajectory":
+        warnings.warn("Trajectory._from_interpolants is deprecated; use "
+                      "Trajectory.from_interpolants", DeprecationWarning, stacklevel=2)
+        return cls.from_interpolants(*args, **kwargs)
 
     def _set(self, t, x, u, p, xi, ui, pi, stats, quad_points, breaks=None):
         self._t, self._x, self._u, self._p = t, x, u, p
@@ -194,6 +226,26 @@ class Trajectory:
         """Times between which the interpolants are smooth polynomials."""
         return self._breaks
 
+    @property
+    def state_interpolant(self):
+        """The state interpolant, ``interp(t, nu) -> (len(t), n)``."""
+        return self._xi
+
+    @property
+    def input_interpolant(self):
+        """The input interpolant, ``interp(t, nu) -> (len(t), m)``."""
+        return self._ui
+
+    @property
+    def costate_interpolant(self):
+        """The costate interpolant, or None."""
+        return self._pi
+
+    @property
+    def quad_points(self) -> int:
+        """Gauss-Legendre nodes per smooth piece used by :meth:`quadrature` by default."""
+        return self._quad_points
+
     def __len__(self) -> int:
         return self._t.shape[0]
 
@@ -209,7 +261,8 @@ class Trajectory:
         scalar = tq_arr.ndim == 0
         tq_arr = np.atleast_1d(tq_arr)
         span = self.tf - self.t0
-        if np.any(tq_arr < self.t0 - 1e-9 * span) or np.any(tq_arr > self.tf + 1e-9 * span):
+        tol = HORIZON_RTOL * span  # the tolerance to which horizons are compared
+        if np.any(tq_arr < self.t0 - tol) or np.any(tq_arr > self.tf + tol):
             raise ValueError(f"times must lie in [t0, tf] = [{self.t0}, {self.tf}], got "
                              f"[{tq_arr.min()}, {tq_arr.max()}]")
         out = np.asarray(interp(np.clip(tq_arr, self.t0, self.tf), nu))
@@ -301,29 +354,23 @@ class Trajectory:
         ext = os.path.splitext(path)[1].lower()
         if ext not in (".npz", ".csv"):
             raise ValueError(f"path must end in .npz or .csv, got {path!r}")
-        tmp = path + ".tmp"
-        try:
-            if ext == ".npz":
-                arrays = {"t": self._t, "x": self._x, "u": self._u}
-                if self._p is not None:
-                    arrays["costate"] = self._p
-                with open(tmp, "wb") as fh:
-                    np.savez(fh, **arrays)
-            else:
-                cols = [self._t[:, None], self._x, self._u]
-                if self._p is not None:
-                    cols.append(self._p)
-                data = np.hstack(cols)
-                buf = io.StringIO()
-                writer = csv.writer(buf, lineterminator="\n")
-                writer.writerow(self._columns(state_names, input_names))
-                writer.writerows([[repr(float(v)) for v in row] for row in data])
-                with open(tmp, "w", encoding="utf-8") as fh:
-                    fh.write(buf.getvalue())
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        if ext == ".npz":
+            arrays = {"t": self._t, "x": self._x, "u": self._u}
+            if self._p is not None:
+                arrays["costate"] = self._p
+            with atomic_write(path, "wb") as fh:
+                np.savez(fh, **arrays)
+        else:
+            cols = [self._t[:, None], self._x, self._u]
+            if self._p is not None:
+                cols.append(self._p)
+            data = np.hstack(cols)
+            buf = io.StringIO()
+            writer = csv.writer(buf, lineterminator="\n")
+            writer.writerow(self._columns(state_names, input_names))
+            writer.writerows([[repr(float(v)) for v in row] for row in data])
+            with atomic_write(path, "w") as fh:
+                fh.write(buf.getvalue())
 
     @classmethod
     def load(cls, path: str | os.PathLike, n_states: int | None = None) -> "Trajectory":

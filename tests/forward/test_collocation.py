@@ -150,7 +150,7 @@ def test_bad_inputs_raise_before_any_solver_runs(args, kwargs, match):
     with pytest.raises(ValueError, match=match):
         solve_forward(problem, *args, **kwargs)
     # no NLP was built (the transcription cache is created by the first solve)
-    assert not problem.__dict__.get("_forward_cache")
+    assert not problem.cache_count("collocation")
 
 
 def test_fixed_terminal_requires_xf_and_warm_start_dimensions():
@@ -159,12 +159,12 @@ def test_fixed_terminal_requires_xf_and_warm_start_dimensions():
         solve_forward(fixed, [1.0, 1.0, 1.0], [1.0, 0.0])
     with pytest.raises(ValueError, match="xf"):
         solve_forward(fixed, [1.0, 1.0, 1.0], [1.0, 0.0], [1.0])
-    assert not fixed.__dict__.get("_forward_cache")
+    assert not fixed.cache_count("collocation")
     uni = solve_forward(unicycle(), C_UNI, X0_UNI)
     problem = _fresh_lqr()
     with pytest.raises(ValueError, match="warm_start"):
         solve_forward(problem, [1.0, 1.0, 1.0], [1.0, 0.0], warm_start=uni)
-    assert not problem.__dict__.get("_forward_cache")
+    assert not problem.cache_count("collocation")
 
 
 def test_basis_returning_a_matrix_is_rejected():

@@ -168,7 +168,7 @@ def test_bad_input(walk):
         fit_mombaur(problem, obs, initial_weights=[1.0, 0.0, 1.0])
     with pytest.raises(ValueError, match="fixed_index"):
         fit_mombaur(problem, obs, fixed_index=3)
-    with pytest.raises(ValueError, match="forward_options may not set 'x0'"):
+    with pytest.raises(ValueError, match=r"forward_options may not set \['x0'\]"):
         fit_mombaur(problem, obs, forward_options={"x0": [0.0, 0.0]})
     with pytest.raises(ValueError, match="warm_start"):
         fit_mombaur(problem, obs, warm_start="best")

@@ -331,7 +331,8 @@ def test_non_finite_values(unicycle_obs):
     x[5, 1] = np.nan
     # A trajectory built around the array checks (as a solver's are) still
     # cannot slip a NaN through.
-    bad = Trajectory._from_interpolants(obs.t, x, obs.u, None, obs._xi, obs._ui, None)
+    bad = Trajectory.from_interpolants(obs.t, x, obs.u, None, obs.state_interpolant,
+                                       obs.input_interpolant, None)
     with pytest.raises(ValueError, match="observation 1: x has non-finite"):
         fit(problem, [obs, bad], method="residual")
     # Basis functions that are not finite along the observation.

@@ -7,8 +7,8 @@ points.  The cost is integrated by the Radau quadrature, exact for
 polynomials of degree ``2d - 2``.  The resulting NLP is solved by IPOPT
 through CasADi with exact second derivatives.
 
-The NLP is built once per problem, mesh and IPOPT options and cached on the
-problem, with the weights as NLP *parameters* and the boundary conditions as
+The NLP is built once per problem, mesh and IPOPT options and kept in the
+problem's bounded :meth:`~invoc.OptimalControlProblem.cache`, with the weights as NLP *parameters* and the boundary conditions as
 variable bounds: a new solve with new weights or boundary conditions rebuilds
 nothing, which is what the bi-level IOC methods need.
 
@@ -42,6 +42,7 @@ from scipy.interpolate import PPoly
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
 from .._blas import apply_solver_threads
+from .._validate import check_int
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -82,19 +83,14 @@ class Mesh:
     @classmethod
     def make(cls, intervals=30, degree: int = 8) -> "Mesh":
         if isinstance(intervals, (int, np.integer)) and not isinstance(intervals, bool):
-            if intervals < 1:
-                raise ValueError(f"intervals must be >= 1, got {intervals}")
-            fr = np.linspace(0.0, 1.0, int(intervals) + 1)
+            fr = np.linspace(0.0, 1.0, check_int(intervals, "intervals", 1) + 1)
         else:
             fr = np.asarray(intervals, dtype=float)
             if (fr.ndim != 1 or fr.shape[0] < 2 or fr[0] != 0.0 or fr[-1] != 1.0
                     or np.any(np.diff(fr) <= 0)):
                 raise ValueError("intervals must be an int or increasing fractions from 0 to 1")
-        if (isinstance(degree, bool) or not isinstance(degree, (int, np.integer))
-                or not 1 <= degree <= 9):
-            # CasADi tabulates Radau points up to degree 9.
-            raise ValueError(f"degree must be an integer from 1 to 9, got {degree!r}")
-        return cls(tuple(float(v) for v in fr), int(degree))
+        # CasADi tabulates Radau points up to degree 9.
+        return cls(tuple(float(v) for v in fr), check_int(degree, "degree", 1, 9))
 
     @property
     def n_intervals(self) -> int:
@@ -230,8 +226,8 @@ class _Transcription:
         U = ca.MX.sym("U", m, Nc)
         c = ca.MX.sym("c", k)
         T = ca.DM(grid.t_colloc).T
-        F = problem._mapped("f", Nc)(T, X[:, 1:], U)
-        Phi = problem._mapped("phi", Nc)(T, X[:, 1:], U)
+        F = problem.mapped("f", Nc)(T, X[:, 1:], U)
+        Phi = problem.mapped("phi", Nc)(T, X[:, 1:], U)
         defect = ca.mtimes(X, grid.D) - F
         J = ca.mtimes(ca.mtimes(c.T, Phi), ca.DM(grid.quad_w))
         nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "p": c, "f": J, "g": ca.vec(defect)}
@@ -276,34 +272,45 @@ class _Transcription:
         return self.grid.piecewise(values_at, kind)
 
 
-def _cache_key(mesh: Mesh, ipopt_options: dict):
-    return ("collocation", mesh, tuple(sorted((k, repr(v)) for k, v in ipopt_options.items())))
+@dataclass(frozen=True)
+class CollocationWarmStart:
+    """The primal-dual point of a collocation solve, to restart IPOPT from.
+
+    Kept in the returned trajectory's ``stats.warm_start``; a later solve on the
+    same transcription (same problem, mesh and IPOPT options) given that
+    trajectory as ``warm_start`` starts from these values and multipliers.
+    """
+
+    transcription: "_Transcription"
+    primal: np.ndarray
+    bound_multipliers: np.ndarray
+    constraint_multipliers: np.ndarray
 
 
-def get_transcription(problem, mesh: Mesh, ipopt_options: dict) -> _Transcription:
-    cache = problem.__dict__.setdefault("_forward_cache", {})
-    key = _cache_key(mesh, ipopt_options)
-    tr = cache.get(key)
-    if tr is None:
-        tr = cache[key] = _Transcription(problem, mesh, ipopt_options)
-        tr.fresh = True
-    else:
-        tr.fresh = False
-    return tr
+def get_transcription(problem, mesh: Mesh, ipopt_options: dict) -> tuple["_Transcription", bool]:
+    """The cached NLP of ``problem`` on ``mesh`` and whether it was built by this call."""
+    key = ("collocation", mesh, tuple(sorted((k, repr(v)) for k, v in ipopt_options.items())))
+    built = []
+
+    def build():
+        built.append(True)
+        return _Transcription(problem, mesh, ipopt_options)
+    return problem.cache(key, build), bool(built)
 
 
 def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0: np.ndarray,
                       xf: np.ndarray | None, *, mesh: Mesh, ipopt_options: dict,
                       warm_start: Trajectory | None, raise_on_failure: bool) -> Trajectory:
     """Solve the forward problem by LGR collocation; see :func:`invoc.solve_forward`."""
-    tr = get_transcription(problem, mesh, ipopt_options)
+    tr, fresh = get_transcription(problem, mesh, ipopt_options)
     lbx, ubx = tr.bounds(problem, x0, xf)
     args = {"x0": tr.guess(problem, x0, xf, warm_start), "p": weights,
             "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
-    raw = getattr(warm_start, "_collocation_raw", None)
-    if raw is not None and raw[0] is tr:
+    raw = None if warm_start is None or warm_start.stats is None else warm_start.stats.warm_start
+    if isinstance(raw, CollocationWarmStart) and raw.transcription is tr:
         # Same transcription: start from the previous primal-dual point.
-        args["x0"], args["lam_x0"], args["lam_g0"] = raw[1], raw[2], raw[3]
+        args["x0"], args["lam_x0"] = raw.primal, raw.bound_multipliers
+        args["lam_g0"] = raw.constraint_multipliers
     start = time.perf_counter()
     sol = tr.solver(**args)
     wall = time.perf_counter() - start
@@ -329,11 +336,11 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
         iterations=int(st.get("iter_count", -1)), wall_time=wall,
         objective=float(sol["f"]),
         extra={"mesh_intervals": tr.Ni, "degree": tr.d, "n_variables": tr.nx,
-               "build_time": tr.build_time if tr.fresh else 0.0, "cached": not tr.fresh,
-               "warm_started": warm_start is not None})
-    traj = Trajectory._from_interpolants(t, X, u_nodes, p_nodes, x_pp, u_pp, p_pp,
-                                         stats=stats, quad_points=tr.d + 1, breaks=tr.edges)
-    traj._collocation_raw = (tr, w, np.asarray(sol["lam_x"]).ravel(), lam_g)
+               "build_time": tr.build_time if fresh else 0.0, "cached": not fresh,
+               "warm_started": warm_start is not None},
+        warm_start=CollocationWarmStart(tr, w, np.asarray(sol["lam_x"]).ravel(), lam_g))
+    traj = Trajectory.from_interpolants(t, X, u_nodes, p_nodes, x_pp, u_pp, p_pp,
+                                        stats=stats, quad_points=tr.d + 1, breaks=tr.edges)
     if not success and raise_on_failure:
         raise ForwardSolveError(
             f"collocation did not converge: IPOPT status {status!r} after "

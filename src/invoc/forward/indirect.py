@@ -62,6 +62,7 @@ import numpy as np
 from scipy.integrate import solve_bvp, solve_ivp
 from scipy.interpolate import CubicHermiteSpline, PPoly
 
+from .._validate import SOLVE_IVP_RESERVED, check_horizon, check_int, check_options
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
 
@@ -79,9 +80,6 @@ NEWTON_MAX_ITER = 50
 
 #: ``solve_bvp`` options set by :func:`solve_indirect` itself.
 _RESERVED_BVP = ("fun", "bc", "x", "y", "p", "S", "fun_jac", "bc_jac", "tol", "max_nodes")
-#: ``solve_ivp`` options set by :func:`integrate_extremal` itself.
-_RESERVED_IVP = ("fun", "t_span", "y0", "t_eval", "dense_output", "vectorized", "args",
-                 "events")
 #: Defaults of the extremal integration: tight enough that the integration
 #: error is far below the tolerances of the forward solvers it is compared with.
 DEFAULT_EXTREMAL_IVP = {"method": "DOP853", "rtol": 1e-12, "atol": 1e-12}
@@ -130,7 +128,7 @@ def _newton_function(problem: "OptimalControlProblem", jacobian: bool, N: int) -
     plain Function for N = 1), cached on the problem.
     """
     def build():
-        s = problem._symbols
+        s = problem.symbols
         t, x, u, p, c = s["t"], s["x"], s["u"], s["p"], s["c"]
         H = ca.dot(c, s["phi"]) + ca.dot(p, s["f"])
         Hu = ca.gradient(H, u)
@@ -147,28 +145,17 @@ def _newton_function(problem: "OptimalControlProblem", jacobian: bool, N: int) -
     return _cached_function(problem, "newton_jac" if jacobian else "newton", build, N)
 
 
-#: Mapped Functions kept per problem: solve_bvp asks for a new length at
-#: every mesh, and an IOC loop runs many solves; the oldest are dropped.
-_MAPPED_CACHE_SIZE = 32
-
-
 def _cached_function(problem: "OptimalControlProblem", name: str, build, N: int) -> ca.Function:
-    """The Function ``build()`` (built once per problem), mapped over N samples."""
-    cache = problem.__dict__.setdefault("_indirect_cache", {})
-    base = cache.get((name, 1))
-    if base is None:
-        base = cache[(name, 1)] = build()
+    """The Function ``build()`` (built once per problem), mapped over N samples.
+
+    Both live in the problem's bounded cache: solve_bvp asks for a new length
+    at every mesh, and an IOC loop runs many solves; the least recently used
+    lengths are dropped.
+    """
+    base = problem.cache(("indirect", name), build)
     if N == 1:
         return base
-    key = (name, int(N))
-    fn = cache.pop(key, None)  # re-inserted below: most recently used last
-    if fn is None:
-        fn = base.map(int(N))
-        mapped = [k for k in cache if k[1] != 1]
-        if len(mapped) >= _MAPPED_CACHE_SIZE:
-            cache.pop(mapped[0], None)
-    cache[key] = fn
-    return fn
+    return problem.cache(("indirect-mapped", name, int(N)), lambda: base.map(int(N)))
 
 
 def eliminate_input(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarray,
@@ -250,7 +237,7 @@ def eliminate_input(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarr
 def _hut_function(problem: "OptimalControlProblem", N: int) -> ca.Function:
     """``(t, x, u, p, c) -> dH_u/dt`` (partial in t), mapped over N samples, cached."""
     def build():
-        s = problem._symbols
+        s = problem.symbols
         H = ca.dot(s["c"], s["phi"]) + ca.dot(s["p"], s["f"])
         Hut = ca.jacobian(ca.gradient(H, s["u"]), s["t"])
         return ca.Function("Hut", [s["t"], s["x"], s["u"], s["p"], s["c"]], [Hut])
@@ -272,25 +259,6 @@ def input_rate(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarray,
     rhs = Hut + (q["Hux"] @ q["xdot"][:, :, None])[:, :, 0] \
         + (q["Hup"] @ q["pdot"][:, :, None])[:, :, 0]
     return -np.linalg.solve(q["Huu"], rhs[:, :, None])[:, :, 0]
-
-
-def _check_horizon(problem, traj: Trajectory, arg: str) -> None:
-    span = problem.tf - problem.t0
-    if abs(traj.t0 - problem.t0) > 1e-9 * span or abs(traj.tf - problem.tf) > 1e-9 * span:
-        raise ValueError(f"{arg} spans [{traj.t0}, {traj.tf}], but the problem's horizon "
-                         f"is [{problem.t0}, {problem.tf}]")
-
-
-def _check_options(options, reserved, arg: str) -> dict:
-    if options is None:
-        return {}
-    if not isinstance(options, dict):
-        raise ValueError(f"{arg} must be a dict, got {type(options).__name__}")
-    clash = sorted(set(options) & set(reserved))
-    if clash:
-        raise ValueError(f"{arg} may not set {clash}: they are set by invoc "
-                         "(use the function's own arguments where there is one)")
-    return dict(options)
 
 
 # ----------------------------------------------------------------------------------
@@ -390,10 +358,8 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     tol = float(tol)
     if not (np.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a positive number, got {tol}")
-    if isinstance(max_nodes, bool) or not isinstance(max_nodes, (int, np.integer)) \
-            or max_nodes < 2:
-        raise ValueError(f"max_nodes must be an integer >= 2, got {max_nodes!r}")
-    bvp_opts = _check_options(solve_bvp_kwargs, _RESERVED_BVP, "solve_bvp_kwargs")
+    max_nodes = check_int(max_nodes, "max_nodes", 2)
+    bvp_opts = check_options(solve_bvp_kwargs, _RESERVED_BVP, "solve_bvp_kwargs")
     if seed is None:
         from . import solve_forward
         seed = solve_forward(problem, c, x0, xf, method="collocation")
@@ -402,7 +368,7 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     seed.check_problem(problem, "seed")
     if seed.costate is None:
         raise ValueError("seed must carry a costate (e.g. a collocation solution)")
-    _check_horizon(problem, seed, "seed")
+    check_horizon(problem, seed, "seed")
 
     n = problem.n_states
     mesh = np.clip(seed.t, problem.t0, problem.tf)
@@ -522,7 +488,7 @@ def _bvp_trajectory(problem, c, sol, d: np.ndarray, seed: Trajectory):
     x_pp = PPoly(coef[:, :, :n], t, extrapolate=True)
     p_pp = PPoly(coef[:, :, n:], t, extrapolate=True)
     u_pp = CubicHermiteSpline(t, u, dudt, axis=0)
-    traj = Trajectory._from_interpolants(t, x, u, p, x_pp, u_pp, p_pp, quad_points=4,
+    traj = Trajectory.from_interpolants(t, x, u, p, x_pp, u_pp, p_pp, quad_points=4,
                                          breaks=t)
     return traj, float(np.min(el.min_eig_Huu))
 
@@ -616,7 +582,7 @@ def integrate_extremal(problem: "OptimalControlProblem", weights, x0, p0, *,
         raise ValueError(f"u_guess must be a finite array of length n_inputs={m}, "
                          f"got shape {u_guess.shape}")
     opts = dict(DEFAULT_EXTREMAL_IVP)
-    opts.update(_check_options(solve_ivp_kwargs, _RESERVED_IVP, "solve_ivp_kwargs"))
+    opts.update(check_options(solve_ivp_kwargs, SOLVE_IVP_RESERVED, "solve_ivp_kwargs"))
 
     last_u = u_guess.copy()
     # Inputs met along the integration: the starting points of the vectorized
@@ -654,7 +620,7 @@ def integrate_extremal(problem: "OptimalControlProblem", weights, x0, p0, *,
     u = el.u
     dudt = input_rate(problem, c, t_eval, x, u, p)
     xdot, pdot = el.F[:, :n], el.F[:, n:]
-    traj = Trajectory._from_interpolants(
+    traj = Trajectory.from_interpolants(
         t_eval, x, u, p, CubicHermiteSpline(t_eval, x, xdot, axis=0),
         CubicHermiteSpline(t_eval, u, dudt, axis=0),
         CubicHermiteSpline(t_eval, p, pdot, axis=0), quad_points=4, breaks=t_eval)

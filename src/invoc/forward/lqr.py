@@ -81,6 +81,8 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.interpolate import make_interp_spline
 
+from .._cache import LRUCache
+from .._validate import SOLVE_IVP_RESERVED, check_int, check_options
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
 
@@ -125,8 +127,9 @@ DOP853_STEP_FACTOR = 3.0
 #: differences like any other solve_ivp problem (slow, but still correct).
 _MAX_DENSE_JACOBIAN_N = 24
 
-_RESERVED_IVP_KEYS = ("fun", "t_span", "y0", "dense_output", "t_eval", "args", "jac",
-                      "vectorized")
+#: solve_ivp arguments the Riccati integration sets (it supplies its own
+#: Jacobian, and reads the dense output).
+_RESERVED_IVP_KEYS = SOLVE_IVP_RESERVED + ("jac",)
 
 
 # ---------------------------------------------------------------------------
@@ -245,7 +248,9 @@ class _CasadiCoefficients(_CoefficientBundle):
         self.R_constant = "R" not in self.varying
         self._last_t = None
         self._last = self._assemble({}) if self.constant else None
-        self._maps: dict[int, ca.Function] = {}
+        # One mapped Function per length; the Riccati integrator asks for
+        # many lengths, so the least recently used are dropped.
+        self._maps = LRUCache(32)
 
     def _assemble(self, varying_values: dict) -> tuple:
         return tuple(varying_values[nm] if nm in varying_values else self.constants[nm]
@@ -266,9 +271,7 @@ class _CasadiCoefficients(_CoefficientBundle):
         N = ts.shape[0]
         vals = {}
         if self.varying and N:
-            fmap = self._maps.get(N)
-            if fmap is None:
-                fmap = self._maps[N] = self.fn.map(N)
+            fmap = self._maps.get(("many", N), lambda: self.fn.map(N))
             outs = fmap.call([ca.DM(ts[None, :])])
             for nm, o in zip(self.varying, outs):
                 shape = self.shapes[nm]
@@ -376,13 +379,7 @@ def _probe_times(t0: float, tf: float, count: int = 11) -> np.ndarray:
 
 def _ivp_options(solve_ivp_kwargs: dict | None) -> dict:
     opts = dict(DEFAULT_RICCATI_IVP_OPTIONS)
-    if solve_ivp_kwargs is not None:
-        if not isinstance(solve_ivp_kwargs, dict):
-            raise ValueError("solve_ivp_kwargs must be a dict")
-        bad = [k for k in solve_ivp_kwargs if k in _RESERVED_IVP_KEYS]
-        if bad:
-            raise ValueError(f"solve_ivp_kwargs may not set {bad}: invoc sets them")
-        opts.update(solve_ivp_kwargs)
+    opts.update(check_options(solve_ivp_kwargs, _RESERVED_IVP_KEYS, "solve_ivp_kwargs"))
     return opts
 
 
@@ -954,9 +951,7 @@ def _stage_arrays(arrays: dict[str, Any], N: int | None):
             raise ValueError(f"{name} must be finite")
         arrs[name] = a
     if N is not None:
-        if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
-            raise ValueError(f"N must be a positive integer, got {N!r}")
-        lengths = {**lengths, "N": int(N)}
+        lengths = {**lengths, "N": check_int(N, "N", 1)}
     if not lengths:
         raise ValueError("N is required when A, B, F, G and h are all constant")
     if len(set(lengths.values())) != 1:
@@ -1161,7 +1156,7 @@ def lq_from_problem(problem: "OptimalControlProblem", weights) -> LinearQuadrati
     (array([[2.]]), array([[3.]]))
     """
     c = problem.check_weights(weights)
-    sym = problem._symbols
+    sym = problem.symbols
     t, x, u = sym["t"], sym["x"], sym["u"]
     f, phi = sym["f"], sym["phi"]
     n, m = problem.n_states, problem.n_inputs
@@ -1315,9 +1310,7 @@ def solve_lq_problem(problem: "OptimalControlProblem", weights, x0, *,
     if problem.has_input_bounds:
         raise ValueError("method='riccati' cannot honour input_bounds (the Riccati "
                          "solution assumes an unconstrained input)")
-    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)) \
-            or n_samples < 6:
-        raise ValueError(f"n_samples must be an integer >= 6, got {n_samples!r}")
+    n_samples = check_int(n_samples, "n_samples", 6)
     c = problem.check_weights(weights)
     x0 = problem.check_state(x0, "x0")
     lq = lq_from_problem(problem, c)
@@ -1406,4 +1399,4 @@ def solve_lq_problem(problem: "OptimalControlProblem", weights, x0, *,
     xi = make_interp_spline(t, X, k=5, axis=0)
     ui = make_interp_spline(t, U, k=5, axis=0)
     pi = make_interp_spline(t, p, k=5, axis=0)
-    return Trajectory._from_interpolants(t, X, U, p, xi, ui, pi, stats=stats, quad_points=4)
+    return Trajectory.from_interpolants(t, X, U, p, xi, ui, pi, stats=stats, quad_points=4)

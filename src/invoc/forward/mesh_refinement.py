@@ -10,9 +10,10 @@ the problem is solved again, warm-started from the previous solution.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from ..trajectory import SolverStats
 from .collocation import Mesh, solve_collocation
 
 __all__ = ["collocation_defect", "refine_collocation"]
@@ -69,8 +70,8 @@ def refine_collocation(problem, weights, x0, xf, traj, *, mesh: Mesh, ipopt_opti
     met = bool(err.max() <= tol)
     extra = dict(s.extra, refinements=refinements, max_defect=float(err.max()),
                  mesh_fractions=mesh.fractions, refine_tol=tol)
-    traj.stats = SolverStats(s.method, s.success and met,
-                             s.status if met else f"{s.status}; mesh tolerance {tol:g} "
-                             f"not met (defect {err.max():.2e})",
-                             s.iterations, s.wall_time, s.objective, extra)
+    traj.stats = dataclasses.replace(
+        s, success=s.success and met,
+        status=s.status if met else f"{s.status}; mesh tolerance {tol:g} "
+        f"not met (defect {err.max():.2e})", extra=extra)
     return traj

@@ -78,7 +78,8 @@ from scipy.optimize import brentq
 
 from ..errors import ForwardSolveError
 from ..trajectory import Trajectory
-from .indirect import InputEliminationError, _check_horizon, _check_options, eliminate_input
+from .._validate import SOLVE_IVP_RESERVED, check_horizon, check_int, check_options
+from .indirect import InputEliminationError, eliminate_input
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -88,8 +89,6 @@ __all__ = ["SecondOrderCheck", "check_second_order", "jacobi_test_function"]
 #: Defaults of the Jacobi integration.  ``atol`` is tiny because ``delta x``
 #: starts at 0 (fixed endpoint) and its small early values decide the sign of D.
 DEFAULT_JACOBI_IVP = {"method": "DOP853", "rtol": 1e-10, "atol": 1e-14}
-_RESERVED_IVP = ("fun", "t_span", "y0", "t_eval", "dense_output", "vectorized", "args",
-                 "events")
 
 
 @dataclass(frozen=True)
@@ -212,17 +211,16 @@ def check_second_order(problem: "OptimalControlProblem", weights, trajectory: Tr
     if trajectory.costate is None:
         raise ValueError("trajectory must carry a costate (an extremal from "
                          "solve_indirect, integrate_extremal or collocation)")
-    _check_horizon(problem, trajectory, "trajectory")
+    check_horizon(problem, trajectory, "trajectory")
     if problem.has_input_bounds:
         raise ValueError("check_second_order assumes an unconstrained input, but the "
                          "problem has input_bounds")
-    if isinstance(n_check, bool) or not isinstance(n_check, (int, np.integer)) or n_check < 2:
-        raise ValueError(f"n_check must be an integer >= 2, got {n_check!r}")
+    n_check = check_int(n_check, "n_check", 2)
     det_floor = float(det_floor)
     if not (np.isfinite(det_floor) and 0 <= det_floor < 1):
         raise ValueError(f"det_floor must lie in [0, 1), got {det_floor}")
     opts = dict(DEFAULT_JACOBI_IVP)
-    opts.update(_check_options(solve_ivp_kwargs, _RESERVED_IVP, "solve_ivp_kwargs"))
+    opts.update(check_options(solve_ivp_kwargs, SOLVE_IVP_RESERVED, "solve_ivp_kwargs"))
 
     n = problem.n_states
     t0, tf = problem.t0, problem.tf

@@ -20,6 +20,8 @@ import numpy as np
 from ..errors import ForwardSolveError
 from ..forward import solve_forward
 from ..metrics import normalize_weights
+from .._validate import check_horizon as _check_horizon
+from .._validate import check_int, check_options
 from ..trajectory import Trajectory
 from . import check_observations
 
@@ -60,25 +62,15 @@ class ForwardFailure:
 
 def check_forward_options(forward_options: dict | None) -> dict:
     """Validate the ``forward_options=`` pass-through of a bi-level method."""
-    if forward_options is None:
-        return {}
-    if not isinstance(forward_options, dict):
-        raise ValueError(f"forward_options must be a dict of solve_forward arguments, got "
-                         f"{type(forward_options).__name__}")
-    for key in _RESERVED:
-        if key in forward_options:
-            raise ValueError(f"forward_options may not set {key!r}: the IOC method sets it "
-                             "(boundary conditions come from each observation)")
-    return dict(forward_options)
+    return check_options(forward_options, _RESERVED, "forward_options",
+                         why="the IOC method sets them (boundary conditions come from each "
+                         "observation)")
 
 
 def check_horizon(problem: "OptimalControlProblem", observations: list[Trajectory]) -> None:
     """Each observation must span the problem's horizon ``[t0, tf]``."""
-    span = problem.tf - problem.t0
     for i, obs in enumerate(observations):
-        if abs(obs.t0 - problem.t0) > 1e-9 * span or abs(obs.tf - problem.tf) > 1e-9 * span:
-            raise ValueError(f"observation {i} spans [{obs.t0}, {obs.tf}] but the problem's "
-                             f"horizon is [{problem.t0}, {problem.tf}]")
+        _check_horizon(problem, obs, f"observation {i}")
 
 
 class ForwardSolves:
@@ -210,9 +202,7 @@ def as_rng(seed) -> np.random.Generator:
         return seed
     if seed is None:
         return np.random.default_rng(0)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(f"seed must be an int or a numpy Generator, got {seed!r}")
-    return np.random.default_rng(int(seed))
+    return np.random.default_rng(check_int(seed, "seed (an int or a numpy Generator)"))
 
 
 def initial_guess(problem: "OptimalControlProblem", initial, seed, *,
@@ -255,18 +245,3 @@ def check_normalization(normalization: str) -> str:
     return normalization
 
 
-def check_positive(value, arg: str, allow_zero: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{arg} must be a number, got {value!r}") from None
-    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise ValueError(f"{arg} must be {'nonnegative' if allow_zero else 'positive'} "
-                         f"and finite, got {value!r}")
-    return v
-
-
-def check_count(value, arg: str, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{arg} must be an integer >= {minimum}, got {value!r}")
-    return int(value)

@@ -45,8 +45,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import IOCSolveError
-from ._bilevel import (ForwardSolves, check_count, check_normalization, check_positive,
-                       finish_weights, initial_guess, prepare)
+from .._validate import check_int, check_positive
+from ._bilevel import (ForwardSolves, check_normalization, finish_weights, initial_guess, prepare)
 from .result import IOCResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -188,7 +188,7 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     margin_tol = check_positive(margin_tol, "margin_tol", allow_zero=True)
-    max_iterations = check_count(max_iterations, "max_iterations")
+    max_iterations = check_int(max_iterations, "max_iterations", 1)
     normalization = check_normalization(normalization)
     if solver_options is not None and not isinstance(solver_options, dict):
         raise ValueError("solver_options must be a dict of cvxpy solve() arguments")

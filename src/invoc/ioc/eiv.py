@@ -57,6 +57,7 @@ import numpy as np
 
 from ..errors import IdentifiabilityWarning, IOCSolveError
 from .._blas import apply_solver_threads
+from .._validate import HORIZON_RTOL, check_index
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
 from ..trajectory import SolverStats, Trajectory
 from .result import IOCResult
@@ -157,17 +158,17 @@ class _Block:
         self.P = ca.MX.sym("P", n, Nc + 1) if optimality else None
         T = ca.DM(grid.t_colloc).T
         Xc = self.X[:, 1:]
-        g = [ca.vec(ca.mtimes(self.X, grid.D) - problem._mapped("f", Nc)(T, Xc, self.U))]
+        g = [ca.vec(ca.mtimes(self.X, grid.D) - problem.mapped("f", Nc)(T, Xc, self.U))]
         if optimality:
             Pc = self.P[:, 1:]
-            out = problem._mapped("pontryagin", Nc)(T, Xc, self.U, Pc, c)
+            out = problem.mapped("pontryagin", Nc)(T, Xc, self.U, Pc, c)
             pdot, Hu = out[1], out[2]
             g.append(ca.vec(ca.mtimes(self.P, grid.D) - pdot))
             g.append(ca.vec(Hu))
             if transversality:
                 g.append(self.P[:, -1])
             if free_final_time:
-                g.append(ca.vec(problem._mapped("hamiltonian", Nc)(T, Xc, self.U, Pc, c)))
+                g.append(ca.vec(problem.mapped("hamiltonian", Nc)(T, Xc, self.U, Pc, c)))
         self.g = ca.vertcat(*g)
         Ex, Eu = grid.interpolation_matrices(data.t)
         model = ca.vertcat(ca.mtimes(self.X, Ex.T), ca.mtimes(self.U, Eu.T))   # (n+m, S)
@@ -281,9 +282,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     if not obs_list:
         raise ValueError("observations is empty")
     n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
-    if isinstance(normalization_index, bool) or not 0 <= int(normalization_index) < k:
-        raise ValueError(f"normalization_index must be in [0, {k}), got {normalization_index!r}")
-    normalization_index = int(normalization_index)
+    normalization_index = check_index(normalization_index, "normalization_index", k)
     if not np.isfinite(normalization_value) or normalization_value == 0:
         raise ValueError(f"normalization_value must be finite and nonzero, got {normalization_value}")
     if final_time not in ("fixed", "free"):
@@ -296,7 +295,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         if len(d.t) < 8:
             raise ValueError(f"observation {i} has {len(d.t)} samples; at least 8 are needed")
         span = problem.tf - problem.t0
-        if d.t[0] < problem.t0 - 1e-9 * span or d.t[-1] > problem.tf + 1e-9 * span:
+        if d.t[0] < problem.t0 - HORIZON_RTOL * span or d.t[-1] > problem.tf + HORIZON_RTOL * span:
             raise ValueError(f"observation {i} has samples outside the horizon "
                              f"[{problem.t0}, {problem.tf}]")
     sigma = _noise_levels(problem, data, noise_levels)
@@ -416,7 +415,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         t = g.t_nodes
         stats = SolverStats("eiv", success, status, int(st.get("iter_count", -1)), 0.0, None,
                             {"mesh_intervals": g.Ni, "degree": g.d})
-        trajectories.append(Trajectory._from_interpolants(
+        trajectories.append(Trajectory.from_interpolants(
             t, X, np.vstack([u_pp(t[:1]), U]), P, x_pp, u_pp, p_pp, stats=stats,
             quad_points=g.d + 1, breaks=g.edges))
         Ex, Eu = g.interpolation_matrices(b.data.t)

@@ -27,8 +27,8 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..metrics import TrajectoryErrorEvaluator
-from ._bilevel import (ForwardSolves, check_count, check_normalization, check_positive,
-                       finish_weights, initial_guess, prepare)
+from .._validate import check_index, check_int, check_positive
+from ._bilevel import (ForwardSolves, check_normalization, finish_weights, initial_guess, prepare)
 from .result import IOCResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -129,17 +129,15 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
     if k < 2:
         raise ValueError("Mombaur's method needs at least 2 basis functions (one is fixed "
                          "by the normalization)")
-    if isinstance(fixed_index, bool) or not isinstance(fixed_index, (int, np.integer)) \
-            or not 0 <= fixed_index < k:
-        raise ValueError(f"fixed_index must be an integer in [0, {k}), got {fixed_index!r}")
+    fixed_index = check_index(fixed_index, "fixed_index", k)
     xatol = check_positive(xatol, "xatol", allow_zero=True)
     fatol = check_positive(fatol, "fatol", allow_zero=True)
     simplex_step = check_positive(simplex_step, "simplex_step")
     normalization = check_normalization(normalization)
-    max_iterations = check_count(200 * (k - 1) if max_iterations is None else max_iterations,
-                                 "max_iterations")
-    max_evaluations = check_count(200 * (k - 1) if max_evaluations is None
-                                  else max_evaluations, "max_evaluations")
+    max_iterations = check_int(200 * (k - 1) if max_iterations is None else max_iterations,
+                               "max_iterations", 1)
+    max_evaluations = check_int(200 * (k - 1) if max_evaluations is None
+                                else max_evaluations, "max_evaluations", 1)
     c0 = initial_guess(problem, initial_weights, seed, positive=True)
     others = np.array([j for j in range(k) if j != fixed_index])
     c_fixed = float(c0[fixed_index])

@@ -36,6 +36,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._validate import check_index
+
 __all__ = ["NORMALIZATIONS", "NormalizedWeights", "normalize_reduced_form", "factor_of",
            "describe_direction"]
 
@@ -181,8 +183,7 @@ def normalize_reduced_form(R: np.ndarray, normalization: str = "first", index: i
         normalization = "first"
     if normalization not in NORMALIZATIONS:
         raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
-    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 0 <= index < k:
-        raise ValueError(f"normalization_index must be an integer in [0, {k}), got {index!r}")
+    index = check_index(index, "normalization_index", k)
     value = float(value)
     if not np.isfinite(value) or value == 0.0:
         raise ValueError(f"normalization_value must be finite and nonzero, got {value!r}")

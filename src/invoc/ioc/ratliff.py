@@ -44,8 +44,8 @@ import numpy as np
 
 from ..problem import OptimalControlProblem
 from ..trajectory import Trajectory
-from ._bilevel import (ForwardSolves, check_count, check_normalization, check_positive,
-                       finish_weights, initial_guess, prepare)
+from .._validate import check_int, check_positive
+from ._bilevel import (ForwardSolves, check_normalization, finish_weights, initial_guess, prepare)
 from .result import IOCResult
 
 __all__ = ["fit_ratliff", "loss_augmented_problem", "project_weights"]
@@ -220,11 +220,11 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
     lam = check_positive(regularization, "regularization", allow_zero=step_rule != "constant")
     if step_size is not None:
         step_size = check_positive(step_size, "step_size")
-    max_iterations = check_count(max_iterations, "max_iterations")
+    max_iterations = check_int(max_iterations, "max_iterations", 1)
     tol = check_positive(tol, "tol", allow_zero=True)
     loss_weight = check_positive(loss_weight, "loss_weight", allow_zero=True)
     loss_sigma = check_positive(loss_sigma, "loss_sigma")
-    loss_samples = check_count(loss_samples, "loss_samples", minimum=4)
+    loss_samples = check_int(loss_samples, "loss_samples", minimum=4)
     step_reduction = check_positive(step_reduction, "step_reduction")
     if step_reduction >= 1:
         raise ValueError(f"step_reduction must lie in (0, 1), got {step_reduction}")

@@ -60,6 +60,7 @@ from ..errors import ForwardSolveError, IdentifiabilityWarning, IOCSolveError
 from ..trajectory import Trajectory
 from . import check_observations
 from .._blas import single_blas_thread
+from .._validate import check_index, check_int, same_time
 from ._residual_blocks import BlockEvaluator
 from .normalize import NORMALIZATIONS, describe_direction, normalize_reduced_form
 from .result import IOCResult
@@ -160,17 +161,7 @@ def _evaluator(problem) -> BlockEvaluator:
     # Compiled once per problem (building the mapped CasADi Function costs a
     # few milliseconds, as much as a whole reduction), like the collocation
     # solver's cached NLP.
-    cache = problem.__dict__.setdefault("_residual_cache", {})
-    ev = cache.get("blocks")
-    if ev is None:
-        ev = cache["blocks"] = BlockEvaluator(problem)
-    return ev
-
-
-def _check_int(value, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
+    return problem.cache(("residual", "blocks"), lambda: BlockEvaluator(problem))
 
 
 def _transversality(problem, obs_list, transversality) -> list[bool]:
@@ -179,7 +170,7 @@ def _transversality(problem, obs_list, transversality) -> list[bool]:
         # Default from the problem; an observation that stops before the
         # horizon's end (cut short) gets none, since p = 0 holds only at tf.
         span = problem.tf - problem.t0
-        return [problem.terminal == "free" and abs(o.tf - problem.tf) <= 1e-9 * span
+        return [problem.terminal == "free" and same_time(o.tf, problem.tf, span)
                 for o in obs_list]
     if isinstance(transversality, (bool, np.bool_)):
         return [bool(transversality)] * M
@@ -237,12 +228,12 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
         raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
     if final_time not in _FINAL_TIMES:
         raise ValueError(f"final_time must be one of {_FINAL_TIMES}, got {final_time!r}")
-    degree = _check_int(degree, "degree", 1)
-    refinements = _check_int(refinements, "refinements", 0)
-    points = max(degree, 2) if quadrature_points is None else _check_int(
+    degree = check_int(degree, "degree", 1)
+    refinements = check_int(refinements, "refinements", 0)
+    points = max(degree, 2) if quadrature_points is None else check_int(
         quadrature_points, "quadrature_points", 1)
     if mesh is not None and not (isinstance(mesh, str) and mesh in ("samples", "breaks")):
-        mesh = _check_int(mesh, "mesh", 1)
+        mesh = check_int(mesh, "mesh", 1)
     eta = float(hamiltonian_weight)
     if not (np.isfinite(eta) and eta > 0):
         raise ValueError(f"hamiltonian_weight must be finite and positive, got "
@@ -407,11 +398,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     if normalization not in NORMALIZATIONS:
         raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
     k = problem.n_basis
-    if (isinstance(normalization_index, bool)
-            or not isinstance(normalization_index, (int, np.integer))
-            or not 0 <= normalization_index < k):
-        raise ValueError(f"normalization_index must be an integer in [0, {k}), got "
-                         f"{normalization_index!r}")
+    normalization_index = check_index(normalization_index, "normalization_index", k)
     try:
         value = float(normalization_value)
     except (TypeError, ValueError):
@@ -477,9 +464,9 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
             p = np.asarray(interp(obs.t))
             breaks = np.asarray(getattr(red, "breaks", obs.breaks), float)
             breaks = np.union1d(breaks, obs.breaks)
-            costate_trajs.append(Trajectory._from_interpolants(
-                obs.t, obs.x, obs.u, p, obs._xi, obs._ui, interp,
-                quad_points=max(obs._quad_points, settings["points"]), breaks=breaks))
+            costate_trajs.append(Trajectory.from_interpolants(
+                obs.t, obs.x, obs.u, p, obs.state_interpolant, obs.input_interpolant, interp,
+                quad_points=max(obs.quad_points, settings["points"]), breaks=breaks))
 
     extra: dict[str, Any] = {
         "H": H, "H_per_observation": Hi, "R": R, "reduced_eigenvalues": norm.reduced_eigenvalues,

@@ -8,12 +8,12 @@ a plot is made.  Figures are drawn on the Agg canvas directly, without
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._files import atomic_write
 from ..trajectory import Trajectory
 from .samples import Samples
 
@@ -38,17 +38,8 @@ def save_figure(fig, path: str | os.PathLike, dpi: int = 120) -> None:
     path = os.fspath(path)
     if not path.lower().endswith(".png"):
         raise ValueError(f"plot path must end in .png, got {path!r}")
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix="." + os.path.basename(path) + ".",
-                               suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=dpi)
 
 
 def plot_observations(problem: "OptimalControlProblem", observations,

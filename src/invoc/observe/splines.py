@@ -57,7 +57,7 @@ import numpy as np
 from scipy.interpolate import BSpline, make_interp_spline, make_smoothing_spline
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
-from .._validate import check_times, check_values
+from .._validate import check_times, check_values, same_time
 from ..trajectory import SolverStats, Trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -496,8 +496,8 @@ def from_samples(t, x, u=None, *, problem: "OptimalControlProblem | None" = None
             raise ValueError(f"u has {u.shape[1]} columns but the problem has n_inputs="
                              f"{problem.n_inputs}")
         span = problem.tf - problem.t0
-        tol = 1e-6 * span
-        if N >= 1 and (abs(t[0] - problem.t0) > tol or abs(t[-1] - problem.tf) > tol):
+        if N >= 1 and not (same_time(t[0], problem.t0, span)
+                           and same_time(t[-1], problem.tf, span)):
             raise ValueError(f"the samples span [{t[0]:.10g}, {t[-1]:.10g}] but the problem's "
                              f"horizon is [{problem.t0:.10g}, {problem.tf:.10g}]; an "
                              "observation must cover the horizon")
@@ -541,5 +541,5 @@ def from_samples(t, x, u=None, *, problem: "OptimalControlProblem | None" = None
     stats = SolverStats(method="smoothing_spline", success=True, status="ok",
                         iterations=None, wall_time=time.perf_counter() - start,
                         objective=None, extra=extra)
-    return Trajectory._from_interpolants(t, xs, us, None, state_interp, input_interp, None,
+    return Trajectory.from_interpolants(t, xs, us, None, state_interp, input_interp, None,
                                          stats=stats, quad_points=4, breaks=t)

@@ -49,17 +49,15 @@ def elastica_higher_order_terms(k: int = 5, extra: int = 2):
 
 def with_perturbed_cost(problem: OptimalControlProblem, rho) -> OptimalControlProblem:
     """A copy of ``problem`` whose basis is ``[phi; rho]`` (weights ``[c; d]``)."""
-    phi = problem._user_basis
-
     def basis(t, x, u):
-        return ca.vertcat(ca.vertcat(*_as_list(phi(t, x, u))), ca.vertcat(*_as_list(rho(t, x, u))))
-    return OptimalControlProblem(problem._user_dynamics, basis, problem.n_states,
-                                 problem.n_inputs, problem.tf, t0=problem.t0,
-                                 terminal=problem.terminal, name=f"{problem.name}+perturbation")
+        return [*problem.basis_function(t, x, u), *_as_list(rho(t, x, u))]
+    return problem.with_basis(basis, name=f"{problem.name}+perturbation")
 
 
 def _as_list(expr):
-    return expr if isinstance(expr, (list, tuple)) else [expr]
+    if isinstance(expr, (list, tuple)):
+        return list(expr)
+    return [expr[i] for i in range(expr.shape[0])]
 
 
 def random_perturbation(rng: np.random.Generator, size: int, magnitude: float) -> np.ndarray:

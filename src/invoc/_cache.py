@@ -1,0 +1,63 @@
+"""A small least-recently-used cache, the one memory bound for compiled objects.
+
+Compiled CasADi Functions, NLP transcriptions and mapped Functions are built
+once and reused; what is asked for with ever new keys (``solve_bvp`` asks for a
+new length at every mesh it tries, mesh refinement makes a new mesh per step)
+must not grow without bound.  Each *group* of keys (the first element of a
+tuple key) keeps its ``size`` most recently used entries, so that a burst of
+one kind of entry (mapped Functions) never evicts another kind (the NLP the
+bi-level methods reuse at every iteration).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from collections.abc import Callable, Hashable
+from typing import Any
+
+__all__ = ["LRUCache"]
+
+
+class LRUCache:
+    """Entries built on first use by ``build()``, least recently used out first.
+
+    Parameters
+    ----------
+    size : int
+        Entries kept per group.
+    """
+
+    def __init__(self, size: int = 128):
+        self.size = int(size)
+        self._groups: dict[Hashable, OrderedDict] = {}
+
+    @staticmethod
+    def group_of(key: Hashable) -> Hashable:
+        return key[0] if isinstance(key, tuple) and key else key
+
+    def get(self, key: Hashable, build: Callable[[], Any]) -> Any:
+        """The entry for ``key``, built by ``build()`` if absent (then kept)."""
+        group = self._groups.setdefault(self.group_of(key), OrderedDict())
+        try:
+            group.move_to_end(key)
+            return group[key]
+        except KeyError:
+            pass
+        value = build()
+        group[key] = value
+        while len(group) > self.size:
+            group.popitem(last=False)
+        return value
+
+    def __contains__(self, key: Hashable) -> bool:
+        return key in self._groups.get(self.group_of(key), ())
+
+    def __len__(self) -> int:
+        return sum(len(g) for g in self._groups.values())
+
+    def count(self, group: Hashable) -> int:
+        """Number of entries kept in ``group``."""
+        return len(self._groups.get(group, ()))
+
+    def clear(self) -> None:
+        self._groups.clear()
