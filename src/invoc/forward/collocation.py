@@ -8,8 +8,8 @@ polynomials of degree ``2d - 2``.  The resulting NLP is solved by IPOPT
 through CasADi with exact second derivatives.
 
 The NLP is built once per problem, mesh and IPOPT options and kept in the
-problem's bounded :meth:`~invoc.OptimalControlProblem.cache`, with the weights as NLP *parameters* and the boundary conditions as
-variable bounds: a new solve with new weights or boundary conditions rebuilds
+problem's bounded :meth:`~invoc.OptimalControlProblem.cache`, with the weights
+as NLP *parameters* and the boundary conditions as variable bounds: a new solve with new weights or boundary conditions rebuilds
 nothing, which is what the bi-level IOC methods need.
 
 The costate is recovered from the multipliers ``lambda_ij`` of the defect
