@@ -115,9 +115,9 @@ def run(args) -> int:
                               else rec_smoothing.get("noise_scale"),
                               "--noise-scale", allow_auto=False)
     if args.plot is not None:
-        from ..observe.plot import _matplotlib
+        from ..observe.plot import require_matplotlib
         try:
-            _matplotlib()  # fail before any solve if the plot cannot be made
+            require_matplotlib()  # fail before any solve if the plot cannot be made
         except ImportError as exc:
             raise ValueError(f"--plot: {exc}") from None
     files = read_data(args.data, problem, raw=False, smoothing=smoothing, noise_scale=noise)

@@ -54,7 +54,7 @@ import numpy as np
 from .._files import atomic_write
 from ..trajectory import Trajectory
 from .samples import Samples, channel_names, parse_channel
-from .splines import MIN_SAMPLES_INTERPOLATION, MIN_SAMPLES_SMOOTHING, _smoothing_spec
+from .splines import MIN_SAMPLES_INTERPOLATION, MIN_SAMPLES_SMOOTHING, smoothing_spec
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -491,7 +491,7 @@ def read_observations(path: str | os.PathLike,
     if not complete:
         min_samples = MIN_SAMPLES_INTERPOLATION
     else:
-        spec = _smoothing_spec(smoothing, len(channels))
+        spec = smoothing_spec(smoothing, len(channels))
         min_samples = (MIN_SAMPLES_INTERPOLATION if all(s == 0 for s in spec)
                        else MIN_SAMPLES_SMOOTHING)
     out = []

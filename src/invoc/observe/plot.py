@@ -23,7 +23,8 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["plot_observations", "save_figure"]
 
 
-def _matplotlib():
+def require_matplotlib():
+    """matplotlib's ``Figure`` and ``FigureCanvasAgg``, or an ImportError saying how to install it."""
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -75,7 +76,7 @@ def plot_observations(problem: "OptimalControlProblem", observations,
     ImportError
         matplotlib is not installed.
     """
-    Figure, FigureCanvasAgg = _matplotlib()
+    Figure, FigureCanvasAgg = require_matplotlib()
     if isinstance(observations, Trajectory):
         observations = [observations]
     observations = list(observations)

@@ -278,7 +278,8 @@ def _per_channel(value, count: int, arg: str) -> list:
     return items
 
 
-def _smoothing_spec(value, count: int) -> list:
+def smoothing_spec(value, count: int) -> list:
+    """The ``smoothing=`` argument as one validated entry per channel (``"auto"`` or a float)."""
     spec = []
     for j, v in enumerate(_per_channel(value, count, "smoothing")):
         if isinstance(v, str):
@@ -353,7 +354,7 @@ def smooth_channels(t, y, smoothing="auto", noise_scale=None) -> tuple[ChannelSp
     Y = np.asarray(y, dtype=float)
     Y = Y[:, None] if Y.ndim == 1 else Y
     N, c = Y.shape
-    spec = _smoothing_spec(smoothing, c)
+    spec = smoothing_spec(smoothing, c)
     sigma = _noise_spec(noise_scale, c)
     need = (MIN_SAMPLES_INTERPOLATION if all(s == 0 for s in spec)
             else MIN_SAMPLES_SMOOTHING)
