@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._validate import same_time
+from ._validate import check_options, same_time
 from .errors import ForwardSolveError
 from .trajectory import Trajectory
 
@@ -327,14 +327,16 @@ def predict(problem: "OptimalControlProblem", weights, observation: Trajectory, 
     if not isinstance(observation, Trajectory):
         raise ValueError(f"observation must be a Trajectory, got {type(observation).__name__}")
     observation.check_problem(problem, "observation")
-    opts = dict(forward_options or {})
-    for bad in ("x0", "xf", "raise_on_failure"):
-        if bad in opts:
-            raise ValueError(f"forward_options may not set {bad!r}: it comes from the "
-                             "observation")
-    opts.setdefault("warm_start", observation)
+    from .forward import OPTIONS, check_forward_options
+
+    opts = check_options(forward_options, ("x0", "xf", "raise_on_failure"), "forward_options",
+                         why="they come from the observation")
+    method = opts.pop("method", "collocation")
+    check_forward_options(method, opts)
+    if "warm_start" in OPTIONS[method]:
+        opts.setdefault("warm_start", observation)
     x0, xf = _boundary(problem, observation)
-    return solve_forward(problem, weights, x0, xf, **opts)
+    return solve_forward(problem, weights, x0, xf, method=method, **opts)
 
 
 def evaluate(problem: "OptimalControlProblem", weights, observations,

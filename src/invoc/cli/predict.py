@@ -89,6 +89,7 @@ def _problem_spec(args, payload) -> str:
 
 def run(args) -> int:
     from ..errors import ForwardSolveError
+    from ..forward import OPTIONS as FORWARD_OPTIONS
     from ..metrics import feature_error, predict, trajectory_error
     from ._data import parse_per_channel, read_data, write_json
     from .problem_file import load_problem
@@ -123,10 +124,13 @@ def run(args) -> int:
     files = read_data(args.data, problem, raw=False, smoothing=smoothing, noise_scale=noise)
 
     forward = {"method": args.forward_method}
-    if args.intervals is not None:
-        forward["intervals"] = args.intervals
-    if args.degree is not None:
-        forward["degree"] = args.degree
+    for flag, key in (("--intervals", "intervals"), ("--degree", "degree")):
+        if getattr(args, key) is None:
+            continue
+        if key not in FORWARD_OPTIONS[args.forward_method]:
+            raise ValueError(f"{flag} does not apply to --forward-method "
+                             f"{args.forward_method} (a collocation mesh option)")
+        forward[key] = getattr(args, key)
     rows, observations, predictions, labels = [], [], [], []
     failed = 0
     print(f"weights {np.array2string(weights, precision=6)} ({', '.join(problem.basis_names)})")

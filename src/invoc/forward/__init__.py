@@ -17,12 +17,13 @@ One entry point, :func:`solve_forward`, with ``method=``:
 
 from __future__ import annotations
 
+import inspect
 from typing import TYPE_CHECKING
-
 
 from ..trajectory import Trajectory
 from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
 from .indirect import integrate_extremal, solve_indirect
+from .mesh_refinement import refine_collocation
 from .second_order import SecondOrderCheck, check_second_order
 from .lqr import (DiscreteRiccatiSolution, LinearQuadraticForm, RiccatiSolution,
                   lq_from_problem, solve_discrete_riccati, solve_lq_problem, solve_riccati,
@@ -31,7 +32,7 @@ from .lqr import (DiscreteRiccatiSolution, LinearQuadraticForm, RiccatiSolution,
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
 
-__all__ = ["solve_forward", "Mesh", "DEFAULT_IPOPT_OPTIONS", "solve_indirect",
+__all__ = ["solve_forward", "OPTIONS", "check_forward_options", "Mesh", "DEFAULT_IPOPT_OPTIONS", "solve_indirect",
            "integrate_extremal", "check_second_order", "SecondOrderCheck"]
 __all__ += ["solve_riccati", "solve_riccati_fgh", "solve_discrete_riccati", "lq_from_problem",
             "solve_lq_problem", "RiccatiSolution", "DiscreteRiccatiSolution",
@@ -40,13 +41,84 @@ __all__ += ["solve_riccati", "solve_riccati_fgh", "solve_discrete_riccati", "lq_
 METHODS = ("collocation", "indirect", "riccati")
 
 
+# ----------------------------------------------------------------------------
+# One function per method: its keyword arguments are that method's options.
+# ----------------------------------------------------------------------------
+def _collocation(problem, c, x0, xf, *, intervals=30, degree: int = 8, refine: bool = False,
+                 refine_tol: float = 1e-7, max_refinements: int = 6,
+                 warm_start: Trajectory | None = None, ipopt_options: dict | None = None,
+                 raise_on_failure: bool = True) -> Trajectory:
+    if warm_start is not None:
+        if not isinstance(warm_start, Trajectory):
+            raise ValueError("warm_start must be a Trajectory")
+        warm_start.check_problem(problem, "warm_start")
+    if ipopt_options is not None and not isinstance(ipopt_options, dict):
+        raise ValueError(f"ipopt_options must be a dict, got {type(ipopt_options).__name__}")
+    opts = dict(DEFAULT_IPOPT_OPTIONS)
+    opts.update(ipopt_options or {})
+    mesh = Mesh.make(intervals, degree)
+    traj = solve_collocation(problem, c, x0, xf, mesh=mesh, ipopt_options=opts,
+                             warm_start=warm_start, raise_on_failure=raise_on_failure)
+    if refine:
+        traj = refine_collocation(problem, c, x0, xf, traj, mesh=mesh, ipopt_options=opts,
+                                  tol=refine_tol, max_refinements=max_refinements,
+                                  raise_on_failure=raise_on_failure)
+    return traj
+
+
+def _indirect(problem, c, x0, xf, *, bvp_tol: float = 1e-10, max_nodes: int = 100_000,
+              solve_bvp_kwargs: dict | None = None, raise_on_failure: bool = True,
+              **collocation_options) -> Trajectory:
+    # The collocation solve that seeds the BVP takes the collocation options.
+    seed = _collocation(problem, c, x0, xf, raise_on_failure=raise_on_failure,
+                        **collocation_options)
+    return solve_indirect(problem, c, x0, xf, seed=seed, tol=bvp_tol, max_nodes=max_nodes,
+                          solve_bvp_kwargs=solve_bvp_kwargs, raise_on_failure=raise_on_failure)
+
+
+def _riccati(problem, c, x0, xf, *, solve_ivp_kwargs: dict | None = None,
+             n_samples: int = 2001, raise_on_failure: bool = True) -> Trajectory:
+    return solve_lq_problem(problem, c, x0, solve_ivp_kwargs=solve_ivp_kwargs,
+                            n_samples=n_samples, raise_on_failure=raise_on_failure)
+
+
+def _keywords(fn) -> tuple[str, ...]:
+    return tuple(name for name, prm in inspect.signature(fn).parameters.items()
+                 if prm.kind is prm.KEYWORD_ONLY)
+
+
+_SOLVERS = {"collocation": _collocation, "indirect": _indirect, "riccati": _riccati}
+
+#: The options each method accepts (``solve_forward(..., method=m, **options)``).
+#: Callers that pass an option to whichever method a user chose (a warm start,
+#: say) ask here first: ``"warm_start" in OPTIONS[method]``.
+OPTIONS: dict[str, frozenset[str]] = {
+    "collocation": frozenset(_keywords(_collocation)),
+    "indirect": frozenset(_keywords(_indirect) + _keywords(_collocation)),
+    "riccati": frozenset(_keywords(_riccati)),
+}
+
+
+def check_forward_options(method: str, options: dict) -> None:
+    """Raise TypeError if ``options`` holds a keyword ``method`` does not take.
+
+    Raises ValueError for an unknown ``method``.  This is the check
+    :func:`solve_forward` makes; callers that store forward options for later
+    (the bi-level IOC methods, :func:`invoc.metrics.predict`) make it up
+    front so that a typo fails before any work is done.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    unknown = sorted(set(options) - OPTIONS[method])
+    if unknown:
+        others = [m for m in METHODS if m != method and set(unknown) <= OPTIONS[m]]
+        hint = f" (they are options of method={others[0]!r})" if others else ""
+        raise TypeError(f"solve_forward(method={method!r}) got unexpected option(s) "
+                        f"{unknown}{hint}; its options are {sorted(OPTIONS[method])}")
+
+
 def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
-                  method: str = "collocation", intervals=30, degree: int = 8,
-                  refine: bool = False, refine_tol: float = 1e-7, max_refinements: int = 6,
-                  warm_start: Trajectory | None = None, ipopt_options: dict | None = None,
-                  bvp_tol: float = 1e-10, max_nodes: int = 100_000,
-                  solve_bvp_kwargs: dict | None = None, solve_ivp_kwargs: dict | None = None,
-                  raise_on_failure: bool = True) -> Trajectory:
+                  method: str = "collocation", **options) -> Trajectory:
     """Solve the forward optimal control problem (1.1) for given weights.
 
     Parameters
@@ -62,34 +134,52 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         (must be None) when it is ``"free"``.
     method : {"collocation", "indirect", "riccati"}
         See the module docstring.
-    intervals : int or sequence of float
-        Collocation mesh: number of equal intervals, or boundaries as
-        fractions of the horizon.  Default 30.
-    degree : int
-        Collocation points per interval, 1 to 9.  Default 8.  With the default
-        mesh the relative cost error on random unicycle trials of eq. (2.48)
-        was at most 3e-11 (20 x 6 reached 7.6e-9 on the same trials and
-        4.6e-7 on one with a small input weight).  Fast closed-loop modes
-        (some random LQR instances of eq. 2.40) need 40 x 9 for states
-        accurate to 1e-6, or ``refine=True``.
-    refine : bool
-        Refine the mesh by splitting intervals whose dynamics defect between
-        the collocation points exceeds ``refine_tol`` (relative), re-solving
-        warm-started, at most ``max_refinements`` times.
-    warm_start : Trajectory, optional
-        Initial guess.  A trajectory returned by a previous collocation solve
-        on the same mesh also supplies its multipliers.
-    ipopt_options : dict, optional
-        Passed to IPOPT, on top of :data:`DEFAULT_IPOPT_OPTIONS`.
-    bvp_tol, max_nodes, solve_bvp_kwargs
-        Options of the indirect method (``solve_bvp``'s ``tol``, ``max_nodes``
-        and any further keyword arguments).
-    solve_ivp_kwargs : dict, optional
-        Options of the Riccati integration (``rtol``, ``atol``, ``method``...).
-    raise_on_failure : bool
-        If True (default) a solve that does not converge raises
-        :class:`~invoc.errors.ForwardSolveError`; if False the trajectory is
-        returned with ``stats.success == False``.
+    **options
+        The chosen method's options (listed in :data:`OPTIONS`); an option
+        the method does not take raises TypeError, like :func:`invoc.fit`.
+
+        ``"collocation"``:
+
+        intervals : int or sequence of float
+            Collocation mesh: number of equal intervals, or boundaries as
+            fractions of the horizon.  Default 30.
+        degree : int
+            Collocation points per interval, 1 to 9.  Default 8 (how the
+            default mesh was chosen: ``docs/measured-choices.md``).  Fast
+            closed-loop modes need a finer mesh or ``refine=True``.
+        refine : bool
+            Refine the mesh by splitting intervals whose dynamics defect
+            between the collocation points exceeds ``refine_tol`` (relative,
+            default 1e-7), re-solving warm-started, at most
+            ``max_refinements`` (default 6) times.
+        warm_start : Trajectory, optional
+            Initial guess.  A trajectory returned by a previous collocation
+            solve on the same mesh also supplies its multipliers (kept in its
+            ``stats.warm_start``).
+        ipopt_options : dict, optional
+            Passed to IPOPT, on top of :data:`DEFAULT_IPOPT_OPTIONS`.
+
+        ``"indirect"``: every collocation option (for the collocation solve
+        that seeds the boundary value problem), and
+
+        bvp_tol, max_nodes, solve_bvp_kwargs
+            ``solve_bvp``'s ``tol`` (default 1e-10), ``max_nodes`` (default
+            100000) and any further keyword arguments.
+
+        ``"riccati"``:
+
+        solve_ivp_kwargs : dict, optional
+            Options of the Riccati integration (``rtol``, ``atol``,
+            ``method``...).
+        n_samples : int
+            Samples of the returned trajectory (default 2001).
+
+        Every method:
+
+        raise_on_failure : bool
+            If True (default) a solve that does not converge raises
+            :class:`~invoc.errors.ForwardSolveError`; if False the trajectory
+            is returned with ``stats.success == False``.
 
     Returns
     -------
@@ -100,6 +190,8 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     ------
     ValueError
         Bad input, detected before any solver runs.
+    TypeError
+        An option the chosen method does not take.
     ForwardSolveError
         The solver did not converge (unless ``raise_on_failure=False``).
 
@@ -111,32 +203,7 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     >>> traj.stats.success
     True
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    check_forward_options(method, options)
     c = problem.check_weights(weights)
     x0, xf = problem.check_boundary(x0, xf)
-    if warm_start is not None:
-        if not isinstance(warm_start, Trajectory):
-            raise ValueError("warm_start must be a Trajectory")
-        warm_start.check_problem(problem, "warm_start")
-    opts = dict(DEFAULT_IPOPT_OPTIONS)
-    opts.update(ipopt_options or {})
-
-    if method == "riccati":
-        from .lqr import solve_lq_problem
-        return solve_lq_problem(problem, c, x0, solve_ivp_kwargs=solve_ivp_kwargs,
-                                raise_on_failure=raise_on_failure)
-
-    mesh = Mesh.make(intervals, degree)
-    traj = solve_collocation(problem, c, x0, xf, mesh=mesh, ipopt_options=opts,
-                             warm_start=warm_start, raise_on_failure=raise_on_failure)
-    if refine:
-        from .mesh_refinement import refine_collocation
-        traj = refine_collocation(problem, c, x0, xf, traj, mesh=mesh, ipopt_options=opts,
-                                  tol=refine_tol, max_refinements=max_refinements,
-                                  raise_on_failure=raise_on_failure)
-    if method == "collocation":
-        return traj
-    from .indirect import solve_indirect
-    return solve_indirect(problem, c, x0, xf, seed=traj, tol=bvp_tol, max_nodes=max_nodes,
-                          solve_bvp_kwargs=solve_bvp_kwargs, raise_on_failure=raise_on_failure)
+    return _SOLVERS[method](problem, c, x0, xf, **options)

@@ -233,7 +233,14 @@ class _Transcription:
         nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "p": c, "f": J, "g": ca.vec(defect)}
         opts = {"expand": True, "print_time": False, "ipopt": dict(ipopt_options)}
         apply_solver_threads()
-        self.solver = ca.nlpsol("lgr", "ipopt", nlp, opts)
+        try:
+            self.solver = ca.nlpsol("lgr", "ipopt", nlp, opts)
+        except RuntimeError as exc:
+            if "IPOPT option" not in str(exc):
+                raise
+            # CasADi checks the option names when it builds the solver.
+            raise ValueError(f"ipopt_options: {str(exc).splitlines()[-1].split(': ', 1)[-1]}"
+                             ) from None
         self.nx = n * (Nc + 1) + m * Nc
         self.ng = n * Nc
         self.build_time = time.perf_counter() - start

@@ -72,11 +72,29 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
         Observed trajectories; each may have its own boundary conditions and
         time grid.
     method : str
-        One of :data:`METHODS`: ``"residual"`` (the dissertation's method,
-        no forward solves), ``"mombaur"``, ``"abbeel"``, ``"ratliff"``.
+        One of :data:`METHODS`:
+
+        ``"residual"`` (default)
+            The dissertation's residual method (section 2.2): a quadratic
+            program in the weights, no forward solves
+            (:func:`invoc.ioc.residual.fit_residual`).
+        ``"eiv"``
+            Errors-in-variables (section 2.2.4): states, inputs, costates and
+            weights estimated together from noisy or partial samples
+            (:func:`invoc.ioc.eiv.fit_eiv`).
+        ``"mombaur"``
+            Bi-level: Nelder-Mead on the weights around forward solves
+            (:func:`invoc.ioc.mombaur.fit_mombaur`).
+        ``"abbeel"``
+            Bi-level: feature-expectation matching by max-margin
+            (:func:`invoc.ioc.abbeel.fit_abbeel`).
+        ``"ratliff"``
+            Bi-level: maximum-margin planning by subgradient steps
+            (:func:`invoc.ioc.ratliff.fit_ratliff`).
     **options
-        The chosen method's options, documented in its module
-        (:mod:`invoc.ioc.residual`, ...).  An unknown option raises TypeError.
+        The chosen method's options, documented with its function; the names
+        shared by all methods are in ``docs/vocabulary.md``.  An unknown
+        option raises TypeError.
 
     Returns
     -------

@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ForwardSolveError
+from ..forward import OPTIONS as FORWARD_OPTIONS
+from ..forward import check_forward_options as _check_solver_options
 from ..forward import solve_forward
 from ..metrics import normalize_weights
 from .._validate import check_horizon as _check_horizon
@@ -61,10 +63,18 @@ class ForwardFailure:
 
 
 def check_forward_options(forward_options: dict | None) -> dict:
-    """Validate the ``forward_options=`` pass-through of a bi-level method."""
-    return check_options(forward_options, _RESERVED, "forward_options",
+    """Validate the ``forward_options=`` pass-through of a bi-level method.
+
+    ValueError for the keys the method sets itself, TypeError (from
+    :func:`invoc.forward.check_forward_options`) for a keyword the chosen
+    forward method does not take, before any solve runs.
+    """
+    opts = check_options(forward_options, _RESERVED, "forward_options",
                          why="the IOC method sets them (boundary conditions come from each "
                          "observation)")
+    options = dict(opts)
+    _check_solver_options(options.pop("method", "collocation"), options)
+    return opts
 
 
 def check_horizon(problem: "OptimalControlProblem", observations: list[Trajectory]) -> None:
@@ -112,7 +122,10 @@ class ForwardSolves:
         self.problem = problem
         self.observations = observations
         self.forward_options = forward_options
-        self.warm_mode = warm_start
+        # A method that needs no initial guess (riccati) gets none, and is not
+        # retried from another.
+        method = forward_options.get("method", "collocation")
+        self.warm_mode = warm_start if "warm_start" in FORWARD_OPTIONS[method] else "none"
         self.problems = problems if problems is not None else [problem] * len(observations)
         self._last: list[Trajectory | None] = [None] * len(observations)
         self.n_solves = 0
@@ -137,9 +150,10 @@ class ForwardSolves:
         xf = obs.xf if self.problem.terminal == "fixed" else None
         self.n_solves += 1
         start = time.perf_counter()
+        guess = {} if self.warm_mode == "none" else {"warm_start": warm}
         try:
-            traj = solve_forward(self.problems[i], weights, obs.x0, xf, warm_start=warm,
-                                 raise_on_failure=True, **self.forward_options)
+            traj = solve_forward(self.problems[i], weights, obs.x0, xf, raise_on_failure=True,
+                                 **guess, **self.forward_options)
         except ForwardSolveError as exc:
             self.solve_time += time.perf_counter() - start
             self.failures.append(ForwardFailure(iteration, i, np.array(weights, float),
