@@ -75,21 +75,25 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
         One of :data:`METHODS`:
 
         ``"residual"`` (default)
-            The dissertation's residual method (section 2.2): a quadratic
-            program in the weights, no forward solves
+            The dissertation's residual method: the weights from the
+            residual of the optimality conditions along the observations,
+            no forward solves
             (:func:`invoc.ioc.residual.fit_residual`).
         ``"eiv"``
-            Errors-in-variables (section 2.2.4): states, inputs, costates and
-            weights estimated together from noisy or partial samples
+            Errors-in-variables: states, inputs, costates and weights
+            estimated together from noisy or partial samples
             (:func:`invoc.ioc.eiv.fit_eiv`).
         ``"mombaur"``
-            Bi-level: Nelder-Mead on the weights around forward solves
+            Bi-level (section 2.1.1): Nelder-Mead on the weights of the
+            summed trajectory error of forward solves
             (:func:`invoc.ioc.mombaur.fit_mombaur`).
         ``"abbeel"``
-            Bi-level: feature-expectation matching by max-margin
+            Bi-level (section 2.1.2): max-margin matching of the feature
+            vector
             (:func:`invoc.ioc.abbeel.fit_abbeel`).
         ``"ratliff"``
-            Bi-level: maximum-margin planning by subgradient steps
+            Bi-level (section 2.1.3): maximum margin planning by
+            subgradient descent
             (:func:`invoc.ioc.ratliff.fit_ratliff`).
     **options
         The chosen method's options, documented with its function; the names
