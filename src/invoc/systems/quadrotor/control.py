@@ -200,6 +200,12 @@ class HierarchicalController:
         eta = np.column_stack([phi, theta, yaw])
         self._set = (eta, np.zeros_like(eta), u4)
 
+    @property
+    def setpoints(self) -> tuple:
+        """The set points ``(eta* (B, 3), omega* (B, 3), u4 (B,))`` of the last
+        :meth:`update_outer` (None before the first)."""
+        return self._set
+
     def inner(self, x: np.ndarray) -> np.ndarray:
         """Torques and thrust ``u (B, 4)`` from the attitude LQRs (A.18-A.20)."""
         eta_s, om_s, u4 = self._set

@@ -236,5 +236,5 @@ def flat_trajectory(t, position, yaw, *, params: QuadrotorParameters = NOMINAL,
     stats = SolverStats(method="flatness", success=True, status="ok", iterations=None,
                         wall_time=0.0, objective=None,
                         extra={"degree": degree, "noise": spl.noise.tolist()})
-    return Trajectory._from_interpolants(tt, x, u, None, state, inputs, None, stats=stats,
-                                         quad_points=4, breaks=tt)
+    return Trajectory.from_interpolants(tt, x, u, None, state, inputs, None, stats=stats,
+                                        quad_points=4, breaks=tt)

@@ -180,7 +180,7 @@ def simulate(vehicle: Vehicle, controller: HierarchicalController, x0, duration:
         t = T[j]
         if j > 0:
             controller.update_outer(t, history[0])
-        eta_s, om_s, u4 = controller._set
+        eta_s, om_s, u4 = controller.setpoints
         if compiled:
             if vehicle.gusts is None:
                 wind = np.zeros((3, 2 * ratio + 1))
