@@ -1,17 +1,22 @@
-"""Validation of sample times and sample values, shared by every data type.
+"""The validators every module shares: one rule, one message, one tolerance.
 
-Error messages name the argument, the sample and the channel, so that a user
-can find the bad value in their data.
+Sample times and values (shared by every data type), integers and indices
+(booleans refused), positive numbers, pass-through option dicts with the keys
+invoc reserves, the horizon tolerance, and renamed options.  Error messages
+name the argument, the sample and the channel, so that a user can find the bad
+value in their data.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
 
 __all__ = ["check_times", "check_values", "check_int", "check_index", "check_positive",
-           "check_options", "check_horizon", "same_time", "HORIZON_RTOL"]
+           "check_options", "check_horizon", "same_time", "HORIZON_RTOL", "renamed_option",
+           "SOLVE_IVP_RESERVED"]
 
 
 def check_times(t, arg: str = "t", min_samples: int = 1) -> np.ndarray:
@@ -152,3 +157,26 @@ def check_horizon(problem, trajectory, arg: str) -> None:
             and same_time(trajectory.tf, problem.tf, span)):
         raise ValueError(f"{arg} spans [{trajectory.t0:.10g}, {trajectory.tf:.10g}], but the "
                          f"problem's horizon is [{problem.t0:.10g}, {problem.tf:.10g}]")
+
+
+# ---------------------------------------------------------------------------
+# Renamed options
+# ---------------------------------------------------------------------------
+
+def renamed_option(old: str, old_value, new: str, new_value, default, func: str):
+    """The value of option ``new``, taking a deprecated spelling ``old`` into account.
+
+    ``old_value`` is None when the caller did not use the old spelling; when it
+    did, a DeprecationWarning names the new one, and giving both is an error.
+    """
+    if old_value is None:
+        return new_value
+    warnings.warn(f"{func}: {old}= is deprecated, use {new}=", DeprecationWarning,
+                  stacklevel=3)
+    try:
+        same = new_value is default or bool(new_value == default)
+    except (TypeError, ValueError):   # an array compared elementwise
+        same = False
+    if not same:
+        raise TypeError(f"{func}: give {new}= only (not also its old spelling {old}=)")
+    return old_value

@@ -33,7 +33,7 @@ from .trajectory import Trajectory
 if TYPE_CHECKING:  # pragma: no cover
     from .problem import OptimalControlProblem
 
-__all__ = ["parameter_error", "feature_error", "trajectory_error", "predict", "evaluate",
+__all__ = ["parameter_error", "parameter_errors", "feature_error", "trajectory_error", "predict", "evaluate",
            "normalize_weights", "TrajectoryErrorEvaluator"]
 
 _NORMALIZATIONS = ("unit", "first")
@@ -387,10 +387,17 @@ def evaluate(problem: "OptimalControlProblem", weights, observations,
         "n_failed_predictions": failed,
     }
     if true_weights is not None:
-        ct = problem.check_weights(true_weights, "true_weights")
-        out["parameter_error"] = parameter_error(c, ct, "unit")
-        try:
-            out["parameter_error_first"] = parameter_error(c, ct, "first")
-        except ValueError:
-            out["parameter_error_first"] = float("nan")
+        out.update(parameter_errors(c, problem.check_weights(true_weights, "true_weights")))
+    return out
+
+
+def parameter_errors(weights, true_weights) -> dict[str, float]:
+    """Both parameter errors of Table 2.1: ``parameter_error`` (unit norm) and
+    ``parameter_error_first`` (first weight 1; ``nan`` when either first
+    weight is zero)."""
+    out = {"parameter_error": parameter_error(weights, true_weights, "unit")}
+    try:
+        out["parameter_error_first"] = parameter_error(weights, true_weights, "first")
+    except ValueError:
+        out["parameter_error_first"] = float("nan")
     return out

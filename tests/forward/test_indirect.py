@@ -122,7 +122,7 @@ def test_unicycle_indirect_agrees_with_collocation_and_pontryagin():
     c = np.array([0.5, 0.8, 0.3, 0.6])
     x0 = np.array([1.5, -2.0, 0.7])
     col = solve_forward(problem, c, x0)
-    ind = solve_indirect(problem, c, x0, None, seed=col)
+    ind = solve_indirect(problem, c, x0, None, warm_start=col)
     st = ind.stats
     assert st.success and st.method == "indirect" and st.iterations >= 1
     assert st.extra["max_rms_residual"] <= 1e-10
@@ -246,13 +246,13 @@ def test_bvp_failure_is_reported():
     c, x0 = [0.5, 0.8, 0.3, 0.6], [1.5, -2.0, 0.7]
     col = solve_forward(problem, c, x0)
     with pytest.raises(ForwardSolveError) as info:
-        solve_indirect(problem, c, x0, None, seed=col, max_nodes=len(col.t) + 5)
+        solve_indirect(problem, c, x0, None, warm_start=col, max_nodes=len(col.t) + 5)
     err = info.value
     assert err.method == "indirect"
     assert "maximum number of mesh nodes" in err.status
     assert isinstance(err.iterations, int) and err.iterations >= 1
     assert isinstance(err.trajectory, Trajectory)
-    traj = solve_indirect(problem, c, x0, None, seed=col, max_nodes=len(col.t) + 5,
+    traj = solve_indirect(problem, c, x0, None, warm_start=col, max_nodes=len(col.t) + 5,
                           raise_on_failure=False)
     assert traj.stats.success is False
     assert traj.stats.status == err.status
@@ -264,9 +264,9 @@ def test_legendre_failure_stops_the_indirect_method():
     x0 = [1.5, -2.0, 0.7]
     seed = solve_forward(problem, [0.5, 0.8, 0.3, 0.6], x0)
     with pytest.raises(ForwardSolveError, match="Legendre") as info:
-        solve_indirect(problem, [0.5, 0.8, 0.3, -0.6], x0, None, seed=seed)
+        solve_indirect(problem, [0.5, 0.8, 0.3, -0.6], x0, None, warm_start=seed)
     assert "not positive definite" in info.value.status
-    traj = solve_indirect(problem, [0.5, 0.8, 0.3, -0.6], x0, None, seed=seed,
+    traj = solve_indirect(problem, [0.5, 0.8, 0.3, -0.6], x0, None, warm_start=seed,
                           raise_on_failure=False)
     assert traj.stats.success is False and "Legendre" in traj.stats.status
 
@@ -276,31 +276,31 @@ def test_bad_inputs():
     c, x0 = [0.5, 0.8, 0.3, 0.6], [1.5, -2.0, 0.7]
     seed = solve_forward(problem, c, x0)
     with pytest.raises(ValueError, match="xf must be None"):
-        solve_indirect(problem, c, x0, [0, 0, 0], seed=seed)
+        solve_indirect(problem, c, x0, [0, 0, 0], warm_start=seed)
     with pytest.raises(ValueError, match="x0"):
-        solve_indirect(problem, c, [1.0, 2.0], None, seed=seed)
+        solve_indirect(problem, c, [1.0, 2.0], None, warm_start=seed)
     with pytest.raises(ValueError, match="weights"):
-        solve_indirect(problem, [1.0, 2.0], x0, None, seed=seed)
+        solve_indirect(problem, [1.0, 2.0], x0, None, warm_start=seed)
     with pytest.raises(ValueError, match="costate"):
-        solve_indirect(problem, c, x0, None, seed=Trajectory(seed.t, seed.x, seed.u))
+        solve_indirect(problem, c, x0, None, warm_start=Trajectory(seed.t, seed.x, seed.u))
     with pytest.raises(ValueError, match="horizon"):
         short = Trajectory(seed.t[:50], seed.x[:50], seed.u[:50], costate=seed.costate[:50])
-        solve_indirect(problem, c, x0, None, seed=short)
-    with pytest.raises(ValueError, match="seed must be a Trajectory"):
-        solve_indirect(problem, c, x0, None, seed=np.zeros(3))
+        solve_indirect(problem, c, x0, None, warm_start=short)
+    with pytest.raises(ValueError, match="warm_start must be a Trajectory"):
+        solve_indirect(problem, c, x0, None, warm_start=np.zeros(3))
     with pytest.raises(ValueError, match="tol"):
-        solve_indirect(problem, c, x0, None, seed=seed, tol=0.0)
+        solve_indirect(problem, c, x0, None, warm_start=seed, tol=0.0)
     with pytest.raises(ValueError, match="max_nodes"):
-        solve_indirect(problem, c, x0, None, seed=seed, max_nodes=1.5)
+        solve_indirect(problem, c, x0, None, warm_start=seed, max_nodes=1.5)
     with pytest.raises(ValueError, match=r"solve_bvp_kwargs may not set \['tol'\]"):
-        solve_indirect(problem, c, x0, None, seed=seed, solve_bvp_kwargs={"tol": 1e-3})
+        solve_indirect(problem, c, x0, None, warm_start=seed, solve_bvp_kwargs={"tol": 1e-3})
     with pytest.raises(ValueError, match="xf is required"):
-        solve_indirect(elastica(), ELASTICA_C, np.zeros(3), None, seed=seed)
+        solve_indirect(elastica(), ELASTICA_C, np.zeros(3), None, warm_start=seed)
     bounded = OptimalControlProblem(
         dynamics=lambda t, x, u: [u[0]], basis=lambda t, x, u: [x[0] ** 2, u[0] ** 2],
         n_states=1, n_inputs=1, tf=1.0, input_bounds=([-1.0], [1.0]))
     with pytest.raises(ValueError, match="unconstrained input"):
-        solve_indirect(bounded, [1, 1], [1.0], None, seed=seed)
+        solve_indirect(bounded, [1, 1], [1.0], None, warm_start=seed)
     with pytest.raises(ValueError, match="unconstrained input"):
         integrate_extremal(bounded, [1, 1], [1.0], [0.0])
     with pytest.raises(ValueError, match="p0"):
@@ -326,7 +326,7 @@ def test_singular_Huu_is_reported():
     t = np.linspace(0, 1, 11)
     seed = Trajectory(t, np.ones((11, 1)), np.zeros((11, 1)), costate=np.zeros((11, 1)))
     with pytest.raises(ForwardSolveError, match="singular H_uu"):
-        solve_indirect(singular, [1.0, 1.0], [1.0], None, seed=seed)
+        solve_indirect(singular, [1.0, 1.0], [1.0], None, warm_start=seed)
     chk = check_second_order(singular, [1.0, 1.0], seed)
     assert not chk.legendre and not chk.is_local_minimum
     assert "cannot be eliminated" in chk.message and np.all(np.isnan(chk.test_function))

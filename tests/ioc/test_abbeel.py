@@ -127,7 +127,7 @@ def test_lqr_5x3():
 
 def test_projection_variant(walk):
     problem, observations, costs = walk
-    res = fit_abbeel(problem, observations[2], variant="projection", margin_tol=5e-3)
+    res = fit_abbeel(problem, observations[2], variant="projection", tol=5e-3)
     assert res.success, res.message
     # ||mu* - mu_bar|| never grows: each step projects onto a segment that
     # contains the previous mu_bar.

@@ -166,12 +166,12 @@ def test_bad_input(walk):
     obs = observations[0]
     with pytest.raises(ValueError, match="initial_weights must be positive"):
         fit_mombaur(problem, obs, initial_weights=[1.0, 0.0, 1.0])
-    with pytest.raises(ValueError, match="fixed_index"):
-        fit_mombaur(problem, obs, fixed_index=3)
+    with pytest.raises(ValueError, match="normalization_index"):
+        fit_mombaur(problem, obs, normalization_index=3)
     with pytest.raises(ValueError, match=r"forward_options may not set \['x0'\]"):
         fit_mombaur(problem, obs, forward_options={"x0": [0.0, 0.0]})
-    with pytest.raises(ValueError, match="warm_start"):
-        fit_mombaur(problem, obs, warm_start="best")
+    with pytest.raises(ValueError, match="forward_warm_start"):
+        fit_mombaur(problem, obs, forward_warm_start="best")
     with pytest.raises(ValueError, match="observation 1 spans"):
         fit_mombaur(problem, [obs, obs.resample(np.linspace(0.0, 5.0, 50))])
     with pytest.raises(ValueError, match="observation 0 is a"):

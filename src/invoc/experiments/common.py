@@ -73,26 +73,28 @@ def fit_and_evaluate(problem, observations, method: str, true_weights, *, quick:
     ``weights`` and the method's ``history`` of progress measures.
     """
     from ..ioc import fit
-    from ..metrics import evaluate
     opts = method_options(method, quick=quick, seed=seed)
     opts.update(options or {})
     res = fit(problem, observations, method=method, **opts)
-    ev = evaluate(problem, res.weights, evaluate_on or observations, true_weights,
-                  forward_options=PREDICTION_OPTIONS[system])
-    history = [_progress(h) for h in res.history]
+    # The row is IOCResult.summary's (one builder of Table 2.1's figures),
+    # under the column names the stored experiment records have always used.
+    row = res.summary(true_weights, problem=problem, observations=evaluate_on or observations,
+                      forward_options=PREDICTION_OPTIONS[system])
     return {
-        "computation": res.elapsed, "forward_problems": res.n_forward_solves,
-        "failed_forward_problems": res.n_failed_forward_solves,
-        "iterations": res.n_iterations, "success": bool(res.success),
+        "computation": row["computation_s"], "forward_problems": row["forward_problems"],
+        "failed_forward_problems": row["failed_forward_problems"],
+        "iterations": row["iterations"], "success": row["success"],
         "message": res.message, "weights": np.asarray(res.weights).tolist(),
         "true_weights": np.asarray(true_weights).tolist(),
-        "history": history, **ev,
+        "history": [_progress(h) for h in res.history],
+        "feature_error": row["feature_error"], "trajectory_error": row["trajectory_error"],
+        "n_failed_predictions": row["failed_predictions"],
+        "parameter_error": row["parameter_error"],
+        "parameter_error_first": row["parameter_error_first"],
     }
 
 
 def _progress(entry: dict) -> float | None:
-    """The progress measure of one history entry (whatever its key)."""
-    for key in ("trajectory_error", "margin", "feature_error", "objective"):
-        if key in entry and entry[key] is not None:
-            return float(entry[key])
-    return None
+    """The progress measure of one history entry (``IOCResult.history``)."""
+    value = entry.get("progress")
+    return None if value is None else float(value)

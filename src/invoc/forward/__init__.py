@@ -72,7 +72,7 @@ def _indirect(problem, c, x0, xf, *, bvp_tol: float = 1e-10, max_nodes: int = 10
     # The collocation solve that seeds the BVP takes the collocation options.
     seed = _collocation(problem, c, x0, xf, raise_on_failure=raise_on_failure,
                         **collocation_options)
-    return solve_indirect(problem, c, x0, xf, seed=seed, tol=bvp_tol, max_nodes=max_nodes,
+    return solve_indirect(problem, c, x0, xf, warm_start=seed, tol=bvp_tol, max_nodes=max_nodes,
                           solve_bvp_kwargs=solve_bvp_kwargs, raise_on_failure=raise_on_failure)
 
 

@@ -62,9 +62,11 @@ import numpy as np
 from scipy.integrate import solve_bvp, solve_ivp
 from scipy.interpolate import CubicHermiteSpline, PPoly
 
-from .._validate import SOLVE_IVP_RESERVED, check_horizon, check_int, check_options
+from .._validate import (SOLVE_IVP_RESERVED, check_horizon, check_int, check_options,
+                         renamed_option)
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
+from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -265,9 +267,10 @@ def input_rate(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarray,
 # The boundary value problem
 # ----------------------------------------------------------------------------------
 def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
-                   seed: Trajectory | None = None, tol: float = 1e-10,
+                   warm_start: Trajectory | None = None, tol: float = 1e-10,
                    max_nodes: int = 100_000, solve_bvp_kwargs: dict | None = None,
-                   raise_on_failure: bool = True) -> Trajectory:
+                   raise_on_failure: bool = True,
+                   seed: Trajectory | None = None) -> Trajectory:
     """Solve the forward problem by Pontryagin's boundary value problem.
 
     Parameters
@@ -281,7 +284,7 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     xf : array_like, shape (n,), optional
         Final state: required for ``problem.terminal == "fixed"``, None for
         ``"free"`` (then ``p(tf) = 0``).
-    seed : Trajectory, optional
+    warm_start : Trajectory, optional
         Initial guess with a costate, normally the collocation solution
         (``solve_forward(..., method="indirect")`` passes it).  Its sample
         times are the initial BVP mesh, its input the starting point of the
@@ -319,14 +322,14 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     Raises
     ------
     ValueError
-        Bad input, input bounds, a seed without costate.
+        Bad input, input bounds, a warm start without costate.
     ForwardSolveError
         ``solve_bvp`` did not converge (``status`` its message,
         ``iterations`` its ``niter``), or ``H_u = 0`` could not be solved
         for ``u`` with ``H_uu > 0`` along an iterate.  With
         ``raise_on_failure=False`` the trajectory is returned instead; when
         the failure is in the input elimination there is no iterate and the
-        seed is returned, resampled, with ``stats.success == False``.
+        warm start is returned, resampled, with ``stats.success == False``.
 
     Notes
     -----
@@ -360,15 +363,17 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         raise ValueError(f"tol must be a positive number, got {tol}")
     max_nodes = check_int(max_nodes, "max_nodes", 2)
     bvp_opts = check_options(solve_bvp_kwargs, _RESERVED_BVP, "solve_bvp_kwargs")
+    seed = renamed_option("seed", seed, "warm_start", warm_start, None, "solve_indirect")
     if seed is None:
-        from . import solve_forward
-        seed = solve_forward(problem, c, x0, xf, method="collocation")
+        seed = solve_collocation(problem, c, x0, xf, mesh=Mesh.make(),
+                                 ipopt_options=dict(DEFAULT_IPOPT_OPTIONS), warm_start=None,
+                                 raise_on_failure=True)
     if not isinstance(seed, Trajectory):
-        raise ValueError(f"seed must be a Trajectory, got {type(seed).__name__}")
-    seed.check_problem(problem, "seed")
+        raise ValueError(f"warm_start must be a Trajectory, got {type(seed).__name__}")
+    seed.check_problem(problem, "warm_start")
     if seed.costate is None:
-        raise ValueError("seed must carry a costate (e.g. a collocation solution)")
-    check_horizon(problem, seed, "seed")
+        raise ValueError("warm_start must carry a costate (e.g. a collocation solution)")
+    check_horizon(problem, seed, "warm_start")
 
     n = problem.n_states
     mesh = np.clip(seed.t, problem.t0, problem.tf)

@@ -25,6 +25,7 @@ from ..metrics import normalize_weights
 from .._validate import check_horizon as _check_horizon
 from .._validate import check_int, check_options
 from ..trajectory import Trajectory
+from .result import IOCResult
 from . import check_observations
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -118,7 +119,8 @@ class ForwardSolves:
                  forward_options: dict, warm_start: str = "observation",
                  problems: list | None = None):
         if warm_start not in WARM_STARTS:
-            raise ValueError(f"warm_start must be one of {WARM_STARTS}, got {warm_start!r}")
+            raise ValueError(f"forward_warm_start must be one of {WARM_STARTS}, got "
+                             f"{warm_start!r}")
         self.problem = problem
         self.observations = observations
         self.forward_options = forward_options
@@ -238,19 +240,49 @@ def initial_guess(problem: "OptimalControlProblem", initial, seed, *,
     return as_rng(seed).uniform(0.1, 1.0, problem.n_basis)
 
 
-def finish_weights(c: np.ndarray, normalization: str) -> tuple[np.ndarray, str]:
+def finish_weights(c: np.ndarray, normalization: str, index: int = 0,
+                   value: float = 1.0) -> tuple[np.ndarray, str]:
     """Scale the learned weights to the requested normalization.
 
     Returns the weights and the normalization actually applied: ``"first"``
-    falls back to ``"unit"`` when the first weight is zero (possible for the
-    nonnegative max-margin and MMP weights); the caller reports it.
+    (``c[index] = value``) falls back to ``"unit"`` when that weight is zero
+    (possible for the nonnegative max-margin and MMP weights); the caller
+    reports it.
     """
     if normalization == "first":
         try:
-            return normalize_weights(c, "first"), "first"
+            return value * normalize_weights(c, "first", index), "first"
         except ValueError:
             return normalize_weights(c, "unit"), "unit"
     return normalize_weights(c, normalization), normalization
+
+
+def bilevel_result(method: str, problem: "OptimalControlProblem", raw_weights: np.ndarray,
+                   solves: ForwardSolves, start: float, *, success: bool, message: str,
+                   residual: float, residual_measure: str, history: list[dict],
+                   progress: str, n_iterations: int, normalization: str,
+                   normalization_index: int = 0, normalization_value: float = 1.0,
+                   options: dict, extra: dict) -> IOCResult:
+    """The IOCResult of a bi-level method, built the same way for all three.
+
+    The weights are scaled to the normalization; every history entry gets
+    ``"progress"``, the value of its ``progress`` key (the method's progress
+    measure); the forward-solve counts, failures and solve time come from
+    ``solves``.
+    """
+    weights, applied = finish_weights(raw_weights, normalization, normalization_index,
+                                      normalization_value)
+    for entry in history:
+        entry["progress"] = entry.get(progress)
+    return IOCResult(
+        weights=weights, method=method, success=bool(success), message=message,
+        normalization=applied, residual=residual, residual_measure=residual_measure,
+        n_forward_solves=solves.n_solves, n_failed_forward_solves=solves.n_failed,
+        n_iterations=int(n_iterations), history=history,
+        elapsed=time.perf_counter() - start, basis_names=tuple(problem.basis_names),
+        options=options,
+        extra={**extra, "failures": solves.failure_records(),
+               "forward_solve_time": solves.solve_time, "progress_measure": progress})
 
 
 def check_normalization(normalization: str) -> str:

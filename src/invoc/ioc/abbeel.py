@@ -13,7 +13,7 @@ expectations.  Starting from the forward solution for initial weights
     \\|c\\|_2 \\le 1,\\quad c \\ge 0,
 
 a second-order cone program solved by cvxpy with Clarabel, stops when the
-margin ``m^(i)`` falls to ``margin_tol``, and otherwise solves the forward
+margin ``m^(i)`` falls to ``tol``, and otherwise solves the forward
 problem with ``c^(i)`` to add ``mu^(i)`` to the set.  (Figure 2.2 writes the
 forward solve with ``c^(i)`` where the new weights ``c^(i+1)`` are meant.)
 
@@ -45,8 +45,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..errors import IOCSolveError
-from .._validate import check_int, check_positive
-from ._bilevel import (ForwardSolves, check_normalization, finish_weights, initial_guess, prepare)
+from .._validate import check_index, check_int, check_positive, renamed_option
+from ._bilevel import ForwardSolves, bilevel_result, check_normalization, initial_guess, prepare
 from .result import IOCResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -96,11 +96,12 @@ def _max_margin(mu_star: np.ndarray, mus: np.ndarray, nonnegative: bool,
 
 def fit_abbeel(problem: "OptimalControlProblem", observations, *,
                variant: str = "max_margin", initial_weights=None, seed=0,
-               margin_tol: float = 1e-4, relative_margin: bool = True,
+               tol: float = 1e-4, relative_margin: bool = True,
                max_iterations: int = 100, nonnegative: bool = True,
-               warm_start: str = "observation", forward_options: dict | None = None,
-               solver_options: dict | None = None,
-               normalization: str = "first") -> IOCResult:
+               forward_warm_start: str = "observation", forward_options: dict | None = None,
+               solver_options: dict | None = None, normalization: str = "first",
+               normalization_index: int = 0, margin_tol: float | None = None,
+               warm_start: str | None = None) -> IOCResult:
     """Learn weights by the max-margin (or projection) method of Abbeel and Ng.
 
     Parameters
@@ -115,12 +116,10 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
         ``seed``.
     seed : int or numpy.random.Generator
         Seed of the random initial weights.  Default 0.
-    margin_tol : float
+    tol : float
         The termination threshold epsilon: stop when the margin
-        ``m^(i) <= margin_tol`` (times ``||mu*||`` when ``relative_margin``).
-        Default 1e-4: on five random 5x3 LQR trials 1e-3 left feature errors
-        of 1e-2 to 15 after 26-45 forward solves, 1e-4 gave 7e-4 to 1.9
-        after 41-70.
+        ``m^(i) <= tol`` (times ``||mu*||`` when ``relative_margin``).
+        Default 1e-4 (measured: ``docs/measured-choices.md``).
     relative_margin : bool
         Measure the margin relative to ``||mu*||`` (default True), so that
         the rule does not depend on the scale of the basis functions.
@@ -128,7 +127,7 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
         Cap on iterations (cone programs).  Default 100.
     nonnegative : bool
         Constrain ``c >= 0`` (default True; see the module notes).
-    warm_start : {"observation", "previous", "none"}
+    forward_warm_start : {"observation", "previous", "none"}
         Initial guess of each forward solve: the observation itself
         (default), the last successful solution for the same observation,
         or none.  A failed solve is retried once from the other of the first
@@ -145,6 +144,10 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
         Scaling of the returned weights (``"first"`` falls back to
         ``"unit"`` when the chosen weights have a zero first weight; the
         result's ``normalization`` says which was applied).
+    normalization_index : int
+        The weight set to 1 by ``normalization="first"``.  Default 0.
+    margin_tol, warm_start
+        Deprecated spellings of ``tol`` and ``forward_warm_start``.
 
     Returns
     -------
@@ -172,7 +175,7 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
     Notes
     -----
     A forward solve for ``c^(i)`` that fails is retried once from the
-    other initial guess (see ``warm_start``; both count as forward solves).  If that
+    other initial guess (see ``forward_warm_start``; both count as forward solves).  If that
     fails too, the candidate is skipped: it adds no constraint to (2.6).
     Since the next cone program would then return the same weights, the
     method stops there (``success=False``) and returns the best candidate so
@@ -187,7 +190,12 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
     obs, fwd = prepare(problem, observations, forward_options)
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
-    margin_tol = check_positive(margin_tol, "margin_tol", allow_zero=True)
+    tol = check_positive(renamed_option("margin_tol", margin_tol, "tol", tol, 1e-4,
+                                        "fit_abbeel"), "tol", allow_zero=True)
+    forward_warm_start = renamed_option("warm_start", warm_start, "forward_warm_start",
+                                        forward_warm_start, "observation", "fit_abbeel")
+    normalization_index = check_index(normalization_index, "normalization_index",
+                                      problem.n_basis)
     max_iterations = check_int(max_iterations, "max_iterations", 1)
     normalization = check_normalization(normalization)
     if solver_options is not None and not isinstance(solver_options, dict):
@@ -200,8 +208,8 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
     scale = float(np.linalg.norm(mu_star)) if relative_margin else 1.0
     if scale == 0.0:
         raise ValueError("the observations' feature vector is zero; use relative_margin=False")
-    eps = margin_tol * scale
-    solves = ForwardSolves(problem, obs, fwd, warm_start=warm_start)
+    eps = tol * scale
+    solves = ForwardSolves(problem, obs, fwd, warm_start=forward_warm_start)
 
     def forward_features(c, iteration):
         trajs = solves.solve_all(c, iteration)
@@ -276,22 +284,18 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
     mus_arr = np.asarray(mus)
     dist = np.sum((mus_arr - mu_star[None, :]) ** 2, axis=1)
     best = int(np.argmin(dist))
-    weights, applied = finish_weights(cands[best], normalization)
-    return IOCResult(
-        weights=weights, method="abbeel", success=success, message=message,
-        normalization=applied, residual=float(dist[best]),
-        n_forward_solves=solves.n_solves, n_failed_forward_solves=solves.n_failed,
-        n_iterations=iteration, history=history, elapsed=time.perf_counter() - start,
-        basis_names=tuple(problem.basis_names),
+    return bilevel_result(
+        "abbeel", problem, cands[best], solves, start, success=success, message=message,
+        residual=float(dist[best]), residual_measure="feature_error", history=history,
+        progress="margin", n_iterations=iteration, normalization=normalization,
+        normalization_index=normalization_index,
         options={"variant": variant, "initial_weights": c0, "seed": seed
                  if not isinstance(seed, np.random.Generator) else "Generator",
-                 "margin_tol": margin_tol, "relative_margin": relative_margin,
+                 "tol": tol, "relative_margin": relative_margin,
                  "max_iterations": max_iterations, "nonnegative": nonnegative,
-                 "warm_start": warm_start, "forward_options": fwd,
+                 "forward_warm_start": forward_warm_start, "forward_options": fwd,
                  "solver_options": solver_options, "normalization": normalization},
         extra={"candidate_weights": np.asarray(cands), "feature_vectors": mus_arr,
                "observed_feature_vector": mu_star, "selected": best,
                "margins": np.asarray(margins), "epsilon": eps,
-               "cone_program_status": statuses,
-               "failures": solves.failure_records(),
-               "forward_solve_time": solves.solve_time})
+               "cone_program_status": statuses})

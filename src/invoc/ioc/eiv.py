@@ -215,8 +215,8 @@ def _solve(nlp, x0, lbx, ubx, ng, ipopt_options, what):
 
 
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
-            degree: int = 6, normalization_index: int = 0, normalization_value: float = 1.0,
-            nonnegative: bool = False, transversality: bool | None = None,
+            degree: int = 6, normalization: str = "first", normalization_index: int = 0,
+            normalization_value: float = 1.0, nonnegative: bool = False, transversality: bool | None = None,
             final_time: str = "fixed", initial_weights=None,
             input_regularization: float = 1e-8, ipopt_options: dict | None = None,
             raise_on_failure: bool = True) -> IOCResult:
@@ -242,9 +242,13 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         Collocation points per interval (default 6; with the default
         intervals the discretization error of noise-free unicycle and LQR
         data is below 1e-9 in the weights).
+    normalization : {"first"}
+        The residual method's ``"first"``: ``c[normalization_index] =
+        normalization_value`` (default ``c[0] = 1``, the dissertation's).  The
+        other normalizations are not offered: the fixed weight is what makes
+        the estimate's covariance well defined.
     normalization_index, normalization_value
-        As the residual method's ``normalization="first"``: the weight fixed: ``c[normalization_index] =
-        normalization_value`` (default ``c[0] = 1``, the dissertation's).
+        The weight fixed and its value.
     nonnegative : bool
         Constrain ``c >= 0``.
     transversality : bool, optional
@@ -288,6 +292,9 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     if not obs_list:
         raise ValueError("observations is empty")
     n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
+    if normalization != "first":
+        raise ValueError(f"normalization must be 'first' for method='eiv', got "
+                         f"{normalization!r}")
     normalization_index = check_index(normalization_index, "normalization_index", k)
     if not np.isfinite(normalization_value) or normalization_value == 0:
         raise ValueError(f"normalization_value must be finite and nonzero, got {normalization_value}")
@@ -439,8 +446,8 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     measured = sorted({int(ch) for d in data for ch in d.channels})
     return IOCResult(
         weights=weights, method="eiv", success=success,
-        message=f"IPOPT: {status}", normalization=f"c[{normalization_index}] = {normalization_value:g}",
-        residual=gof, residual_per_observation=np.array(per_obs), costates=trajectories,
+        message=f"IPOPT: {status}", normalization="first",
+        residual=gof, residual_measure="goodness_of_fit", residual_per_observation=np.array(per_obs), costates=trajectories,
         eigenvalues=diag.eigenvalues, condition=diag.condition,
         unidentified=list(diag.unidentified),
         n_forward_solves=0, n_iterations=int(st.get("iter_count", -1)),
@@ -449,10 +456,11 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         noise_levels={names[j]: float(sigma[j]) for j in measured},
         goodness_of_fit=gof, standard_errors=unc.standard_errors, covariance=unc.covariance,
         options=dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
-                     normalization_index=normalization_index, normalization_value=normalization_value,
+                     normalization=normalization, normalization_index=normalization_index, normalization_value=normalization_value,
                      nonnegative=nonnegative, transversality=transversality,
                      final_time=final_time),
-        extra={"start": start_kind, "initial_weights": c0, "starts_tried": tried,
+        extra={"normalization_detail": f"c[{normalization_index}] = {normalization_value:g}",
+               "start": start_kind, "initial_weights": c0, "starts_tried": tried,
                "initialization_failures": init_failures,
                "standard_errors_message": unc.message})
 

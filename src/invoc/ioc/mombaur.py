@@ -13,7 +13,7 @@ eq. (2.3):
 where ``(x^{c(i)}, u^{c(i)})`` solves the forward problem (1.1) with weights
 ``c`` from observation i's boundary conditions.  The cost is invariant to a
 positive factor on ``c``, so the search space drops it: weight
-``fixed_index`` is held at its initial value and the others are searched as
+``normalization_index`` is held at its initial value and the others are searched as
 ``c_j = c_fixed * exp(theta_j)``, which keeps them positive (a negative
 weight on a quadratic basis function makes the forward problem unbounded).
 """
@@ -27,8 +27,8 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..metrics import TrajectoryErrorEvaluator
-from .._validate import check_index, check_int, check_positive
-from ._bilevel import (ForwardSolves, check_normalization, finish_weights, initial_guess, prepare)
+from .._validate import check_index, check_int, check_positive, renamed_option
+from ._bilevel import ForwardSolves, bilevel_result, check_normalization, initial_guess, prepare
 from .result import IOCResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -38,12 +38,13 @@ __all__ = ["fit_mombaur"]
 
 
 def fit_mombaur(problem: "OptimalControlProblem", observations, *,
-                initial_weights=None, seed=0, fixed_index: int = 0,
-                xatol: float = 1e-4, fatol: float = 1e-4, max_iterations: int | None = None,
-                max_evaluations: int | None = None, simplex_step: float = 0.5,
-                adaptive: bool = True,
-                warm_start: str = "observation", forward_options: dict | None = None,
-                normalization: str = "first") -> IOCResult:
+                initial_weights=None, seed=0, normalization: str = "first",
+                normalization_index: int = 0, tol: float | None = None,
+                xatol: float | None = None, fatol: float | None = None,
+                max_iterations: int | None = None, max_evaluations: int | None = None,
+                simplex_step: float = 0.5, adaptive: bool = True,
+                forward_warm_start: str = "observation", forward_options: dict | None = None,
+                fixed_index: int | None = None, warm_start: str | None = None) -> IOCResult:
     """Learn weights by Nelder-Mead on the trajectory error (Mombaur et al.).
 
     Parameters
@@ -58,8 +59,16 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
         ``seed``.
     seed : int or numpy.random.Generator
         Seed of the random initial guess (runs are reproducible).  Default 0.
-    fixed_index : int
-        The weight held fixed (the normalization removed from the search).
+    normalization : {"first", "unit"}
+        Scaling of the returned weights: weight ``normalization_index`` equal
+        to 1 (default) or unit Euclidean norm.
+    normalization_index : int
+        The weight held fixed during the search (the normalization removed
+        from it), and the one set to 1 by ``normalization="first"``.
+        Default 0.
+    tol : float, optional
+        Sets both ``xatol`` and ``fatol`` (as :func:`scipy.optimize.minimize`
+        does for Nelder-Mead) unless they are given.
     xatol, fatol : float
         Termination (the dissertation's rule, ``fminsearch``'s defaults): stop
         when every simplex vertex is within ``xatol`` of the best one in the
@@ -74,11 +83,9 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
     adaptive : bool
         Use the dimension-adapted Nelder-Mead coefficients of Gao and Han
         (SciPy's ``adaptive``; identical to the standard ones for a
-        two-dimensional search).  Default True: on six random 5x3 LQR trials
-        (a 7-dimensional search) the standard coefficients of ``fminsearch``
-        stalled on three at the evaluation cap, the adapted ones converged
-        on all six in 650-1210 forward solves.
-    warm_start : {"observation", "previous", "none"}
+        two-dimensional search).  Default True (measured:
+        ``docs/measured-choices.md``).
+    forward_warm_start : {"observation", "previous", "none"}
         Initial guess of each forward solve: the observation itself
         (default), the last successful solution for the same observation,
         or none.  A failed solve is retried once from the other of the first
@@ -89,9 +96,9 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
     forward_options : dict, optional
         Passed to :func:`invoc.solve_forward` (``method``, ``intervals``,
         ``degree``, ``ipopt_options``...).
-    normalization : {"first", "unit"}
-        Scaling of the returned weights: weight 0 equal to 1 (default) or
-        unit Euclidean norm.
+    fixed_index, warm_start
+        Deprecated spellings of ``normalization_index`` and
+        ``forward_warm_start``.
 
     Returns
     -------
@@ -101,7 +108,7 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
         ``n_iterations`` (Nelder-Mead iterations), ``history``: the initial
         guess (``iteration`` 0) and then one dict per iteration with
         ``iteration``, ``weights`` (best vertex, unscaled: weight
-        ``fixed_index`` at its initial value), ``trajectory_error`` (its
+        ``normalization_index`` at its initial value), ``trajectory_error`` (its
         objective) and ``n_forward_solves`` (cumulative).  ``extra``
         holds ``evaluations`` (every candidate: ``weights``,
         ``trajectory_error``, ``inf`` when a forward solve failed, ``status``
@@ -129,9 +136,14 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
     if k < 2:
         raise ValueError("Mombaur's method needs at least 2 basis functions (one is fixed "
                          "by the normalization)")
-    fixed_index = check_index(fixed_index, "fixed_index", k)
-    xatol = check_positive(xatol, "xatol", allow_zero=True)
-    fatol = check_positive(fatol, "fatol", allow_zero=True)
+    fixed_index = check_index(renamed_option("fixed_index", fixed_index, "normalization_index",
+                                             normalization_index, 0, "fit_mombaur"),
+                              "normalization_index", k)
+    forward_warm_start = renamed_option("warm_start", warm_start, "forward_warm_start",
+                                        forward_warm_start, "observation", "fit_mombaur")
+    default_tol = 1e-4 if tol is None else tol
+    xatol = check_positive(default_tol if xatol is None else xatol, "xatol", allow_zero=True)
+    fatol = check_positive(default_tol if fatol is None else fatol, "fatol", allow_zero=True)
     simplex_step = check_positive(simplex_step, "simplex_step")
     normalization = check_normalization(normalization)
     max_iterations = check_int(200 * (k - 1) if max_iterations is None else max_iterations,
@@ -143,7 +155,7 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
     c_fixed = float(c0[fixed_index])
     theta0 = np.log(c0[others] / c_fixed)
 
-    solves = ForwardSolves(problem, obs, fwd, warm_start=warm_start)
+    solves = ForwardSolves(problem, obs, fwd, warm_start=forward_warm_start)
     errors = [TrajectoryErrorEvaluator(o) for o in obs]
     evaluations: list[dict] = []
     state = {"iteration": 0}
@@ -197,29 +209,27 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
                        "trajectory_error": evaluations[0]["trajectory_error"],
                        "n_forward_solves": evaluations[0]["n_forward_solves"]})
     if not np.isfinite(best):
-        weights, applied = finish_weights(c0, normalization)
+        raw = c0
         success = False
         message = ("every candidate's forward solve failed: "
                    f"{solves.n_failed} failures, last status "
                    f"{solves.failures[-1].status if solves.failures else 'n/a'}")
     else:
-        weights, applied = finish_weights(c_best, normalization)
+        raw = c_best
         success = bool(res.success)
         message = (f"Nelder-Mead: {res.message}" if success else
                    f"Nelder-Mead stopped before its tolerances were met: {res.message}")
-    return IOCResult(
-        weights=weights, method="mombaur", success=success, message=message,
-        normalization=applied, residual=best,
-        n_forward_solves=solves.n_solves, n_failed_forward_solves=solves.n_failed,
-        n_iterations=int(res.nit), history=history,
-        elapsed=time.perf_counter() - start, basis_names=tuple(problem.basis_names),
+    return bilevel_result(
+        "mombaur", problem, raw, solves, start, success=success, message=message,
+        residual=best, residual_measure="trajectory_error", history=history,
+        progress="trajectory_error", n_iterations=res.nit, normalization=normalization,
+        normalization_index=fixed_index,
         options={"initial_weights": c0, "seed": seed if not isinstance(seed, np.random.Generator)
-                 else "Generator", "fixed_index": fixed_index, "xatol": xatol,
+                 else "Generator", "normalization_index": fixed_index, "xatol": xatol,
                  "fatol": fatol, "max_iterations": max_iterations,
                  "max_evaluations": max_evaluations, "simplex_step": simplex_step,
                  "adaptive": bool(adaptive),
-                 "warm_start": warm_start, "forward_options": fwd,
+                 "forward_warm_start": forward_warm_start, "forward_options": fwd,
                  "normalization": normalization},
-        extra={"evaluations": evaluations, "failures": solves.failure_records(),
-               "scipy_message": str(res.message), "n_evaluations": int(res.nfev),
-               "forward_solve_time": solves.solve_time})
+        extra={"evaluations": evaluations, "scipy_message": str(res.message),
+               "n_evaluations": int(res.nfev)})

@@ -44,8 +44,8 @@ import numpy as np
 
 from ..problem import OptimalControlProblem
 from ..trajectory import Trajectory
-from .._validate import check_int, check_positive
-from ._bilevel import (ForwardSolves, check_normalization, finish_weights, initial_guess, prepare)
+from .._validate import check_index, check_int, check_positive, renamed_option
+from ._bilevel import ForwardSolves, bilevel_result, check_normalization, initial_guess, prepare
 from .result import IOCResult
 
 __all__ = ["fit_ratliff", "loss_augmented_problem", "project_weights"]
@@ -119,9 +119,9 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
                 step_rule: str = "diminishing", step_size: float | None = None,
                 max_iterations: int = 50, tol: float = 1e-4, loss_weight: float = 0.1,
                 loss_sigma: float = 1.0, loss_samples: int = 201,
-                step_reduction: float = 0.5, warm_start: str = "observation",
-                forward_options: dict | None = None,
-                normalization: str = "first") -> IOCResult:
+                step_reduction: float = 0.5, forward_warm_start: str = "observation",
+                forward_options: dict | None = None, normalization: str = "first",
+                normalization_index: int = 0, warm_start: str | None = None) -> IOCResult:
     """Learn weights by maximum margin planning (Ratliff et al.), subgradient method.
 
     Parameters
@@ -152,13 +152,8 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
         ``tol`` in Euclidean norm.  Default 1e-4.
     loss_weight : float
         ``w_L``, the loss's height per unit time.  Default 0.1.  The weights
-        have unit norm, so ``w_L`` alone sets the loss against the cost.  On
-        the walk-through and four random 5x3 LQR trials, 0.1 leaves each
-        observation the loss-augmented optimum at the true weights (the
-        loss's curvature ``2 w_L / sigma^2`` stays below the cost's), and the
-        learned weights' feature errors were 7e-6 to 1.8; with ``w_L = 1``
-        the loss moves that optimum (a margin of 0.3 to 5 in ``J``) and the
-        feature errors were 8e-3 to 9, the dissertation's range (Table 2.1).
+        have unit norm, so ``w_L`` alone sets the loss against the cost
+        (how 0.1 was chosen: ``docs/measured-choices.md``).
     loss_sigma : float
         ``sigma``, its width in state units.  Default 1.
     loss_samples : int
@@ -168,7 +163,7 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
         after its retry from the other initial guess), the weights
         stay where they were and every later step is scaled by this factor.
         Default 0.5.
-    warm_start : {"observation", "previous", "none"}
+    forward_warm_start : {"observation", "previous", "none"}
         Initial guess of each forward solve: the observation itself
         (default), the last successful solution for the same observation,
         or none.  A failed solve is retried once from the other of the first
@@ -181,6 +176,10 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
     normalization : {"first", "unit"}
         Scaling of the returned weights (``"first"`` falls back to
         ``"unit"`` when the first weight is zero).
+    normalization_index : int
+        The weight set to 1 by ``normalization="first"``.  Default 0.
+    warm_start
+        Deprecated spelling of ``forward_warm_start``.
 
     Returns
     -------
@@ -229,6 +228,10 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
     if step_reduction >= 1:
         raise ValueError(f"step_reduction must lie in (0, 1), got {step_reduction}")
     normalization = check_normalization(normalization)
+    normalization_index = check_index(normalization_index, "normalization_index",
+                                      problem.n_basis)
+    forward_warm_start = renamed_option("warm_start", warm_start, "forward_warm_start",
+                                        forward_warm_start, "observation", "fit_ratliff")
     c = project_weights(initial_guess(problem, initial_weights, seed, positive=False))
     c_init = c.copy()
     k = problem.n_basis
@@ -236,7 +239,7 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
     mu_star = np.array([o.feature_vector(problem) for o in obs])          # (M, k)
     augmented = [loss_augmented_problem(problem, o, sigma=loss_sigma, samples=loss_samples)
                  for o in obs]
-    solves = ForwardSolves(problem, obs, fwd, warm_start=warm_start, problems=augmented)
+    solves = ForwardSolves(problem, obs, fwd, warm_start=forward_warm_start, problems=augmented)
 
     def evaluate(c, iteration):
         """Loss-augmented solves: (subgradient, feature error, J, losses) or None."""
@@ -291,18 +294,16 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
     else:
         success = True
         message = f"completed the N={max_iterations} subgradient steps of figure 2.3"
-    weights, applied = finish_weights(c, normalization)
-    return IOCResult(
-        weights=weights, method="ratliff", success=success, message=message,
-        normalization=applied, residual=ferr, n_forward_solves=solves.n_solves,
-        n_failed_forward_solves=solves.n_failed, n_iterations=j, history=history,
-        elapsed=time.perf_counter() - start, basis_names=tuple(problem.basis_names),
+    return bilevel_result(
+        "ratliff", problem, c, solves, start, success=success, message=message,
+        residual=ferr, residual_measure="feature_error", history=history,
+        progress="feature_error", n_iterations=j, normalization=normalization,
+        normalization_index=normalization_index,
         options={"initial_weights": c_init, "seed": seed
                  if not isinstance(seed, np.random.Generator) else "Generator",
                  "regularization": lam, "step_rule": step_rule, "step_size": alpha,
                  "max_iterations": max_iterations, "tol": tol, "loss_weight": loss_weight,
                  "loss_sigma": loss_sigma, "loss_samples": loss_samples,
-                 "step_reduction": step_reduction, "warm_start": warm_start,
+                 "step_reduction": step_reduction, "forward_warm_start": forward_warm_start,
                  "forward_options": fwd, "normalization": normalization},
-        extra={"losses": losses, "objective": J, "failures": solves.failure_records(),
-               "forward_solve_time": solves.solve_time})
+        extra={"losses": losses, "objective": J})

@@ -301,7 +301,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         ``"first"`` (default): ``weights[normalization_index] ==
         normalization_value``.  ``"unit"``: unit Euclidean norm (smallest
         eigenvector of ``H``).  ``"nonnegative"``: ``weights >= 0`` with
-        ``sum(weights) == 1`` (a QP on ``H``).  ``"fixed"`` is accepted for
+        ``sum(weights) == 1`` (a QP on ``H``).  ``"fixed"`` (deprecated) is accepted for
         ``"first"``.
     normalization_index : int
         Default 0.
@@ -394,6 +394,8 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     """
     start = time.perf_counter()
     if normalization == "fixed":
+        warnings.warn("fit_residual: normalization='fixed' is deprecated, use 'first'",
+                      DeprecationWarning, stacklevel=3)
         normalization = "first"
     if normalization not in NORMALIZATIONS:
         raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
@@ -488,7 +490,8 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     }
     return IOCResult(
         weights=c, method="residual", success=True, message=message,
-        normalization=normalization, residual=residual, residual_per_observation=per_obs,
+        normalization=normalization, residual=residual, residual_measure="residual",
+        residual_per_observation=per_obs,
         costates=costate_trajs, eigenvalues=norm.eigenvalues, condition=norm.condition,
         unidentified=list(norm.unidentified), n_forward_solves=0,
         n_failed_forward_solves=0, n_iterations=0, history=[],

@@ -26,16 +26,25 @@ class IOCResult:
     message : str
         Why it stopped.
     normalization : str
-        The normalization applied to ``weights``.
+        The normalization applied to ``weights``: ``"first"``
+        (``weights[normalization_index] == normalization_value``), ``"unit"``
+        or ``"nonnegative"`` (see ``docs/vocabulary.md``); the exact
+        constraint is in ``extra["normalization_detail"]`` where the method
+        records it.
     residual : float or None
-        The method's optimal objective: for the residual method the summed
-        squared violation of the necessary conditions; for the bi-level
-        methods their final progress measure.
+        The method's own objective at the returned weights; which quantity
+        that is, is named by ``residual_measure``.
+    residual_measure : str
+        ``"residual"`` (residual method: the summed squared violation of the
+        necessary conditions ``c^T H c``), ``"goodness_of_fit"`` (eiv),
+        ``"trajectory_error"`` (mombaur) or ``"feature_error"`` (abbeel,
+        ratliff), the last two as defined in :mod:`invoc.metrics`.
     residual_per_observation : ndarray, shape (M,), or None
         The same per observation, where the method separates it.
     costates : list of Trajectory, or None
-        The recovered costates ``p_i(t)`` (residual-type methods), as
-        trajectories whose ``costate`` field is filled.
+        Trajectories whose ``costate`` is filled: the observations with their
+        recovered costates (residual method) or the estimated trajectories
+        (eiv, where this is the same list as ``trajectories``).
     eigenvalues : ndarray, shape (k,), or None
         Eigenvalues of the reduced quadratic form ``H`` in the weights,
         ascending.
@@ -52,7 +61,10 @@ class IOCResult:
     n_iterations : int
         Iterations of the method's outer loop (0 for direct methods).
     history : list of dict
-        Per iteration: at least ``weights`` and the method's progress measure.
+        Per iteration of the iterative (bi-level) methods: ``iteration``,
+        ``weights``, ``n_forward_solves`` and ``progress``, the method's
+        progress measure (``extra["progress_measure"]`` names it; the entry
+        also holds it under that name).  Empty for the direct methods.
     elapsed : float
         Wall time of the fit in seconds.
     basis_names : tuple of str
@@ -89,6 +101,7 @@ class IOCResult:
     message: str = ""
     normalization: str = "first"
     residual: float | None = None
+    residual_measure: str = ""
     residual_per_observation: np.ndarray | None = None
     costates: list | None = None
     eigenvalues: np.ndarray | None = None
@@ -159,11 +172,7 @@ class IOCResult:
             ct = np.asarray(true_weights, dtype=float)
             if ct.shape != w.shape:
                 raise ValueError(f"true_weights must have shape {w.shape}, got {ct.shape}")
-            row["parameter_error"] = metrics.parameter_error(w, ct, "unit")
-            try:
-                row["parameter_error_first"] = metrics.parameter_error(w, ct, "first")
-            except ValueError:
-                row["parameter_error_first"] = float("nan")
+            row.update(metrics.parameter_errors(w, ct))
         if problem is not None:
             ev = metrics.evaluate(problem, self.weights, observations,
                                   forward_options=forward_options)
