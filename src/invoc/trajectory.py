@@ -111,22 +111,6 @@ class Trajectory:
                   None if p is None else _spline(t, p), stats, quad_points=4)
 
     @classmethod
-    def from_samples(cls, t, x, u=None, *, problem: "OptimalControlProblem | None" = None,
-                     smoothing="auto", noise_scale=None,
-                     input_recovery_options: dict | None = None) -> "Trajectory":
-        """A C2 trajectory from sampled, possibly noisy, states and inputs.
-
-        Cubic smoothing splines per channel (GCV by default, exact
-        interpolation at ``smoothing=0``); inputs not given are recovered
-        from the dynamics.  See :func:`invoc.observe.from_samples`, to which
-        this delegates, for the parameters.
-        """
-        from .observe.splines import from_samples
-        return from_samples(t, x, u, problem=problem, smoothing=smoothing,
-                            noise_scale=noise_scale,
-                            input_recovery_options=input_recovery_options)
-
-    @classmethod
     def from_interpolants(cls, t, x, u, costate, x_interp, u_interp, p_interp, *,
                           stats: SolverStats | None = None, quad_points: int = 4,
                           breaks=None) -> "Trajectory":

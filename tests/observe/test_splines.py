@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from scipy.interpolate import make_smoothing_spline
 
-from invoc import Trajectory
 from invoc.observe import from_samples, smooth_channels, smoothing_scores
 from invoc.systems import unicycle
 
@@ -184,13 +183,13 @@ def test_noise_estimate_and_per_channel_settings():
     np.testing.assert_allclose(splines(t)[:, 2], y[:, 2], atol=1e-12)
 
 
-def test_from_samples_trajectory_and_classmethod_agree():
+def test_from_samples_records_the_samples():
     problem = unicycle()
     t = np.linspace(0.0, 10.0, 51)
     x = np.column_stack([np.cos(0.2 * t), np.sin(0.2 * t), 0.2 * t])
     u = np.full((51, 1), 0.2)
     a = from_samples(t, x, u, problem=problem)
-    b = Trajectory.from_samples(t, x, u, problem=problem)
+    b = from_samples(t, x, u, problem=problem)
     tq = np.linspace(0.0, 10.0, 333)
     np.testing.assert_array_equal(a.state_at(tq, 1), b.state_at(tq, 1))
     assert a.stats.method == "smoothing_spline"

@@ -61,23 +61,15 @@ def add_parser(sub):
 
 
 def _method_options(method: str, args) -> dict:
-    import importlib
-
     from ..ioc import METHODS
-    module, func = METHODS[method].split(":")
-    params = inspect.signature(getattr(importlib.import_module(module), func)).parameters
+    params = inspect.signature(METHODS[method]).parameters
     opts = {}
     if args.normalize is not None:
         if "normalization" not in params:
             raise ValueError(f"--normalize: method {method!r} has no normalization option")
         opts["normalization"] = args.normalize
     if args.normalize_index is not None:
-        for name in ("normalization_index", "normalize_index", "fixed_index"):
-            if name in params:
-                opts[name] = args.normalize_index
-                break
-        else:
-            raise ValueError(f"--normalize-index: method {method!r} has no such option")
+        opts["normalization_index"] = args.normalize_index   # every method has it
     for item in args.option:
         key, sep, text = item.partition("=")
         key = key.strip()

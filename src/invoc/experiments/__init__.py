@@ -9,20 +9,22 @@ Run them from the command line: ``invoc experiment --list``.
 
 from __future__ import annotations
 
-import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import pandas as pd
 
 from .common import COLORS, METHODS, SYSTEMS
-from .figures import NOISE_METHODS
+from .figures import (NOISE_METHODS, fig_2_5, fig_2_6, fig_2_7, fig_2_8, fig_2_9,
+                      noise_robustness, scaling)
+from .table21 import table_2_1
 
 __all__ = ["EXPERIMENTS", "run_experiment", "COLORS", "METHODS", "SYSTEMS"]
 
 
 @dataclass(frozen=True)
 class _Spec:
-    target: str          # "module:function"
+    run: Callable        # (out, *, trials, systems, methods, jobs, seed, quick, progress)
     description: str
     trials: int          # default trials per system
     quick_trials: int
@@ -30,20 +32,20 @@ class _Spec:
 
 
 EXPERIMENTS = {
-    "table-2.1": _Spec("table21:table_2_1", "perfect observations, known basis, all methods "
+    "table-2.1": _Spec(table_2_1, "perfect observations, known basis, all methods "
                        "(Table 2.1)", 50, 2),
-    "fig-2.5": _Spec("figures:fig_2_5", "walk-through: three LQR trajectories and each "
+    "fig-2.5": _Spec(fig_2_5, "walk-through: three LQR trajectories and each "
                      "method's learned weights and predictions", 1, 1),
-    "fig-2.6": _Spec("figures:fig_2_6", "convergence histories of the iterative methods "
+    "fig-2.6": _Spec(fig_2_6, "convergence histories of the iterative methods "
                      "(runs or reuses table-2.1's trials)", 50, 2),
-    "fig-2.7": _Spec("figures:fig_2_7", "cost perturbed by a Fourier basis (eq. 2.39), "
+    "fig-2.7": _Spec(fig_2_7, "cost perturbed by a Fourier basis (eq. 2.39), "
                      "magnitude swept", 1, 1),
-    "fig-2.8": _Spec("figures:fig_2_8", "inaccurate dynamics (A + A_p, speed 1 + eps, "
+    "fig-2.8": _Spec(fig_2_8, "inaccurate dynamics (A + A_p, speed 1 + eps, "
                      "length 1 + eps), swept", 1, 1),
-    "fig-2.9": _Spec("figures:fig_2_9", "sampled then noisy observations rebuilt by smoothing "
+    "fig-2.9": _Spec(fig_2_9, "sampled then noisy observations rebuilt by smoothing "
                      "splines", 1, 1),
-    "scaling": _Spec("figures:scaling", "fit time against the number of observations", 1, 1),
-    "noise-robustness": _Spec("figures:noise_robustness", "parameter error against noise: "
+    "scaling": _Spec(scaling, "fit time against the number of observations", 1, 1),
+    "noise-robustness": _Spec(noise_robustness, "parameter error against noise: "
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
 }
@@ -66,7 +68,5 @@ def run_experiment(name: str, *, out: str, trials: int | None = None, systems=No
             raise ValueError(f"unknown method {m!r} for {name}; choose from {spec.methods}")
     if trials is None:
         trials = spec.quick_trials if quick else spec.trials
-    module, func = spec.target.split(":")
-    fn = getattr(importlib.import_module(f".{module}", __name__), func)
-    return fn(out, trials=trials, systems=systems, methods=methods, jobs=jobs, seed=seed,
+    return spec.run(out, trials=trials, systems=systems, methods=methods, jobs=jobs, seed=seed,
               quick=quick, progress=progress)

@@ -6,11 +6,14 @@ module each), and one result type, :class:`IOCResult`.
 
 from __future__ import annotations
 
-import importlib
-from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from ..trajectory import Trajectory
+from ._observations import check_observations
+from .abbeel import fit_abbeel
+from .eiv import fit_eiv
+from .mombaur import fit_mombaur
+from .ratliff import fit_ratliff
+from .residual import fit_residual
 from .result import IOCResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -18,46 +21,15 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["fit", "IOCResult", "METHODS", "check_observations"]
 
-#: method name -> "module:function"; each function takes
-#: ``(problem, observations, **options)`` and returns an IOCResult.
+#: method name -> function; each takes ``(problem, observations, **options)``
+#: and returns an IOCResult.
 METHODS = {
-    "residual": "invoc.ioc.residual:fit_residual",
-    "mombaur": "invoc.ioc.mombaur:fit_mombaur",
-    "abbeel": "invoc.ioc.abbeel:fit_abbeel",
-    "ratliff": "invoc.ioc.ratliff:fit_ratliff",
-    "eiv": "invoc.ioc.eiv:fit_eiv",
+    "residual": fit_residual,
+    "mombaur": fit_mombaur,
+    "abbeel": fit_abbeel,
+    "ratliff": fit_ratliff,
+    "eiv": fit_eiv,
 }
-
-
-def check_observations(problem: "OptimalControlProblem", observations) -> list[Trajectory]:
-    """Return ``observations`` as a non-empty list of trajectories matching ``problem``.
-
-    Raises ValueError naming the offending observation's index.
-    """
-    if isinstance(observations, Trajectory) or hasattr(observations, "missing_channels"):
-        observations = [observations]
-    if not isinstance(observations, Sequence) or isinstance(observations, (str, bytes)):
-        raise ValueError("observations must be a Trajectory or a list of Trajectory")
-    if len(observations) == 0:
-        raise ValueError("observations is empty")
-    out = []
-    for i, obs in enumerate(observations):
-        if hasattr(obs, "missing_channels"):    # raw Samples: say what is missing
-            missing = obs.missing_channels(problem)
-            what = (f"lacks channels {', '.join(missing)}" if missing else
-                    "is raw samples, not a continuous trajectory")
-            raise ValueError(
-                f"observation {i} {what}: this method needs complete, continuous "
-                "trajectories of every state and input; use method='eiv' for partial or "
-                "noisy samples, or build a Trajectory with invoc.observe.from_samples")
-        if not isinstance(obs, Trajectory):
-            raise ValueError(f"observation {i} is a {type(obs).__name__}, not a Trajectory")
-        try:
-            obs.check_problem(problem, f"observation {i}")
-        except ValueError:
-            raise
-        out.append(obs)
-    return out
 
 
 def fit(problem: "OptimalControlProblem", observations, method: str = "residual",
@@ -106,6 +78,4 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
-    module, func = METHODS[method].split(":")
-    fn = getattr(importlib.import_module(module), func)
-    return fn(problem, observations, **options)
+    return METHODS[method](problem, observations, **options)

@@ -26,7 +26,7 @@ from .._validate import check_horizon as _check_horizon
 from .._validate import check_int, check_options
 from ..trajectory import Trajectory
 from .result import IOCResult
-from . import check_observations
+from ._observations import check_observations
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem

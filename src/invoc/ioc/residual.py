@@ -58,7 +58,7 @@ import numpy as np
 
 from ..errors import ForwardSolveError, IdentifiabilityWarning, IOCSolveError
 from ..trajectory import Trajectory
-from . import check_observations
+from ._observations import check_observations
 from .._blas import single_blas_thread
 from .._validate import check_index, check_int, same_time
 from ._residual_blocks import BlockEvaluator

@@ -18,9 +18,9 @@ the continuous observations the IOC methods take (section 2.4.3):
 
 from .inputs import InputRecoveryError, recover_inputs
 from .io import ObservationFileError, read_observations, read_samples, write_observations
-from .samples import Samples, channel_names, parse_channel
+from .samples import Samples, channel_names, from_samples, parse_channel
 from .sampling import add_noise, sample_times, sample_trajectory
-from .splines import ChannelSplines, from_samples, smooth_channels, smoothing_scores
+from .splines import ChannelSplines, smooth_channels, smoothing_scores
 
 __all__ = [
     "Samples",

@@ -53,7 +53,7 @@ import numpy as np
 
 from .._files import atomic_write
 from ..trajectory import Trajectory
-from .samples import Samples, channel_names, parse_channel
+from .samples import Samples, channel_names, from_samples, parse_channel
 from .splines import MIN_SAMPLES_INTERPOLATION, MIN_SAMPLES_SMOOTHING, smoothing_spec
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -484,7 +484,6 @@ def read_observations(path: str | os.PathLike,
         spanning the problem's horizon); the message names file, line and
         column.
     """
-    from .splines import from_samples
 
     path, npz, groups, channels = _read_groups(path, problem)
     complete = _is_complete(channels, problem)

@@ -11,18 +11,22 @@ file that lacks some channels, and what the errors-in-variables method takes.
 from __future__ import annotations
 
 import re
+import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.interpolate import make_interp_spline
 
-from .._validate import check_times, check_values
+from .._validate import check_times, check_values, same_time
+from ..trajectory import SolverStats, Trajectory
+from .inputs import recover_inputs
+from .splines import ChannelSplines, smooth_channels
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
-    from ..trajectory import Trajectory
 
-__all__ = ["Samples", "parse_channel", "channel_names"]
+__all__ = ["Samples", "parse_channel", "channel_names", "from_samples"]
 
 _CHANNEL = re.compile(r"^([xu])([1-9][0-9]*)$")
 
@@ -213,8 +217,6 @@ class Samples:
             If a state channel is missing, or the dynamics do not determine
             the missing inputs.
         """
-        from .splines import from_samples
-
         self.check_problem(problem)
         n, m = problem.n_states, problem.n_inputs
         missing_x = [f"x{i + 1}" for i in range(n) if f"x{i + 1}" not in self._channels]
@@ -231,3 +233,134 @@ class Samples:
         return from_samples(self._t, x, None if not np.any(known) else u,
                             problem=problem, smoothing=smoothing, noise_scale=noise_scale,
                             input_recovery_options=input_recovery_options)
+
+
+def from_samples(t, x, u=None, *, problem: "OptimalControlProblem | None" = None,
+                 smoothing="auto", noise_scale=None,
+                 input_recovery_options: dict | None = None) -> Trajectory:
+    """A continuous (C2) trajectory from sampled, possibly noisy, states and inputs.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Strictly increasing sample times; irregular spacing allowed.
+    x : array_like, shape (N, n)
+        State samples.
+    u : array_like, shape (N, m), optional
+        Input samples.  When omitted, or for columns that are entirely NaN,
+        the inputs are recovered from the dynamics by least squares on
+        ``xdot - f(t, x, u)`` (:func:`invoc.observe.recover_inputs`), which
+        requires ``problem``.
+    problem : OptimalControlProblem, optional
+        Checks the dimensions and that the samples span the horizon
+        ``[problem.t0, problem.tf]``; required to recover inputs.
+    smoothing : "auto", float >= 0, or sequence of those
+        Per smoothed channel (the n states, then the observed inputs) or one
+        value for all.  ``"auto"``: generalized cross-validation (or UBRE
+        where ``noise_scale`` is given); ``0``: exact interpolation
+        (not-a-knot cubic spline, for noise-free data); a positive float:
+        the smoothing parameter ``lam`` of
+        :func:`scipy.interpolate.make_smoothing_spline` (time^3 units).
+    noise_scale : float, or sequence of float or None, optional
+        Standard deviation of the measurement noise per smoothed channel,
+        when known.
+    input_recovery_options : dict, optional
+        Passed to :func:`invoc.observe.recover_inputs` (``tol``,
+        ``max_iter``, ``rank_tol``).
+
+    Returns
+    -------
+    Trajectory
+        Whose samples ``x (N, n)``, ``u (N, m)`` are the spline values at
+        ``t`` (smoothed, not raw), and whose ``state_at``/``input_at``
+        evaluate the splines and their derivatives.  ``stats.method`` is
+        ``"smoothing_spline"``; ``stats.extra`` records per channel the
+        smoothing used, the criterion, the residual RMS and a noise estimate,
+        the raw samples (``"samples"``, a :class:`~invoc.Samples`) and, when
+        inputs were recovered, the dynamics residual (``"input_recovery"``).
+
+    Raises
+    ------
+    ValueError
+        Bad shapes, non-finite values, times not strictly increasing, too
+        few samples (5 for smoothing, 4 for interpolation), samples not
+        spanning the problem's horizon, or inputs the dynamics do not
+        determine.
+
+    Notes
+    -----
+    Smoothing splines have natural end conditions (``s'' = 0`` at both ends),
+    which bias the estimate within about one smoothing bandwidth of the ends;
+    interpolation (``smoothing=0``) uses not-a-knot ends and has no such
+    bias.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from invoc.observe import from_samples
+    >>> t = np.linspace(0.0, 1.0, 21)
+    >>> traj = from_samples(t, np.sin(t)[:, None], np.cos(t)[:, None], smoothing=0)
+    >>> float(abs(traj.state_at(0.5, nu=1)[0] - np.cos(0.5))) < 1e-5
+    True
+    """
+    start = time.perf_counter()
+    t = check_times(t)
+    N = t.shape[0]
+    x = check_values(x, N, "x")
+    n = x.shape[1]
+    if u is not None:
+        u = check_values(u, N, "u", allow_nan_columns=True)
+    if problem is not None:
+        if n != problem.n_states:
+            raise ValueError(f"x has {n} columns but the problem has n_states="
+                             f"{problem.n_states}")
+        if u is not None and u.shape[1] != problem.n_inputs:
+            raise ValueError(f"u has {u.shape[1]} columns but the problem has n_inputs="
+                             f"{problem.n_inputs}")
+        span = problem.tf - problem.t0
+        if N >= 1 and not (same_time(t[0], problem.t0, span)
+                           and same_time(t[-1], problem.tf, span)):
+            raise ValueError(f"the samples span [{t[0]:.10g}, {t[-1]:.10g}] but the problem's "
+                             f"horizon is [{problem.t0:.10g}, {problem.tf:.10g}]; an "
+                             "observation must cover the horizon")
+    observed_u = (np.zeros(0, dtype=int) if u is None
+                  else np.flatnonzero(~np.all(np.isnan(u), axis=0)))
+    recover = u is None or observed_u.size < u.shape[1]
+    if recover and problem is None:
+        raise ValueError("problem is required to recover unobserved inputs from the "
+                         "dynamics (u is None or has NaN columns)")
+    m = problem.n_inputs if u is None else u.shape[1]
+    smoothed = x if observed_u.size == 0 else np.hstack([x, u[:, observed_u]])
+    xsp_all, info = smooth_channels(t, smoothed, smoothing, noise_scale)
+    cols_x = np.arange(n)
+    xs = xsp_all(t)[:, :n]
+
+    names = channel_names(n, m)
+    samples = Samples(t, smoothed, [names[j] for j in cols_x]
+                      + [names[n + j] for j in observed_u])
+
+    def state_interp(tq, nu=0):
+        return xsp_all(tq, nu)[:, :n]
+
+    extra = {"channels": samples.channels, "smoothing": info["smoothing"],
+             "criterion": info["criterion"], "residual_rms": info["residual_rms"],
+             "noise_estimate": info["noise_estimate"], "samples": samples}
+    if not recover:
+        def input_interp(tq, nu=0):
+            return xsp_all(tq, nu)[:, n:]
+        us = xsp_all(t)[:, n:]
+    else:
+        fixed = {int(j): xsp_all(t)[:, n + k] for k, j in enumerate(observed_u)}
+        opts = dict(input_recovery_options or {})
+        us, rec = recover_inputs(problem, t, xs, state_interp(t, 1), fixed_inputs=fixed,
+                                 return_info=True, **opts)
+        # The recovered inputs are values at the sample times; interpolate them
+        # (not-a-knot) so that u is as smooth as x's derivative.
+        uspl = make_interp_spline(t, us, k=3, axis=0)
+        input_interp = ChannelSplines([(uspl, np.arange(m))], m)
+        extra["input_recovery"] = rec
+    stats = SolverStats(method="smoothing_spline", success=True, status="ok",
+                        iterations=None, wall_time=time.perf_counter() - start,
+                        objective=None, extra=extra)
+    return Trajectory.from_interpolants(t, xs, us, None, state_interp, input_interp, None,
+                                         stats=stats, quad_points=4, breaks=t)
