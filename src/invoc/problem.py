@@ -6,10 +6,12 @@ An :class:`OptimalControlProblem` states, once and symbolically, the problem
 
     \\min_{x, u} \\int_{t_0}^{t_f} c^T \\phi(t, x, u)\\, dt
     \\quad \\text{s.t.} \\quad \\dot x = f(t, x, u),\\;
-    x(t_0) = x_0,\\; x(t_f) = x_f \\text{ (fixed) or free}
+    x(t_0) = x_0,\\; x_i(t_f) = x_{f,i} \\text{ for the fixed components } i
 
 with known dynamics ``f`` and basis functions ``phi`` and weights ``c`` that
-are either given (forward problem) or learned (inverse problem).  The user's
+are either given (forward problem) or learned (inverse problem).  Each
+component of the final state is either fixed to a given value or free, and the
+final time ``t_f`` is either given or free within bounds (chosen optimally).  The user's
 Python callables are traced once with CasADi symbols and compiled into CasADi
 Functions together with every derivative the solvers need; evaluation along a
 trajectory of ``N`` samples is then one vectorized call (``Function.map``).
@@ -30,6 +32,69 @@ import numpy as np
 __all__ = ["OptimalControlProblem"]
 
 _TERMINALS = ("free", "fixed")
+FREE = "free"
+
+
+def _terminal_spec(terminal, n: int) -> tuple[Any, np.ndarray]:
+    """``terminal`` as given -> (canonical form, fixed mask (n,) bool).
+
+    The canonical form is ``"free"`` or ``"fixed"`` when every component
+    agrees, else a tuple of n such words.
+    """
+    if isinstance(terminal, str):
+        if terminal not in _TERMINALS:
+            raise ValueError(f"terminal must be 'free', 'fixed' or a sequence of n_states={n} "
+                             f"of those words, got {terminal!r}")
+        return terminal, np.full(n, terminal == "fixed")
+    try:
+        words = list(terminal)
+    except TypeError:
+        raise ValueError(f"terminal must be 'free', 'fixed' or a sequence of n_states={n} "
+                         f"of those words, got {terminal!r}") from None
+    if len(words) != n:
+        raise ValueError(f"terminal has {len(words)} entries, expected one per state "
+                         f"(n_states={n})")
+    for i, w in enumerate(words):
+        if not isinstance(w, str) or w not in _TERMINALS:
+            raise ValueError(f"terminal[{i}] must be 'free' or 'fixed', got {w!r}")
+    mask = np.array([w == "fixed" for w in words])
+    if mask.all() or not mask.any():
+        return words[0], mask
+    return tuple(words), mask
+
+
+def _final_time_spec(t0: float, tf, tf_bounds) -> tuple[float | None, tuple | None]:
+    """``(tf, tf_bounds)`` validated: a number and None, or None and ``(lo, hi)``."""
+    if isinstance(tf, str):
+        if tf != FREE:
+            raise ValueError(f"tf must be a number or 'free', got {tf!r}")
+        if tf_bounds is None:
+            raise ValueError("tf='free' needs tf_bounds=(lo, hi), the interval in which "
+                             "the final time is chosen")
+        try:
+            lo, hi = (float(v) for v in tf_bounds)
+        except (TypeError, ValueError):
+            raise ValueError(f"tf_bounds must be a pair of numbers (lo, hi), got "
+                             f"{tf_bounds!r}") from None
+        if not (np.isfinite(lo) and np.isfinite(hi)):
+            raise ValueError(f"tf_bounds must be finite, got ({lo}, {hi})")
+        if not t0 < lo < hi:
+            raise ValueError(f"tf_bounds must satisfy t0 < lo < hi, got t0={t0}, "
+                             f"tf_bounds=({lo}, {hi})")
+        return None, (lo, hi)
+    if tf_bounds is not None:
+        raise ValueError("tf_bounds is only for tf='free' (the final time is given)")
+    if isinstance(tf, bool):
+        raise ValueError(f"tf must be a number or 'free', got {tf!r}")
+    try:
+        tf = float(tf)
+    except (TypeError, ValueError):
+        raise ValueError(f"tf must be a number or 'free', got {tf!r}") from None
+    if not np.isfinite(tf):
+        raise ValueError(f"t0 and tf must be finite, got t0={t0}, tf={tf}")
+    if not tf > t0:
+        raise ValueError(f"tf must be greater than t0, got t0={t0}, tf={tf}")
+    return tf, None
 
 
 def _as_column(expr: Any, what: str) -> ca.SX:
@@ -70,13 +135,18 @@ class OptimalControlProblem:
         functions (features).  May depend on ``t``.
     n_states, n_inputs : int
         Dimensions n and m.
-    tf : float
-        Final time (fixed).
+    tf : float or "free"
+        Final time: a number (given), or ``"free"``: chosen optimally in
+        ``tf_bounds`` (then ``H(tf) = 0``, and ``H = 0`` along the whole
+        trajectory when ``f`` and ``phi`` do not depend on ``t``).
     t0 : float, optional
         Initial time, default 0.
-    terminal : {"free", "fixed"}
-        Whether the final state is free (costate ``p(tf) = 0``) or fixed to a
-        given ``xf``.
+    terminal : "free", "fixed" or sequence of n of these
+        Per state component: fixed to the given ``xf[i]`` at ``tf``, or free
+        (costate ``p_i(tf) = 0``).  The single words mean every component.
+    tf_bounds : (float, float), optional
+        ``(lo, hi)`` with ``t0 < lo < hi``; required with ``tf="free"``,
+        forbidden otherwise.
     input_bounds : (array_like, array_like), optional
         Lower and upper bounds on ``u`` (``-inf``/``inf`` allowed).  Honoured
         by the collocation solver; the indirect solver and the residual IOC
@@ -91,6 +161,14 @@ class OptimalControlProblem:
     ----------
     n_basis : int
         Number of basis functions k.
+    terminal : str or tuple of str
+        ``"free"``, ``"fixed"``, or one word per component when they differ.
+    terminal_fixed : ndarray of bool, shape (n,)
+        Which final-state components are fixed.
+    tf : float or None
+        The final time, None when it is free.
+    tf_bounds : (float, float) or None
+        Bounds of a free final time.
     f, phi : casadi.Function
         ``(t, x, u) -> f`` and ``(t, x, u) -> phi``.
     jacobians : casadi.Function
@@ -110,10 +188,21 @@ class OptimalControlProblem:
     ...     n_states=3, n_inputs=1, tf=10.0, terminal="free")
     >>> problem.n_basis
     4
+
+    A free final time, with the final position fixed and the velocity free:
+
+    >>> walker = OptimalControlProblem(
+    ...     dynamics=lambda t, x, u: [x[1], u[0]],
+    ...     basis=lambda t, x, u: [1, u[0]**2],
+    ...     n_states=2, n_inputs=1, tf="free", tf_bounds=(0.1, 10.0),
+    ...     terminal=["fixed", "free"])
+    >>> walker.free_final_time, walker.terminal
+    (True, ('fixed', 'free'))
     """
 
     def __init__(self, dynamics: Callable, basis: Callable, n_states: int, n_inputs: int,
-                 tf: float, *, t0: float = 0.0, terminal: str = "free",
+                 tf: float | str, *, t0: float = 0.0, terminal="free",
+                 tf_bounds: tuple[float, float] | None = None,
                  input_bounds: tuple[Sequence[float], Sequence[float]] | None = None,
                  state_names: Sequence[str] | None = None,
                  input_names: Sequence[str] | None = None,
@@ -126,19 +215,20 @@ class OptimalControlProblem:
         for arg, val in (("n_states", n_states), ("n_inputs", n_inputs)):
             if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < 1:
                 raise ValueError(f"{arg} must be a positive integer, got {val!r}")
-        t0, tf = float(t0), float(tf)
-        if not (np.isfinite(t0) and np.isfinite(tf)):
+        t0 = float(t0)
+        if not np.isfinite(t0):
             raise ValueError(f"t0 and tf must be finite, got t0={t0}, tf={tf}")
-        if not tf > t0:
-            raise ValueError(f"tf must be greater than t0, got t0={t0}, tf={tf}")
-        if terminal not in _TERMINALS:
-            raise ValueError(f"terminal must be one of {_TERMINALS}, got {terminal!r}")
+        tf, tf_bounds = _final_time_spec(t0, tf, tf_bounds)
+        terminal, fixed_mask = _terminal_spec(terminal, int(n_states))
+        fixed_mask.setflags(write=False)
 
         self.n_states = int(n_states)
         self.n_inputs = int(n_inputs)
         self.t0 = t0
         self.tf = tf
+        self.tf_bounds = tf_bounds
         self.terminal = terminal
+        self.terminal_fixed = fixed_mask
         self.name = name or "problem"
         self._user_dynamics = dynamics
         self._user_basis = basis
@@ -217,6 +307,22 @@ class OptimalControlProblem:
         return lb, ub
 
     @property
+    def free_final_time(self) -> bool:
+        """True when the final time is chosen optimally (``tf="free"``)."""
+        return self.tf is None
+
+    @property
+    def terminal_free(self) -> np.ndarray:
+        """Which final-state components are free, shape (n,) bool (``p_i(tf) = 0``)."""
+        return ~self.terminal_fixed
+
+    @property
+    def time_invariant(self) -> bool:
+        """True when neither ``f`` nor ``phi`` depends on ``t`` (then ``H`` is constant)."""
+        s = self._symbols
+        return not (ca.depends_on(s["f"], s["t"]) or ca.depends_on(s["phi"], s["t"]))
+
+    @property
     def has_input_bounds(self) -> bool:
         lb, ub = self.input_bounds
         return bool(np.any(np.isfinite(lb)) or np.any(np.isfinite(ub)))
@@ -224,7 +330,9 @@ class OptimalControlProblem:
     def __repr__(self) -> str:
         return (f"OptimalControlProblem(name={self.name!r}, n_states={self.n_states}, "
                 f"n_inputs={self.n_inputs}, n_basis={self.n_basis}, t0={self.t0}, "
-                f"tf={self.tf}, terminal={self.terminal!r})")
+                f"tf={'free' if self.tf is None else self.tf}"
+                + (f", tf_bounds={self.tf_bounds}" if self.tf is None else "")
+                + f", terminal={self.terminal!r})")
 
     # ------------------------------------------------------------- validation
     def check_weights(self, weights, arg: str = "weights") -> np.ndarray:
@@ -248,16 +356,62 @@ class OptimalControlProblem:
         return v
 
     def check_boundary(self, x0, xf) -> tuple[np.ndarray, np.ndarray | None]:
-        """Validated ``(x0, xf)``: ``xf`` required for a fixed, None for a free endpoint."""
+        """Validated ``(x0, xf)``.
+
+        ``xf`` is required when some final-state component is fixed and must
+        be None when all are free.  With a per-component terminal condition
+        ``xf`` has length n and only its fixed components are read (the
+        others may be NaN); they come back as NaN.
+        """
         x0 = self.check_state(x0, "x0")
         if self.terminal == "fixed":
             if xf is None:
                 raise ValueError("xf is required when problem.terminal == 'fixed'")
             return x0, self.check_state(xf, "xf")
-        if xf is not None:
-            raise ValueError("xf must be None when problem.terminal == 'free' "
-                             "(the final state is free)")
-        return x0, None
+        if self.terminal == "free":
+            if xf is not None:
+                raise ValueError("xf must be None when problem.terminal == 'free' "
+                                 "(the final state is free)")
+            return x0, None
+        if xf is None:
+            fixed = [self.state_names[i] for i in np.flatnonzero(self.terminal_fixed)]
+            raise ValueError(f"xf is required: the final value of {', '.join(fixed)} is fixed "
+                             f"(problem.terminal = {self.terminal})")
+        v = np.array(xf, dtype=float)
+        if v.ndim != 1 or v.shape[0] != self.n_states:
+            raise ValueError(f"xf must have length n_states={self.n_states} (entries of "
+                             f"free components are ignored), got shape {v.shape}")
+        bad = self.terminal_fixed & ~np.isfinite(v)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"xf[{i}] ({self.state_names[i]}, a fixed final component) "
+                             f"must be finite, got {v[i]}")
+        v[~self.terminal_fixed] = np.nan
+        return x0, v
+
+    def horizon_of(self, traj, arg: str = "trajectory") -> tuple[float, float]:
+        """The horizon ``(t0, tf)`` an observation or solution must span.
+
+        For a fixed final time, the problem's (``traj`` must span it; raises
+        ValueError otherwise); for a free final time, the trajectory's own end
+        (which must lie in ``tf_bounds``).
+        """
+        t0, tf = float(traj.t[0]), float(traj.t[-1])
+        if self.tf is None:
+            lo, hi = self.tf_bounds
+            span = hi - self.t0
+            # IPOPT honours bounds up to a relative 1e-8 relaxation.
+            if abs(t0 - self.t0) > 1e-9 * span or not (lo - 1e-7 * span <= tf
+                                                         <= hi + 1e-7 * span):
+                raise ValueError(f"{arg} spans [{t0}, {tf}], but the problem starts at "
+                                 f"t0={self.t0} and its free final time lies in "
+                                 f"tf_bounds={self.tf_bounds}")
+            return self.t0, tf
+        span = self.tf - self.t0
+        if abs(t0 - self.t0) > 1e-9 * span or abs(tf - self.tf) > 1e-9 * span:
+            raise ValueError(f"{arg} spans [{t0}, {tf}], but the problem's horizon is "
+                             f"[{self.t0}, {self.tf}]")
+        return self.t0, self.tf
 
     # ------------------------------------------------------ vectorized evaluation
     def _mapped(self, name: str, n: int) -> ca.Function:

@@ -53,13 +53,14 @@ def dense_twin(problem, obs, breaks, d, q, transversality, eta=None):
                 rows_c.append(sw * eta * phi[None, :])
                 rows_p.append(rp)
     Ac, Ap = np.vstack(rows_c), np.vstack(rows_p)
-    if transversality:
-        Ap = Ap[:, :-n]
-    Q, R = np.linalg.qr(Ap)
+    # p_i(tf) = 0 for the masked components: drop their last-node columns.
+    mask = np.broadcast_to(np.asarray(transversality, bool), (n,))
+    keep = np.ones(n_nodes * n, bool)
+    keep[(n_nodes - 1) * n + np.flatnonzero(mask)] = False
+    Q, R = np.linalg.qr(Ap[:, keep])
     res = Ac - Q @ (Q.T @ Ac)
-    P = -np.linalg.solve(R, Q.T @ Ac)
-    if transversality:
-        P = np.vstack([P, np.zeros((n, k))])
+    P = np.zeros((n_nodes * n, k))
+    P[keep] = -np.linalg.solve(R, Q.T @ Ac)
     return res.T @ res, P.reshape(n_nodes, n, k)
 
 
@@ -71,7 +72,7 @@ def unicycle_short():
     return problem, Trajectory(t, traj.state_at(t), traj.input_at(t))
 
 
-@pytest.mark.parametrize("transversality", [False, True])
+@pytest.mark.parametrize("transversality", [False, True, np.array([True, False, True])])
 @pytest.mark.parametrize("d,q", [(1, 2), (3, 4), (4, 6)])
 def test_matches_dense_twin(unicycle_short, d, q, transversality):
     problem, obs = unicycle_short

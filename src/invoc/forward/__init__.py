@@ -58,8 +58,9 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     x0 : array_like, shape (n,)
         Initial state.
     xf : array_like, shape (n,), optional
-        Final state; required when ``problem.terminal == "fixed"``, ignored
-        (must be None) when it is ``"free"``.
+        Final state; required when some component of ``problem.terminal`` is
+        ``"fixed"`` (the entries of free components are ignored and may be
+        NaN), None when every component is free.
     method : {"collocation", "indirect", "riccati"}
         See the module docstring.
     intervals : int or sequence of float
@@ -95,6 +96,9 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     -------
     Trajectory
         With ``costate`` and ``stats`` (:class:`~invoc.trajectory.SolverStats`).
+        For a free final time (``problem.tf_bounds``) ``traj.t[-1]`` is the
+        optimal final time; the collocation solve starts from the middle of
+        ``tf_bounds`` unless ``warm_start`` gives another horizon.
 
     Raises
     ------
@@ -123,6 +127,10 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     opts.update(ipopt_options or {})
 
     if method == "riccati":
+        if problem.free_final_time or problem.terminal not in ("free", "fixed"):
+            raise ValueError("method='riccati' needs a fixed final time and a terminal state "
+                             "that is free or fixed as a whole; use 'collocation' or "
+                             "'indirect'")
         from .lqr import solve_lq_problem
         return solve_lq_problem(problem, c, x0, solve_ivp_kwargs=solve_ivp_kwargs,
                                 raise_on_failure=raise_on_failure)

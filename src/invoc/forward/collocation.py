@@ -18,6 +18,14 @@ matches the discretized costate equation when
 ``p(t_ij) = -lambda_ij / (h_i w_j)`` (Garg et al. 2010, the costate mapping
 theorem of the Radau pseudospectral method).
 
+A free final time (``problem.tf == None``, bounds ``problem.tf_bounds``) is
+one more NLP variable ``T``: the mesh is laid out on ``[0, 1]`` and mapped
+to ``[t0, T]``, the defects read ``(X D_s)_ij / (T - t0) - f(t_ij(T), ...)``
+and the cost ``(T - t0) sum_ij w_ij c^T phi_ij``, so that the defect
+multipliers keep the costate mapping above with the quadrature weights
+``h_i w_j`` of the solved horizon.  The optimality condition for ``T`` is then
+the discrete form of ``H(tf) = 0``.
+
 References
 ----------
 D. Garg, M. Patterson, W. Hager, A. Rao, D. Benson, G. Huntington, "A
@@ -220,7 +228,12 @@ class _Transcription:
     def __init__(self, problem: "OptimalControlProblem", mesh: Mesh, ipopt_options: dict):
         start = time.perf_counter()
         n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
-        grid = self.grid = LGRGrid(problem.t0, problem.tf, mesh)
+        self.mesh = mesh
+        self.free_tf = problem.tf is None
+        t0 = problem.t0
+        # A free horizon is laid out on [0, 1] and scaled by the variable T.
+        grid = self.grid = LGRGrid(0.0 if self.free_tf else t0,
+                                   1.0 if self.free_tf else problem.tf, mesh)
         self.t_nodes, self.t_colloc = grid.t_nodes, grid.t_colloc
         self.edges, self.quad_w = grid.edges, grid.quad_w
         self.n, self.m, self.k, self.d, self.Ni = n, m, k, grid.d, grid.Ni
@@ -229,24 +242,36 @@ class _Transcription:
         X = ca.MX.sym("X", n, Nc + 1)
         U = ca.MX.sym("U", m, Nc)
         c = ca.MX.sym("c", k)
-        T = ca.DM(grid.t_colloc).T
+        variables = [ca.vec(X), ca.vec(U)]
+        if self.free_tf:
+            Tf = ca.MX.sym("T")
+            variables.append(Tf)
+            T = t0 + (Tf - t0) * ca.DM(grid.t_colloc).T
+            defect = ca.mtimes(X, grid.D) / (Tf - t0)
+            scale = Tf - t0
+        else:
+            T = ca.DM(grid.t_colloc).T
+            defect = ca.mtimes(X, grid.D)
+            scale = 1.0
         F = problem._mapped("f", Nc)(T, X[:, 1:], U)
         Phi = problem._mapped("phi", Nc)(T, X[:, 1:], U)
-        defect = ca.mtimes(X, grid.D) - F
-        J = ca.mtimes(ca.mtimes(c.T, Phi), ca.DM(grid.quad_w))
-        nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "p": c, "f": J, "g": ca.vec(defect)}
+        defect = defect - F
+        J = scale * ca.mtimes(ca.mtimes(c.T, Phi), ca.DM(grid.quad_w))
+        nlp = {"x": ca.vertcat(*variables), "p": c, "f": J, "g": ca.vec(defect)}
         opts = {"expand": True, "print_time": False, "ipopt": dict(ipopt_options)}
         apply_solver_threads()
         self.solver = ca.nlpsol("lgr", "ipopt", nlp, opts)
-        self.nx = n * (Nc + 1) + m * Nc
+        self.nx = n * (Nc + 1) + m * Nc + (1 if self.free_tf else 0)
         self.ng = n * Nc
         self.build_time = time.perf_counter() - start
 
     def unpack(self, w: np.ndarray):
+        """``(X (Nc+1, n), U (Nc, m), tf)`` from the NLP variables."""
         n, m, Nc = self.n, self.m, self.Nc
         X = w[: n * (Nc + 1)].reshape(Nc + 1, n)  # CasADi vec() is column-major
-        U = w[n * (Nc + 1):].reshape(Nc, m)
-        return X, U
+        U = w[n * (Nc + 1): n * (Nc + 1) + m * Nc].reshape(Nc, m)
+        tf = float(w[-1]) if self.free_tf else None
+        return X, U, tf
 
     def bounds(self, problem, x0, xf):
         n, m, Nc = self.n, self.m, self.Nc
@@ -254,23 +279,49 @@ class _Transcription:
         ubX = np.full((Nc + 1, n), np.inf)
         lbX[0] = ubX[0] = x0
         if xf is not None:
-            lbX[-1] = ubX[-1] = xf
+            fixed = problem.terminal_fixed
+            lbX[-1, fixed] = ubX[-1, fixed] = xf[fixed]
         lbu, ubu = problem.input_bounds
         lbU = np.broadcast_to(lbu, (Nc, m))
         ubU = np.broadcast_to(ubu, (Nc, m))
-        return (np.concatenate([lbX.ravel(), lbU.ravel()]),
-                np.concatenate([ubX.ravel(), ubU.ravel()]))
+        lb, ub = [lbX.ravel(), lbU.ravel()], [ubX.ravel(), ubU.ravel()]
+        if self.free_tf:
+            lb.append([problem.tf_bounds[0]])
+            ub.append([problem.tf_bounds[1]])
+        return np.concatenate(lb), np.concatenate(ub)
 
     def guess(self, problem, x0, xf, warm_start):
-        if warm_start is not None:
-            X = warm_start.state_at(np.clip(self.t_nodes, warm_start.t0, warm_start.tf))
-            U = warm_start.input_at(np.clip(self.t_colloc, warm_start.t0, warm_start.tf))
+        if self.free_tf:
+            lo, hi = problem.tf_bounds
+            tf = float(np.clip(warm_start.tf, lo, hi)) if warm_start is not None \
+                else 0.5 * (lo + hi)
+            t_nodes = problem.t0 + (tf - problem.t0) * self.t_nodes
+            t_colloc = problem.t0 + (tf - problem.t0) * self.t_colloc
         else:
-            s = ((self.t_nodes - problem.t0) / (problem.tf - problem.t0))[:, None]
-            X = x0[None, :] + s * ((xf if xf is not None else x0) - x0)[None, :]
+            tf, t_nodes, t_colloc = problem.tf, self.t_nodes, self.t_colloc
+        if warm_start is not None:
+            # For a free final time, a warm start of another horizon is
+            # stretched onto the guessed one.
+            stretch = ((warm_start.tf - warm_start.t0) / (tf - problem.t0) if self.free_tf
+                       else 1.0)
+            ts = warm_start.t0 + (t_nodes - problem.t0) * stretch
+            tc = warm_start.t0 + (t_colloc - problem.t0) * stretch
+            X = warm_start.state_at(np.clip(ts, warm_start.t0, warm_start.tf))
+            U = warm_start.input_at(np.clip(tc, warm_start.t0, warm_start.tf))
+        else:
+            s = ((t_nodes - problem.t0) / (tf - problem.t0))[:, None]
+            end = x0 if xf is None else np.where(np.isfinite(xf), xf, x0)
+            X = x0[None, :] + s * (end - x0)[None, :]
             lbu, ubu = problem.input_bounds
             U = np.broadcast_to(np.clip(0.0, lbu, ubu), (self.Nc, self.m))
-        return np.concatenate([np.asarray(X).ravel(), np.asarray(U).ravel()])
+        parts = [np.asarray(X).ravel(), np.asarray(U).ravel()]
+        if self.free_tf:
+            parts.append([tf])
+        return np.concatenate(parts)
+
+    def grid_for(self, problem, tf: float | None) -> LGRGrid:
+        """The grid in time of a solution (for a free final time, on ``[t0, tf]``)."""
+        return LGRGrid(problem.t0, tf, self.mesh) if self.free_tf else self.grid
 
     def piecewise(self, values_at, kind: str) -> PPoly:
         return self.grid.piecewise(values_at, kind)
@@ -312,16 +363,17 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
     success = bool(st.get("success", False))
     w = np.asarray(sol["x"]).ravel()
     lam_g = np.asarray(sol["lam_g"]).ravel()
-    X, U = tr.unpack(w)
+    X, U, tf = tr.unpack(w)
+    grid = tr.grid_for(problem, tf)
     # Defect multipliers, column-major (n, Nc) -> costate at Radau points.
     lam = lam_g.reshape(tr.Nc, tr.n)
-    P = -lam / tr.quad_w[:, None]
-    x_pp = tr.piecewise(X, "state")
-    u_pp = tr.piecewise(U, "radau")
+    P = -lam / grid.quad_w[:, None]
+    x_pp = grid.piecewise(X, "state")
+    u_pp = grid.piecewise(U, "radau")
     # Costate and input polynomials live on the Radau points; their values at
     # t0 come from the first interval's polynomial.
-    p_pp = tr.piecewise(P, "radau")
-    t = tr.t_nodes
+    p_pp = grid.piecewise(P, "radau")
+    t = grid.t_nodes
     u_nodes = np.vstack([u_pp(t[:1]), U])
     p_nodes = np.vstack([p_pp(t[:1]), P])
     stats = SolverStats(
@@ -330,9 +382,9 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
         objective=float(sol["f"]),
         extra={"mesh_intervals": tr.Ni, "degree": tr.d, "n_variables": tr.nx,
                "build_time": tr.build_time if tr.fresh else 0.0, "cached": not tr.fresh,
-               "warm_started": warm_start is not None})
+               "warm_started": warm_start is not None, "free_final_time": tr.free_tf})
     traj = Trajectory._from_interpolants(t, X, u_nodes, p_nodes, x_pp, u_pp, p_pp,
-                                         stats=stats, quad_points=tr.d + 1, breaks=tr.edges)
+                                         stats=stats, quad_points=tr.d + 1, breaks=grid.edges)
     traj._collocation_raw = (tr, w, np.asarray(sol["lam_x"]).ravel(), lam_g)
     if not success and raise_on_failure:
         raise ForwardSolveError(

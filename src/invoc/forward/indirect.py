@@ -7,8 +7,8 @@ problem (1.1) with an unconstrained input satisfies
 
     \\dot x = f, \\qquad \\dot p = -H_x, \\qquad H_u = 0,
 
-with ``x(t0) = x0`` and either ``p(tf) = 0`` (free endpoint) or
-``x(tf) = xf`` (fixed endpoint).  Where the strengthened Legendre condition
+with ``x(t0) = x0`` and, per component, ``p_i(tf) = 0`` (free) or
+``x_i(tf) = xf_i`` (fixed), and ``H(tf) = 0`` when the final time is free.  Where the strengthened Legendre condition
 ``H_uu > 0`` holds, ``H_u(t, x, u, p) = 0`` defines ``u = u(t, x, p)``
 implicitly (implicit function theorem), and the extremals are the solutions
 of the ODE in ``y = (x, p)`` alone:
@@ -41,6 +41,10 @@ two together).  The total derivative through
 
 which gives ``solve_bvp`` an exact Jacobian of ``F`` and the returned input
 interpolant its slopes.
+
+A free final time is ``solve_bvp``'s unknown parameter ``T``: the BVP is
+solved in ``s = (t - t0) / (T - t0) in [0, 1]`` with ``dy/ds = (T - t0) F``,
+and ``H(tf) = 0`` is the extra boundary condition that determines ``T``.
 
 References
 ----------
@@ -275,10 +279,26 @@ def input_rate(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarray,
 
 
 def _check_horizon(problem, traj: Trajectory, arg: str) -> None:
-    span = problem.tf - problem.t0
-    if abs(traj.t0 - problem.t0) > 1e-9 * span or abs(traj.tf - problem.tf) > 1e-9 * span:
-        raise ValueError(f"{arg} spans [{traj.t0}, {traj.tf}], but the problem's horizon "
-                         f"is [{problem.t0}, {problem.tf}]")
+    problem.horizon_of(traj, arg)
+
+
+def _ft_function(problem: "OptimalControlProblem", N: int) -> ca.Function:
+    """``(t, x, u, p, c) -> [dF/dt; dH/dt]``, the partials in ``t`` at fixed
+    ``(x, p)`` through ``u = u(t, x, p)`` (``du/dt = -H_uu^{-1} H_ut``), and
+    ``[H_x; f]`` (the gradient of ``H`` in ``(x, p)`` at ``H_u = 0``).
+    Mapped over N samples, cached."""
+    def build():
+        s = problem._symbols
+        t, x, u, p, c = s["t"], s["x"], s["u"], s["p"], s["c"]
+        H = ca.dot(c, s["phi"]) + ca.dot(p, s["f"])
+        Hu = ca.gradient(H, u)
+        F = ca.vertcat(s["f"], -ca.gradient(H, x))
+        dudt = -ca.solve(ca.jacobian(Hu, u), ca.jacobian(Hu, t))
+        Ft = ca.jacobian(F, t) + ca.mtimes(ca.jacobian(F, u), dudt)
+        Ht = ca.jacobian(H, t)          # H_u = 0: u's change does not enter
+        return ca.Function("Ft", [t, x, u, p, c],
+                           [ca.vertcat(Ft, Ht, ca.gradient(H, x), s["f"], H)])
+    return _cached_function(problem, "Ft", build, N)
 
 
 def _check_options(options, reserved, arg: str) -> dict:
@@ -311,8 +331,9 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     x0 : array_like, shape (n,)
         Initial state.
     xf : array_like, shape (n,), optional
-        Final state: required for ``problem.terminal == "fixed"``, None for
-        ``"free"`` (then ``p(tf) = 0``).
+        Final state: required when some component is fixed (entries of free
+        components are ignored), None for ``terminal == "free"``.  Free
+        components get ``p_i(tf) = 0``.
     seed : Trajectory, optional
         Initial guess with a costate, normally the collocation solution
         (``solve_forward(..., method="indirect")`` passes it).  Its sample
@@ -346,7 +367,8 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         per mesh interval), ``stats.iterations`` ``solve_bvp``'s ``niter``,
         ``stats.extra`` with ``nodes``, ``max_rms_residual`` (of the scaled
         problem), ``bc_residual`` (max abs, unscaled), ``min_eig_Huu``,
-        ``bvp_status`` and the scales ``d``.
+        ``bvp_status`` and the scales ``d``; for a free final time
+        also ``tf`` and ``hamiltonian_tf`` (``H`` at the end).
 
     Raises
     ------
@@ -405,7 +427,12 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     _check_horizon(problem, seed, "seed")
 
     n = problem.n_states
-    mesh = np.clip(seed.t, problem.t0, problem.tf)
+    t0 = problem.t0
+    free_tf = problem.free_final_time
+    T_seed = seed.tf if free_tf else problem.tf
+    mesh = np.clip(seed.t, t0, T_seed)
+    if free_tf:
+        mesh = (mesh - t0) / (T_seed - t0)     # s in [0, 1]
     y_seed = np.vstack([seed.x.T, seed.costate.T])
     # solve_bvp measures residuals relative to 1 + |f|.  A costate of size
     # 100 (the elastica with a large initial costate) and a constant
@@ -432,32 +459,99 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         last.update(t=t.copy(), ys=ys.copy(), el=el)
         return el
 
-    def fun(t, ys):
-        return evaluate(t, ys, False).F.T / d[:, None]
-
-    def fun_jac(t, ys):
-        return evaluate(t, ys, True).A.transpose(1, 2, 0) * d_ratio
-
+    fixed = problem.terminal_fixed
     I, Z = np.eye(n), np.zeros((n, n))
     dx = d[:n]
     # Boundary conditions in the scaled variables, each row divided by the
-    # scale of the variable it constrains.
-    if xf is None:
-        def bc(ya, yb):
-            return np.concatenate([ya[:n] - x0 / dx, yb[n:]])
-        bc_jacs = (np.block([[I, Z], [Z, Z]]), np.block([[Z, Z], [Z, I]]))
-    else:
-        def bc(ya, yb):
-            return np.concatenate([ya[:n] - x0 / dx, yb[:n] - xf / dx])
-        bc_jacs = (np.block([[I, Z], [Z, Z]]), np.block([[Z, Z], [I, Z]]))
+    # scale of the variable it constrains: x(t0) = x0, then per component
+    # x_i(tf) = xf_i (fixed) or p_i(tf) = 0 (free).
+    xf_scaled = np.where(fixed, np.nan_to_num(xf if xf is not None else np.zeros(n)), 0.0) / dx
+    end_rows = np.where(fixed[:, None], np.hstack([I, Z]), np.hstack([Z, I]))
+    bc_jacs = (np.block([[I, Z], [Z, Z]]), np.vstack([np.zeros((n, 2 * n)), end_rows]))
 
-    def bc_jac(ya, yb):
-        return bc_jacs
+    def bc_end(yb):
+        return np.where(fixed, yb[:n] - xf_scaled, yb[n:])
+
+    if not free_tf:
+        def fun(t, ys):
+            return evaluate(t, ys, False).F.T / d[:, None]
+
+        def fun_jac(t, ys):
+            return evaluate(t, ys, True).A.transpose(1, 2, 0) * d_ratio
+
+        def bc(ya, yb):
+            return np.concatenate([ya[:n] - x0 / dx, bc_end(yb)])
+
+        def bc_jac(ya, yb):
+            return bc_jacs
+        params = None
+    else:
+        # y(s) on [0, 1], t = t0 + (T - t0) s; the unknown parameter is T.
+        # The H(tf) = 0 row is relative to the cost rate's size at the seed.
+        h_scale = 1.0 + abs(float(seed.stats.objective) / (T_seed - t0)) \
+            if seed.stats is not None and seed.stats.objective is not None else 1.0
+
+        def times(s_, T):
+            return t0 + (T[0] - t0) * s_
+
+        def fun(s_, ys, T):
+            return (T[0] - t0) * evaluate(times(s_, T), ys, False).F.T / d[:, None]
+
+        def fun_jac(s_, ys, T):
+            t = times(s_, T)
+            el = evaluate(t, ys, True)
+            A = (T[0] - t0) * el.A.transpose(1, 2, 0) * d_ratio
+            y = ys * d[:, None]
+            ft = _ft(t, y, el.u)
+            # d/dT [(T - t0) F(t0 + (T - t0) s, y)] = F + (T - t0) s dF/dt
+            dT = (el.F + (T[0] - t0) * s_[:, None] * ft[:, :2 * n]).T / d[:, None]
+            return A, dT[:, None, :]
+
+        def _ft(t, y, u):
+            N = t.shape[0]
+            out = _ft_function(problem, N).call(
+                [t[None, :], y[:n], u.T, y[n:], np.repeat(c[:, None], N, axis=1)])[0]
+            return np.asarray(out).T
+
+        def end_values(yb, T):
+            tb = np.array([T[0]])
+            el = evaluate_end(tb, yb)
+            y = (yb * d)[:, None]
+            return el, _ft(tb, y, el.u)[0]
+
+        end_cache = {}
+
+        def evaluate_end(tb, yb):
+            key = (float(tb[0]), yb.tobytes())
+            if key not in end_cache:
+                end_cache.clear()
+                guess = end_cache_u.get("u", seed.input_at(np.array([seed.tf])))
+                y = yb * d
+                el = eliminate_input(problem, c, tb, y[None, :n], y[None, n:], guess)
+                end_cache_u["u"] = el.u
+                end_cache[key] = el
+            return end_cache[key]
+        end_cache_u = {}
+
+        def bc(ya, yb, T):
+            _, ft = end_values(yb, T)
+            H = ft[-1]
+            return np.concatenate([ya[:n] - x0 / dx, bc_end(yb), [H / h_scale]])
+
+        def bc_jac(ya, yb, T):
+            _, ft = end_values(yb, T)
+            Ht, Hx, f = ft[2 * n], ft[2 * n + 1: 3 * n + 1], ft[3 * n + 1: 4 * n + 1]
+            ja = np.vstack([bc_jacs[0], np.zeros((1, 2 * n))])
+            jb = np.vstack([bc_jacs[1], np.concatenate([Hx, f]) * d / h_scale])
+            jp = np.zeros((2 * n + 1, 1))
+            jp[-1, 0] = Ht / h_scale
+            return ja, jb, jp
+        params = np.array([T_seed])
 
     start = time.perf_counter()
     try:
-        sol = solve_bvp(fun, bc, mesh, y_seed / d[:, None], fun_jac=fun_jac, bc_jac=bc_jac,
-                        tol=tol, max_nodes=int(max_nodes), **bvp_opts)
+        sol = solve_bvp(fun, bc, mesh, y_seed / d[:, None], p=params, fun_jac=fun_jac,
+                        bc_jac=bc_jac, tol=tol, max_nodes=int(max_nodes), **bvp_opts)
     except InputEliminationError as exc:
         wall = time.perf_counter() - start
         status = f"input elimination failed: {exc}"
@@ -473,8 +567,14 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
 
     status = str(sol.message)
     success = bool(sol.success)
+    T_sol = float(sol.p[0]) if free_tf else None
+    if free_tf and not (problem.tf_bounds[0] <= T_sol <= problem.tf_bounds[1]):
+        success = False
+        status = (f"{status}; the final time {T_sol:.6g} left tf_bounds="
+                  f"{problem.tf_bounds} (the free-time condition H(tf) = 0 has no root "
+                  "inside them near the seed)")
     try:
-        traj, min_eig = _bvp_trajectory(problem, c, sol, d, seed)
+        traj, min_eig = _bvp_trajectory(problem, c, sol, d, seed, T_sol)
     except InputEliminationError as exc:
         # Only reachable when solve_bvp stopped on a failure, at an iterate
         # where H_u = 0 has no admissible solution.
@@ -482,15 +582,19 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         status = f"{status}; the final iterate admits no input: {exc}"
         success = False
     if traj is not None:
-        bc_res = np.concatenate([traj.x0 - x0,
-                                 traj.costate[-1] if xf is None else traj.xf - xf])
+        end = np.where(fixed, traj.xf - np.nan_to_num(xf if xf is not None else 0.0),
+                       traj.costate[-1])
+        bc_res = np.concatenate([traj.x0 - x0, end])
+        extra = {"nodes": int(sol.x.shape[0]),
+                 "max_rms_residual": float(np.max(sol.rms_residuals)),
+                 "bc_residual": float(np.max(np.abs(bc_res))), "min_eig_Huu": min_eig,
+                 "bvp_status": int(sol.status), "tol": tol, "scales": d}
+        if free_tf:
+            H_end = float(problem.hamiltonian(traj.tf, traj.xf, traj.u[-1], traj.costate[-1], c))
+            extra.update(tf=T_sol, hamiltonian_tf=H_end)
         traj.stats = SolverStats(
             method="indirect", success=success, status=status, iterations=int(sol.niter),
-            wall_time=wall, objective=traj.cost(problem, c),
-            extra={"nodes": int(sol.x.shape[0]),
-                   "max_rms_residual": float(np.max(sol.rms_residuals)),
-                   "bc_residual": float(np.max(np.abs(bc_res))), "min_eig_Huu": min_eig,
-                   "bvp_status": int(sol.status), "tol": tol, "scales": d})
+            wall_time=wall, objective=traj.cost(problem, c), extra=extra)
     if not success:
         if raise_on_failure:
             raise ForwardSolveError(
@@ -506,10 +610,23 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     return traj
 
 
-def _bvp_trajectory(problem, c, sol, d: np.ndarray, seed: Trajectory):
-    """The Trajectory of a (scaled) ``solve_bvp`` result, and the smallest eigenvalue of H_uu."""
+def _bvp_trajectory(problem, c, sol, d: np.ndarray, seed: Trajectory,
+                    T: float | None = None):
+    """The Trajectory of a (scaled) ``solve_bvp`` result, and the smallest eigenvalue of H_uu.
+
+    With a free final time ``T`` the result's mesh is in ``s in [0, 1]`` and
+    is mapped to ``t = t0 + (T - t0) s``.
+    """
     n = problem.n_states
-    t = sol.x
+    coef = sol.sol.c * d[None, None, :]
+    if T is None:
+        t = sol.x
+    else:
+        scale = T - problem.t0
+        t = problem.t0 + scale * sol.x
+        # (s - s_i)^j = ((t - t_i) / scale)^j: rescale by power, highest first.
+        powers = np.arange(coef.shape[0] - 1, -1, -1)
+        coef = coef / scale ** powers[:, None, None]
     y = sol.y * d[:, None]
     x, p = y[:n].T, y[n:].T
     el = eliminate_input(problem, c, t, x, p, seed.input_at(np.clip(t, seed.t0, seed.tf)))
@@ -518,7 +635,6 @@ def _bvp_trajectory(problem, c, sol, d: np.ndarray, seed: Trajectory):
     # sol.sol is a PPoly with coefficients (4, intervals, 2n) and axis=1;
     # re-wrap with time first so that interp(t, nu) -> (len(t), dim), and undo
     # the scaling (the coefficients are linear in y).
-    coef = sol.sol.c * d[None, None, :]
     x_pp = PPoly(coef[:, :, :n], t, extrapolate=True)
     p_pp = PPoly(coef[:, :, n:], t, extrapolate=True)
     u_pp = CubicHermiteSpline(t, u, dudt, axis=0)

@@ -29,8 +29,11 @@ definite whenever the residual determines the costate.  Minimising over
 
 computed by a banded Cholesky factorization (LAPACK ``pbtrf``).  Every block
 is built for all intervals and quadrature nodes at once (NumPy broadcasting);
-nothing loops over samples.  Transversality ``p(t_f) = 0`` removes the last
-node's unknowns.
+nothing loops over samples.  Transversality ``p_i(t_f) = 0`` removes the last
+node's unknowns of the components it holds for (all of them for a free
+terminal state; for a per-component terminal condition the last node's
+unknowns are first reordered, kept before removed, which keeps ``K`` banded
+because they couple only within the last interval's dense block).
 """
 
 from __future__ import annotations
@@ -177,6 +180,26 @@ def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
     return ab
 
 
+def _permute_tail(ab: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Reorder the trailing ``blk`` unknowns of an upper banded matrix.
+
+    ``ab`` is LAPACK upper banded storage with ``blk`` rows (bandwidth
+    ``blk - 1``); ``local`` the new order of the last ``blk`` unknowns.  The
+    trailing ``blk x blk`` block is dense and nothing before it couples to
+    the unknowns that move, so the result has the same bandwidth.
+    """
+    blk, size = ab.shape
+    u = blk - 1
+    r, c = np.triu_indices(blk)
+    dense = np.zeros((blk, blk))
+    dense[r, c] = ab[u + r - c, size - blk + c]
+    dense = dense + np.triu(dense, 1).T
+    dense = dense[np.ix_(local, local)]
+    out = ab.copy()
+    out[u + r - c, size - blk + c] = dense[r, c]
+    return out
+
+
 def _triangular_factor(rows: np.ndarray, k: int) -> np.ndarray:
     """``R`` (k x k, upper triangular) with ``R^T R = rows^T rows``."""
     if rows.shape[0] < k:
@@ -221,8 +244,9 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
         Costate polynomial degree ``d >= 1``.
     points : int
         Gauss-Legendre points per interval ``q``.
-    transversality : bool
-        Impose ``p(t_f) = 0``.
+    transversality : bool or ndarray of bool, shape (n,)
+        Impose ``p(t_f) = 0`` (all components), or ``p_i(t_f) = 0`` where
+        the mask is True.
     hamiltonian_weight : float or None
         ``eta`` of the free-final-time row; None leaves the row out.
     form : {"residual", "schur"}
@@ -308,7 +332,15 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     ab = _assemble_banded(Kb, d * n, Nn)
     G = _assemble_vector(Gb, d * n, Nn)
 
-    nfree = Nn - n if transversality else Nn
+    mask = np.broadcast_to(np.asarray(transversality, bool), (n,))
+    perm = None
+    if mask.any() and not mask.all():
+        # Kept last-node unknowns first, removed ones last.
+        perm = np.arange(Nn)
+        perm[Nn - n:] = Nn - n + np.concatenate([np.flatnonzero(~mask), np.flatnonzero(mask)])
+        ab = _permute_tail(ab, perm[Nn - blk:] - (Nn - blk))
+        G = G[perm]
+    nfree = Nn - int(mask.sum())
     cb = cholesky_banded(ab[:, :nfree], lower=False, check_finite=False)
     # An exactly singular K (a costate direction the residual leaves free) can
     # survive the factorization with a rounding-size pivot instead of failing.
@@ -318,8 +350,9 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
                           f"{int(np.argmin(pivots))} (node {int(np.argmin(pivots)) // n}) is "
                           "at rounding level")
     Y = cho_solve_banded((cb, False), G[:nfree], check_finite=False)
+    kept = np.arange(nfree) if perm is None else perm[:nfree]
     cmap = np.zeros((Nn, k))
-    cmap[:nfree] = -Y
+    cmap[kept] = -Y
     sqw = np.sqrt(Wf)[:, None, None]
     idx = np.arange(Ni)[:, None] * d + np.arange(d1)[None, :]
 
@@ -348,14 +381,14 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
         V1 = (Wf[:, None, None] * U1).reshape(Ni, q, n * k)
         V2 = (Ws[:, None, None] * r[:, :n, :]).reshape(Ni, q, n * k)
         grad = _assemble_vector((L.T @ V1 + D.T @ V2).reshape(Ni, blk, k), d * n, Nn)
-        cmap[:nfree] -= cho_solve_banded((cb, False), grad[:nfree], check_finite=False)
+        cmap[kept] -= cho_solve_banded((cb, False), grad[kept], check_finite=False)
         r, rh = residuals(cmap)
     cmap = cmap.reshape(n_nodes, n, k)
     if form == "schur":
         Hcc = abar.reshape(-1, k).T @ (abar * Wf[:, None, None]).reshape(-1, k)
         if hamiltonian_weight is not None:
             Hcc += eta2 * (phi.T @ (Wf[:, None] * phi))
-        H = Hcc - G[:nfree].T @ (-cmap.reshape(Nn, k)[:nfree])
+        H = Hcc - G[:nfree].T @ (-cmap.reshape(Nn, k)[kept])
         R = factor_of(0.5 * (H + H.T))
     else:
         # H = sum_j w_j r_j^T r_j = R^T R.  J(c, P) is stationary in P at the

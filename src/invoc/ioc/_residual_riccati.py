@@ -23,7 +23,9 @@ cost-to-go of (2.36) cannot impose exactly.  The same problem is then solved
 in reversed time ``s = t_0 + t_f - t`` (``F(s) = F(t_0 + t_f - s)``,
 ``G -> -G`` because ``dp/ds = -dp/dt``): its value function is the cost
 *to come* to ``z(t_f)``, and ``H_i`` is its ``c, c`` block, ``p(t_f) = 0``
-leaving nothing to eliminate.
+leaving nothing to eliminate.  When only some components have
+``p_i(t_f) = 0`` (a per-component terminal condition), the others are
+eliminated from that value by the same Schur complement.
 
 The costate for given weights follows the closed loop ``v = K z``: with
 ``p = M c``, ``M`` solves the linear matrix ODE ``M' = K_c + K_p M`` from
@@ -103,8 +105,9 @@ def reduce_riccati(evaluator: BlockEvaluator, obs, transversality: bool,
     ----------
     evaluator : BlockEvaluator
     obs : Trajectory
-    transversality : bool
-        Impose ``p(t_f) = 0`` (reversed-time solve).
+    transversality : bool or ndarray of bool, shape (n,)
+        Impose ``p(t_f) = 0`` (reversed-time solve), or ``p_i(t_f) = 0``
+        where the mask is True.
     hamiltonian_weight : float or None
         Weight of the free-final-time row ``H = phi^T c + f^T p``; None: no row.
     solve_ivp_kwargs : dict or None
@@ -126,7 +129,8 @@ def reduce_riccati(evaluator: BlockEvaluator, obs, transversality: bool,
     t0, tf = obs.t0, obs.tf
     rows = n + m + (1 if hamiltonian_weight is not None else 0)
     eta = 0.0 if hamiltonian_weight is None else float(hamiltonian_weight)
-    reverse = bool(transversality)
+    mask = np.broadcast_to(np.asarray(transversality, bool), (n,))
+    reverse = bool(mask.any())
     xi, ui = obs.state_at, obs.input_at
     Fbuf = np.zeros((rows, nz))
 
@@ -152,15 +156,18 @@ def reduce_riccati(evaluator: BlockEvaluator, obs, transversality: bool,
     start = time.perf_counter()
     sol = solve_riccati_fgh((t0, tf), A, B, F, G, solve_ivp_kwargs=opts)
     P0 = sol.P(t0)
-    Pcc, Pcp, Ppp = P0[:k, :k], P0[:k, k:], P0[k:, k:]
-    if reverse:
+    # The costate components to eliminate: all of them at t0 (forward), or
+    # at tf (reversed) those without p_i(tf) = 0.
+    q = np.flatnonzero(~mask) if reverse else np.arange(n)
+    Pcc, Pcp, Ppp = P0[:k, :k], P0[:k, k + q], P0[np.ix_(k + q, k + q)]
+    M0 = np.zeros((n, k))
+    if q.size == 0:
         H = Pcc.copy()
-        M0 = np.zeros((n, k))
     else:
         Lp = np.linalg.cholesky(0.5 * (Ppp + Ppp.T))
         W = np.linalg.solve(Lp, Pcp.T)                   # Lp^{-1} P_pc
         H = Pcc - W.T @ W
-        M0 = -np.linalg.solve(Lp.T, W)                   # -P_pp^{-1} P_pc
+        M0[q] = -np.linalg.solve(Lp.T, W)                # -P_pp^{-1} P_pc
     H = 0.5 * (H + H.T)
     stats = {"method": sol.method, "nfev": sol.nfev, "n_steps": sol.n_steps,
              "riccati_time": sol.wall_time, "reversed": reverse}

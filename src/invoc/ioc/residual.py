@@ -173,16 +173,37 @@ def _check_int(value, name: str, minimum: int) -> int:
     return int(value)
 
 
-def _transversality(problem, obs_list, transversality) -> list[bool]:
+def _end_mask(problem) -> np.ndarray | bool:
+    """Where ``p_i(tf) = 0`` holds at an observation's end: the free terminal
+    components, as True/False when all agree and a mask (n,) when they differ."""
+    free = problem.terminal_free
+    if free.all() or not free.any():
+        return bool(free.all())
+    return free.copy()
+
+
+def _reaches_end(problem, obs) -> bool:
+    """Whether an observation ends where the problem's horizon does (a free
+    final time ends at every observation's own end)."""
+    if problem.free_final_time:
+        return True
+    return abs(obs.tf - problem.tf) <= 1e-9 * (problem.tf - problem.t0)
+
+
+def _transversality(problem, obs_list, transversality) -> list:
+    """Per observation: True/False, or a mask (n,) of components with ``p_i(tf) = 0``."""
     M = len(obs_list)
     if transversality is None:
         # Default from the problem; an observation that stops before the
         # horizon's end (cut short) gets none, since p = 0 holds only at tf.
-        span = problem.tf - problem.t0
-        return [problem.terminal == "free" and abs(o.tf - problem.tf) <= 1e-9 * span
-                for o in obs_list]
+        end = _end_mask(problem)
+        return [end if _reaches_end(problem, o) else False for o in obs_list]
+    # True means the problem's free terminal components (every component
+    # when none is free, the meaning it had before per-component terminals).
+    on = _end_mask(problem)
+    on = True if on is False else on
     if isinstance(transversality, (bool, np.bool_)):
-        return [bool(transversality)] * M
+        return [on if transversality else False] * M
     if isinstance(transversality, Sequence) and not isinstance(transversality, str):
         if len(transversality) != M:
             raise ValueError(f"transversality has {len(transversality)} entries for {M} "
@@ -191,7 +212,7 @@ def _transversality(problem, obs_list, transversality) -> list[bool]:
         for i, v in enumerate(transversality):
             if not isinstance(v, (bool, np.bool_)):
                 raise ValueError(f"transversality[{i}] must be a bool, got {v!r}")
-            out.append(bool(v))
+            out.append(on if v else False)
         return out
     raise ValueError("transversality must be None, a bool, or one bool per observation, "
                      f"got {transversality!r}")
@@ -212,7 +233,7 @@ def _check_samples(obs_list) -> None:
 # ---------------------------------------------------------------------------
 
 def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str = "direct",
-                  transversality=None, final_time: str = "fixed",
+                  transversality=None, final_time: str | None = None,
                   hamiltonian_weight: float = 1.0, degree: int = DEFAULT_DEGREE,
                   quadrature_points: int | None = None, mesh=None, n_jobs: int | None = 1,
                   costates: bool = True, refinements: int = 1,
@@ -235,8 +256,11 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
     _check_samples(obs_list)
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    if final_time is None:
+        final_time = "free" if problem.free_final_time else "fixed"
     if final_time not in _FINAL_TIMES:
-        raise ValueError(f"final_time must be one of {_FINAL_TIMES}, got {final_time!r}")
+        raise ValueError(f"final_time must be one of {_FINAL_TIMES} or None, got "
+                         f"{final_time!r}")
     degree = _check_int(degree, "degree", 1)
     refinements = _check_int(refinements, "refinements", 0)
     points = max(degree, 2) if quadrature_points is None else _check_int(
@@ -287,7 +311,7 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
 def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str = "direct",
                  normalization: str = "first", normalization_index: int = 0,
                  normalization_value: float = 1.0, transversality=None,
-                 final_time: str = "fixed", hamiltonian_weight: float = 1.0,
+                 final_time: str | None = None, hamiltonian_weight: float = 1.0,
                  degree: int = DEFAULT_DEGREE, quadrature_points: int | None = None,
                  mesh=None, n_jobs: int | None = 1, costates: bool = True,
                  refinements: int = 1, identifiability_rtol: float = IDENTIFIABILITY_RTOL,
@@ -317,14 +341,18 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     normalization_value : float
         Default 1.
     transversality : None, bool or sequence of bool
-        Impose ``p(t_f) = 0`` at an observation's end.  Default (None): for a
-        free terminal state (``problem.terminal == "free"``) on every
-        observation that reaches ``problem.tf``; never for a fixed terminal
+        Impose ``p_i(t_f) = 0`` at an observation's end for the free
+        components of ``problem.terminal`` (for every component when none
+        is free).  Default (None): on every observation that reaches the
+        horizon's end (``problem.tf``, or, for a free final time, its own
+        end), for the free components only; never for a fixed terminal
         state.  Pass False (or one bool per observation) for observations
         that are cut short or whose end is not free.
-    final_time : {"fixed", "free"}
+    final_time : {"fixed", "free"} or None
         ``"free"`` adds ``H = c^T phi + p^T f = 0`` at every time, weighted by
-        ``hamiltonian_weight`` (time-invariant problems only).
+        ``hamiltonian_weight`` (time-invariant problems only).  Default
+        (None): ``"free"`` when the problem's final time is free
+        (``tf="free"``), else ``"fixed"``.
     hamiltonian_weight : float
         Weight of that residual row relative to the others (default 1).
     degree : int
@@ -493,7 +521,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         "solver": solver, "normalization": normalization,
         "normalization_index": int(normalization_index),
         "normalization_value": float(normalization_value), "transversality": transversality,
-        "final_time": final_time, "hamiltonian_weight": float(hamiltonian_weight),
+        "final_time": settings["final_time"], "hamiltonian_weight": float(hamiltonian_weight),
         "degree": settings["degree"], "quadrature_points": settings["points"],
         "mesh": settings["mesh"], "n_jobs": n_jobs, "costates": bool(costates),
         "refinements": settings["refinements"],

@@ -1,0 +1,196 @@
+"""Goal-directed human walking in the plane (chapter 4, eqs. 4.1-4.4).
+
+The body model of Mombaur, Truong and Laumond (2010): states
+``x = (x, y, theta, v1, v2, omega)`` (position, heading, forward and sideward
+velocity in the body frame, turning rate), inputs the three accelerations
+``u = (u1, u2, u3)``,
+
+.. math::
+
+    \\dot x = v_1 \\cos\\theta - v_2 \\sin\\theta,\\quad
+    \\dot y = v_1 \\sin\\theta + v_2 \\cos\\theta,\\quad
+    \\dot\\theta = \\omega,\\quad \\dot v_1 = u_1,\\quad \\dot v_2 = u_2,\\quad
+    \\dot\\omega = u_3,
+
+and the cost ``integral c^T phi dt`` with the basis (eq. 4.3)
+
+.. math::
+
+    \\phi = [1,\\; u_1^2,\\; u_2^2,\\; u_3^2,\\; w(r)\\, \\psi^2],
+
+``psi`` the angle from the heading to the direction of the goal (eq. 4.4).
+
+Two choices the dissertation leaves open, made here:
+
+* ``psi`` is computed as ``atan2`` of the goal direction *in the body frame*,
+  ``atan2(-dx sin(theta) + dy cos(theta), dx cos(theta) + dy sin(theta))``
+  with ``(dx, dy)`` the vector to the goal, which is eq. (4.4) wrapped to
+  ``(-pi, pi]``: a walker facing the goal has ``psi = 0`` whatever the number
+  of turns in ``theta``.
+* The direction to the goal is undefined *at* the goal, where every walk
+  ends (its position is fixed there), and ``d psi / d(x, y)`` grows like
+  ``1 / r`` with the distance ``r`` to it.  The heading feature is therefore
+  multiplied by the smooth distance factor ``w(r) = r^2 / (r^2 + rho^2)``
+  (``rho`` = :data:`GOAL_RADIUS` = 0.3 m by default, about a step): beyond a few ``rho``
+  the feature is the dissertation's ``psi^2``, and its gradient stays bounded
+  (it vanishes like ``r``) as the walker reaches the goal, so collocation,
+  the necessary conditions and the residual method are well defined there.
+  Within ``r^2 < 1e-12`` (a micrometre) ``psi`` is evaluated at a fixed
+  direction, so that no NaN arises exactly at the goal; ``w`` is 1e-10 there.
+
+Every walk is best expressed in the *goal frame* (goal at the origin, goal
+heading along the x axis): the dynamics and the cost are invariant under
+rigid motions of the plane (the accelerations are body-frame, ``psi`` is a
+relative angle), so one problem (:func:`walking`) serves walks to any goal,
+and walks to different goals can be pooled in one fit.  :func:`to_goal_frame`
+and :func:`from_goal_frame` convert.
+
+References
+----------
+K. Mombaur, A. Truong, J.-P. Laumond, "From human to humanoid locomotion:
+an inverse optimal control approach", Autonomous Robots 28(3), 2010.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import casadi as ca
+import numpy as np
+
+from ..problem import OptimalControlProblem
+
+__all__ = ["walking", "heading_error", "to_goal_frame", "from_goal_frame", "GOAL_RADIUS",
+           "STATE_NAMES", "INPUT_NAMES", "BASIS_NAMES", "MOMBAUR_WEIGHTS", "WALK_TERMINAL",
+           "wrap_angle"]
+
+#: Radius ``rho`` (m) of the distance factor of the heading feature.
+GOAL_RADIUS = 0.3
+STATE_NAMES = ("x", "y", "theta", "v1", "v2", "omega")
+INPUT_NAMES = ("u1", "u2", "u3")
+BASIS_NAMES = ("1", "u1^2", "u2^2", "u3^2", "psi^2")
+#: The goal's position and orientation are reached; the velocities there are
+#: free (the dissertation's walkers pass their gate at walking speed).
+WALK_TERMINAL = ("fixed", "fixed", "fixed", "free", "free", "free")
+#: Weights of the same basis reported by Mombaur et al. (2010) for their
+#: subjects (time weight 1), the centre of the synthetic subjects.
+MOMBAUR_WEIGHTS = np.array([1.0, 1.2, 1.7, 0.7, 5.2])
+MOMBAUR_WEIGHTS.setflags(write=False)
+
+_AT_GOAL = 1e-12   # r^2 below which psi is evaluated at a fixed direction
+
+
+def wrap_angle(a):
+    """Angles wrapped to ``(-pi, pi]`` (NumPy arrays)."""
+    a = np.asarray(a, float)
+    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+def heading_error(x, y, theta, goal=(0.0, 0.0), *, radius: float = GOAL_RADIUS):
+    """``psi`` (wrapped) and the distance factor ``w(r)``: CasADi or NumPy inputs.
+
+    Returns ``(psi, w)`` with ``psi`` the angle from the heading ``theta`` to
+    the direction from ``(x, y)`` to ``goal`` and ``w = r^2 / (r^2 + radius^2)``.
+    """
+    dx, dy = goal[0] - x, goal[1] - y
+    symbolic = any(isinstance(v, (ca.SX, ca.MX)) for v in (x, y, theta))
+    cos, sin, atan2 = (ca.cos, ca.sin, ca.atan2) if symbolic else (np.cos, np.sin, np.arctan2)
+    e1 = dx * cos(theta) + dy * sin(theta)     # goal direction in the body frame
+    e2 = -dx * sin(theta) + dy * cos(theta)
+    r2 = dx * dx + dy * dy
+    if symbolic:
+        away = r2 > _AT_GOAL
+        psi = atan2(ca.if_else(away, e2, 0.0), ca.if_else(away, e1, 1.0))
+    else:
+        away = np.asarray(r2) > _AT_GOAL
+        psi = np.where(away, atan2(np.where(away, e2, 0.0), np.where(away, e1, 1.0)), 0.0)
+    return psi, r2 / (r2 + radius ** 2)
+
+
+def walking(tf_bounds: tuple[float, float] = (0.5, 30.0), *,
+            terminal: str | Sequence[str] = WALK_TERMINAL, goal=(0.0, 0.0),
+            radius: float = GOAL_RADIUS) -> OptimalControlProblem:
+    """The walking problem of eqs. (4.1)-(4.4) with a free final time.
+
+    Parameters
+    ----------
+    tf_bounds : (float, float)
+        Bounds of the free final time (s), default 0.5 to 30.
+    terminal : str or sequence of 6 str
+        Per state; default :data:`WALK_TERMINAL` (position and heading fixed
+        at the goal, velocities free).
+    goal : (float, float)
+        The goal position the heading feature points to; default the origin
+        (the goal frame, see the module docstring).
+    radius : float
+        ``rho`` of the distance factor (m), default :data:`GOAL_RADIUS`.
+
+    Returns
+    -------
+    OptimalControlProblem
+        ``n_states=6, n_inputs=3``, basis ``[1, u1^2, u2^2, u3^2, w psi^2]``.
+
+    Examples
+    --------
+    >>> import numpy as np, invoc
+    >>> from invoc.systems.walking import walking, MOMBAUR_WEIGHTS
+    >>> problem = walking()
+    >>> x0 = [-3.0, -1.0, 0.3, 0, 0, 0]            # at rest, 3.2 m from the goal
+    >>> traj = invoc.solve_forward(problem, MOMBAUR_WEIGHTS, x0, xf=np.zeros(6))
+    >>> bool(np.allclose(traj.xf[:3], 0.0, atol=1e-8)), 2.0 < traj.t[-1] < 6.0
+    (True, True)
+    """
+    radius = float(radius)
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError(f"radius must be positive, got {radius!r}")
+    gx, gy = (float(v) for v in goal)
+
+    def dynamics(t, s, u):
+        th, v1, v2 = s[2], s[3], s[4]
+        return [v1 * ca.cos(th) - v2 * ca.sin(th), v1 * ca.sin(th) + v2 * ca.cos(th),
+                s[5], u[0], u[1], u[2]]
+
+    def basis(t, s, u):
+        psi, w = heading_error(s[0], s[1], s[2], (gx, gy), radius=radius)
+        return [1.0 + 0.0 * t, u[0] ** 2, u[1] ** 2, u[2] ** 2, w * psi ** 2]
+
+    return OptimalControlProblem(
+        dynamics, basis, n_states=6, n_inputs=3, tf="free", tf_bounds=tf_bounds,
+        terminal=terminal, state_names=STATE_NAMES, input_names=INPUT_NAMES,
+        basis_names=BASIS_NAMES, name="walking")
+
+
+def to_goal_frame(states, goal) -> np.ndarray:
+    """World-frame walking states ``(N, 6)`` (or positions ``(N, 2)``, headings
+    ``(N, 3)``) in the frame of ``goal = (xg, yg, theta_g)``.
+
+    Positions are translated and rotated, headings shifted by ``-theta_g``;
+    the body-frame velocities are unchanged.
+    """
+    s = np.array(states, dtype=float)
+    flat = s.ndim == 1
+    s = np.atleast_2d(s)
+    gx, gy, gth = (float(v) for v in goal)
+    c, si = np.cos(gth), np.sin(gth)
+    dx, dy = s[:, 0] - gx, s[:, 1] - gy
+    out = s.copy()
+    out[:, 0] = c * dx + si * dy
+    out[:, 1] = -si * dx + c * dy
+    if s.shape[1] >= 3:
+        out[:, 2] = s[:, 2] - gth
+    return out[0] if flat else out
+
+
+def from_goal_frame(states, goal) -> np.ndarray:
+    """Inverse of :func:`to_goal_frame`."""
+    s = np.array(states, dtype=float)
+    flat = s.ndim == 1
+    s = np.atleast_2d(s)
+    gx, gy, gth = (float(v) for v in goal)
+    c, si = np.cos(gth), np.sin(gth)
+    out = s.copy()
+    out[:, 0] = gx + c * s[:, 0] - si * s[:, 1]
+    out[:, 1] = gy + si * s[:, 0] + c * s[:, 1]
+    if s.shape[1] >= 3:
+        out[:, 2] = s[:, 2] + gth
+    return out[0] if flat else out
