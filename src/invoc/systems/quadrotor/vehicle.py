@@ -31,8 +31,8 @@ __all__ = ["Gusts", "Vehicle", "nominal_vehicle", "mismatched_vehicle", "MISMATC
 
 #: The mismatch of :func:`mismatched_vehicle`: relative parameter errors,
 #: rotor time constant (s) and body drag coefficients (N s / m).
-MISMATCH = {"mass": 1.06, "inertia": (1.12, 1.10, 1.08), "k_thrust": 0.97,
-            "rotor_time_constant": 0.03, "drag": (0.12, 0.12, 0.20)}
+MISMATCH = {"mass": 1.04, "inertia": (1.12, 1.10, 1.08), "k_thrust": 0.98,
+            "rotor_time_constant": 0.02, "drag": (0.10, 0.10, 0.15)}
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,58 @@
+"""The time-optimal baseline of section 5.4: STO, costate fit, ILC."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from invoc.systems import quadrotor as Q
+from invoc.systems.quadrotor import time_optimal as TO
+
+MODEL = TO.PlanarModel()
+X0 = np.zeros(5)
+XF = np.array([2.0, 0.0, 0.0, 0.0, 0.0])
+#: A rest-to-rest 2 m schedule found by switching_time_optimization (checked below).
+STO_2M = TO.BangBangSchedule(-1, True, (0.2985504738081684, 0.8956514214245054),
+                             (0.29686765309279417, 0.8973342421398798), 1.1942018952326738)
+
+
+def test_closed_form_propagation_matches_integration():
+    sched = TO.BangBangSchedule(1, False, (0.2, 0.5), (0.1, 0.45, 0.7), 0.9)
+    x0 = np.array([0.1, -0.2, 0.5, -0.3, 0.2])
+    sol = solve_ivp(lambda t, x: MODEL.dynamics(x, sched.inputs([t], MODEL)[0]), (0, 0.9), x0,
+                    rtol=1e-12, atol=1e-13, max_step=1e-3, dense_output=True)
+    tq = np.linspace(0, 0.9, 31)
+    np.testing.assert_allclose(TO.propagate(sched, x0, MODEL, tq), sol.sol(tq).T, atol=2e-9)
+
+
+def test_switching_time_optimization_reaches_the_goal():
+    sched = TO.switching_time_optimization(X0, XF, MODEL, structures=[(-1, True, 2, 2)])
+    np.testing.assert_allclose(TO.propagate(sched, X0, MODEL), XF, atol=1e-6)
+    assert sched.T == pytest.approx(STO_2M.T, rel=1e-6)
+
+
+def test_costate_fit_reproduces_known_extremal():
+    """A bang-bang extremal integrated from chosen costates (the reference) is recognized."""
+    c = np.array([-0.4, 0.05, -0.2, -0.05])
+    sched = TO.extremal(c, X0, 1.0, MODEL)
+    assert len(sched.pitch_switches) == 2 and len(sched.thrust_switches) == 2
+    fit = TO.fit_costates(sched, X0, MODEL)
+    np.testing.assert_allclose(fit.c, c, rtol=1e-7, atol=1e-9)
+    assert fit.structure_matches
+    np.testing.assert_allclose(fit.pitch_switches, sched.pitch_switches, atol=1e-8)
+    np.testing.assert_allclose(fit.thrust_switches, sched.thrust_switches, atol=1e-8)
+    # A schedule that is not an extremal (one switch moved) is rejected.
+    moved = sched.with_parameters(sched.parameters + np.array([0, 0, 0.03, 0, 0]))
+    assert not TO.fit_costates(moved, X0, MODEL).structure_matches
+    with pytest.raises(ValueError, match="pitch switch"):
+        TO.fit_costates(TO.BangBangSchedule(1, True, (), (0.3,), 1.0), X0, MODEL)
+    with pytest.raises(ValueError, match="determine only"):
+        TO.fit_costates(TO.BangBangSchedule(-1, True, (0.3, 0.6), (), 1.0), X0, MODEL)
+
+
+def test_ilc_reduces_terminal_error_on_mismatched_vehicle():
+    res = TO.iterative_learning_control(STO_2M, Q.mismatched_vehicle(), X0, XF, MODEL,
+                                        iterations=10)
+    assert res.errors.shape == (10, 5)
+    first, later = res.error_norms[0], res.error_norms[5:].mean()
+    assert later < 0.5 * first
+    assert res.position_errors[0] > 0.2          # the model mismatch shows on the first flight
