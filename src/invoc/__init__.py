@@ -13,12 +13,16 @@ from .ioc import IOCResult, fit
 from .observe import (ObservationFileError, Samples, read_observations, read_samples,
                       write_observations)
 from .problem import OptimalControlProblem
+from .discrete import DiscreteOptimalControlProblem, DiscreteTrajectory, discretize
 from .trajectory import SolverStats, Trajectory
 
 __version__ = "0.1.0"
 
 __all__ = [
     "OptimalControlProblem",
+    "DiscreteOptimalControlProblem",
+    "DiscreteTrajectory",
+    "discretize",
     "Trajectory",
     "SolverStats",
     "solve_forward",

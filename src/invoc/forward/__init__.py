@@ -13,6 +13,10 @@ One entry point, :func:`solve_forward`, with ``method=``:
 ``"riccati"``
     The exact solution of a linear-quadratic problem by the Riccati
     differential equation (:mod:`invoc.forward.lqr`).
+
+For a :class:`~invoc.discrete.DiscreteOptimalControlProblem` the methods are
+``"ddp"`` (default), ``"ilqr"`` (:mod:`invoc.forward.ddp`) and ``"direct"``
+(:mod:`invoc.forward.direct_discrete`).
 """
 
 from __future__ import annotations
@@ -38,15 +42,18 @@ __all__ += ["solve_riccati", "solve_riccati_fgh", "solve_discrete_riccati", "lq_
             "LinearQuadraticForm"]
 
 METHODS = ("collocation", "indirect", "riccati")
+#: Methods for discrete-time problems.
+DISCRETE_METHODS = ("ddp", "ilqr", "direct")
 
 
 def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
-                  method: str = "collocation", intervals=30, degree: int = 8,
+                  method: str | None = None, intervals=30, degree: int = 8,
                   refine: bool = False, refine_tol: float = 1e-7, max_refinements: int = 6,
                   warm_start: Trajectory | None = None, ipopt_options: dict | None = None,
                   bvp_tol: float = 1e-10, max_nodes: int = 100_000,
                   solve_bvp_kwargs: dict | None = None, solve_ivp_kwargs: dict | None = None,
-                  raise_on_failure: bool = True) -> Trajectory:
+                  raise_on_failure: bool = True, initial_inputs=None,
+                  ddp_options: dict | None = None) -> Trajectory:
     """Solve the forward optimal control problem (1.1) for given weights.
 
     Parameters
@@ -60,8 +67,9 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     xf : array_like, shape (n,), optional
         Final state; required when ``problem.terminal == "fixed"``, ignored
         (must be None) when it is ``"free"``.
-    method : {"collocation", "indirect", "riccati"}
-        See the module docstring.
+    method : {"collocation", "indirect", "riccati"} or {"ddp", "ilqr", "direct"}
+        See the module docstring.  Default ``"collocation"`` for a continuous
+        problem, ``"ddp"`` for a discrete one.
     intervals : int or sequence of float
         Collocation mesh: number of equal intervals, or boundaries as
         fractions of the horizon.  Default 30.
@@ -86,6 +94,11 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         and any further keyword arguments).
     solve_ivp_kwargs : dict, optional
         Options of the Riccati integration (``rtol``, ``atol``, ``method``...).
+    initial_inputs : array_like (T, m), optional
+        Discrete problems: the nominal inputs the iterations start from.
+    ddp_options : dict, optional
+        Discrete problems, ``"ddp"``/``"ilqr"``: keys of
+        :data:`invoc.forward.ddp.DEFAULT_DDP_OPTIONS`.
     raise_on_failure : bool
         If True (default) a solve that does not converge raises
         :class:`~invoc.errors.ForwardSolveError`; if False the trajectory is
@@ -93,7 +106,7 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
 
     Returns
     -------
-    Trajectory
+    Trajectory (DiscreteTrajectory for a discrete problem)
         With ``costate`` and ``stats`` (:class:`~invoc.trajectory.SolverStats`).
 
     Raises
@@ -111,8 +124,15 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     >>> traj.stats.success
     True
     """
+    from ..discrete import DiscreteOptimalControlProblem
+    if isinstance(problem, DiscreteOptimalControlProblem):
+        return _solve_discrete(problem, weights, x0, xf, method or "ddp", warm_start,
+                               ipopt_options, initial_inputs, ddp_options, raise_on_failure)
+    method = method or "collocation"
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if initial_inputs is not None or ddp_options is not None:
+        raise ValueError("initial_inputs and ddp_options apply to discrete-time problems only")
     c = problem.check_weights(weights)
     x0, xf = problem.check_boundary(x0, xf)
     if warm_start is not None:
@@ -140,3 +160,29 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     from .indirect import solve_indirect
     return solve_indirect(problem, c, x0, xf, seed=traj, tol=bvp_tol, max_nodes=max_nodes,
                           solve_bvp_kwargs=solve_bvp_kwargs, raise_on_failure=raise_on_failure)
+
+
+def _solve_discrete(problem, weights, x0, xf, method, warm_start, ipopt_options,
+                    initial_inputs, ddp_options, raise_on_failure):
+    if method not in DISCRETE_METHODS:
+        raise ValueError(f"method must be one of {DISCRETE_METHODS} for a discrete-time "
+                         f"problem, got {method!r}")
+    if warm_start is not None:
+        from ..discrete import DiscreteTrajectory
+        if not isinstance(warm_start, DiscreteTrajectory):
+            raise ValueError("warm_start must be a DiscreteTrajectory for a discrete problem")
+        warm_start.check_problem(problem, "warm_start")
+    if method == "direct":
+        if ddp_options is not None:
+            raise ValueError("ddp_options apply to method='ddp' or 'ilqr', not 'direct'")
+        from .direct_discrete import solve_direct_discrete
+        return solve_direct_discrete(problem, weights, x0, xf, initial_inputs=initial_inputs,
+                                     warm_start=warm_start, ipopt_options=ipopt_options,
+                                     raise_on_failure=raise_on_failure)
+    if ipopt_options is not None:
+        raise ValueError(f"ipopt_options apply to method='direct', not {method!r}")
+    from .ddp import solve_ddp
+    if warm_start is not None and initial_inputs is None:
+        initial_inputs = warm_start.u
+    return solve_ddp(problem, weights, x0, xf, method=method, initial_inputs=initial_inputs,
+                     ddp_options=ddp_options, raise_on_failure=raise_on_failure)
