@@ -1,6 +1,6 @@
 """Timings of the residual IOC method (``invoc.fit(..., method="residual")``).
 
-Prints three tables:
+Prints four tables:
 
 1. one observation of 1000 samples (LQR 5x3, unicycle, elastica): fit time
    of the direct solver (the default) and of the dissertation's Riccati
@@ -11,10 +11,30 @@ Prints three tables:
    share of a core the two workers actually got (their CPU time over their
    busy wall time: on a machine shared with other work it falls below 1 and
    the speed-up with it);
-3. where the time of one direct fit goes (blocks, elimination, rest).
+3. one unicycle fit against the baseline of one vectorized evaluation of the
+   Jacobians it needs (``Abar``, ``Bbar`` at its 2997 quadrature nodes, one
+   mapped CasADi call through the buffer interface), measured in interleaved
+   rounds in wall time and in this thread's CPU time, and the ratio (target,
+   issue 16: <= 5);
+4. import and first fit in a fresh interpreter (target < 100 ms for the fit,
+   its CasADi Functions built inside it).
 
-Targets (issue 3): one observation <= 20 ms; 1000 observations <= 10 s with
-``n_jobs=2``; time(1000) / time(100) <= 12.
+Where the time went (profiled with line_profiler and per-stage timers,
+issue 16).  Before: 14 ms per unicycle fit, of which the banded Cholesky
+factorization of the whole costate system (9000 unknowns, bandwidth 11:
+LAPACK's unblocked ``pbtrf`` pays a BLAS call per column) and its two solves
+took 4.5 ms, assembling the blocks' Kronecker structure by broadcasting over
+five small axes (inner loops of length 3 or 4) 4 ms, ``matmul`` on transposed
+views (NumPy's slow path) 1.2 ms, finiteness checks 0.3 ms, ``PPoly``'s
+input checks and an ``einsum`` for the costate 0.9 ms.  Now: the rows of the
+weighted residual are built per interval as one batched outer product, ``K``
+and ``G`` as batched products of contiguous blocks, the interior nodes of
+each interval are eliminated interval by interval (static condensation with
+a Cholesky written entry by entry over all intervals at once), and only the
+interval end nodes go to LAPACK (3000 unknowns, bandwidth 5).  What is left
+(CPU time, load average 8 on 2 cores): interpolants 0.35 ms, CasADi blocks
+0.75 ms, residual rows 0.6 ms, condensation 1.3 ms, the two banded solves 1.2
+ms, residuals, QR, normalization and costate 1.5 ms.
 
 Observations.  Forward solves are the slow part of making data, so the
 pooled unicycle set is built from ``--distinct`` (default 200) collocation
@@ -44,6 +64,7 @@ import numpy as np
 
 import invoc
 from invoc import Trajectory, fit, solve_forward
+from invoc._blas import single_blas_thread
 from invoc.forward import integrate_extremal
 from invoc.systems import elastica, unicycle
 from invoc.systems.trials import lqr_trial
@@ -51,12 +72,12 @@ from invoc.systems.trials import lqr_trial
 SAMPLES = 1000
 
 
-def timed(fn, repeats):
+def timed(fn, repeats, clock=time.perf_counter):
     times, out = [], None
     for _ in range(repeats):
-        start = time.perf_counter()
+        start = clock()
         out = fn()
-        times.append(time.perf_counter() - start)
+        times.append(clock() - start)
     return min(times), float(np.median(times)), out
 
 
@@ -150,23 +171,85 @@ def table_pooled(repeats, distinct, sizes):
 
 
 def table_breakdown(repeats):
-    from invoc.ioc._residual_direct import reduce_direct
+    from invoc.ioc._residual_direct import reduce_direct, reference_tables
     from invoc.ioc.residual import _evaluator
-    print("\n3. Where one direct fit's time goes (unicycle, 1000 samples)")
+    print("\n3. One unicycle fit (1000 samples) against evaluating the Jacobians it needs")
     _, problem, obs, _ = single_cases()[1]
     ev = _evaluator(problem)
+    fit(problem, obs, method="residual")
     breaks = obs.t
-    tq = np.linspace(obs.t0, obs.tf, 4 * (len(obs) - 1))
-    blocks = timed(lambda: ev(tq, obs.state_at(tq), obs.input_at(tq)), repeats)[0]
-    red0 = timed(lambda: reduce_direct(ev, obs, breaks, 3, 4, True, None, refinements=0),
-                 repeats)[0]
-    red1 = timed(lambda: reduce_direct(ev, obs, breaks, 3, 4, True, None, refinements=1),
-                 repeats)[0]
-    total = timed(lambda: fit(problem, obs, method="residual"), repeats)[0]
-    print(f"   interpolants + CasADi blocks at {tq.size} nodes: {1e3 * blocks:6.2f} ms")
-    print(f"   reduction, no refinement:                {1e3 * red0:6.2f} ms")
-    print(f"   reduction, one refinement (default):     {1e3 * red1:6.2f} ms")
-    print(f"   whole fit (normalization, costates):     {1e3 * total:6.2f} ms")
+    xi, _, _, _, _ = reference_tables(3, 3)
+    half = 0.5 * np.diff(breaks)
+    tq = ((breaks[:-1] + half)[:, None] + half[:, None] * xi[None, :]).ravel()
+    xq, uq = obs.state_at(tq), obs.input_at(tq)
+    cases = [lambda: ev(tq, xq, uq), lambda: ev(obs.t, obs.x, obs.u),
+             lambda: (obs.state_at(tq), obs.input_at(tq)),
+             lambda: reduce_direct(ev, obs, breaks, 3, 3, True, None, refinements=0),
+             lambda: reduce_direct(ev, obs, breaks, 3, 3, True, None),
+             lambda: fit(problem, obs, method="residual", costates=False),
+             lambda: fit(problem, obs, method="residual")]
+    # Interleaved rounds, so that load from other processes hits every case
+    # alike; CPU time of this thread (everything here runs on one thread) as
+    # well as wall time, since on a shared machine a few-millisecond call is
+    # often descheduled part-way while a sub-millisecond one is not.
+    rows = {"wall": [], "cpu": []}
+    with single_blas_thread():
+        for _ in range(max(repeats, 5)):
+            for name, clock in (("wall", time.perf_counter), ("cpu", time.thread_time)):
+                rows[name].append([timed(fn, 5, clock)[0] for fn in cases])
+    for name in ("wall", "cpu"):
+        jac, jac_s, interp, red0, red1, fit_nc, fit_full = np.min(rows[name], axis=0)
+        _print_breakdown(name, tq.size, len(obs), jac, jac_s, interp, red0, red1, fit_nc,
+                         fit_full)
+
+
+def _print_breakdown(clock, nodes, samples, jac, jac_s, interp, red0, red1, fit_nc, fit_full):
+    print(f"   [{clock} time, best of rounds]")
+    print(f"   Jacobians (Abar, Bbar) at the {nodes} quadrature nodes, one mapped CasADi "
+          f"call: {1e3 * jac:6.3f} ms   (baseline)")
+    print(f"   the same at the {samples} samples:                         "
+          f"{1e3 * jac_s:6.3f} ms")
+    print(f"   state and input interpolants at the nodes:              {1e3 * interp:6.3f} ms")
+    print(f"   reduction, no refinement:                               {1e3 * red0:6.3f} ms")
+    print(f"   reduction, one refinement (default):                    {1e3 * red1:6.3f} ms")
+    print(f"   whole fit, costates=False:                              {1e3 * fit_nc:6.3f} ms")
+    print(f"   whole fit (default, costates recovered):                {1e3 * fit_full:6.3f} ms")
+    print(f"   ratio fit / Jacobians at the nodes: {fit_full / jac:.1f} "
+          f"(costates=False {fit_nc / jac:.1f}; target <= 5)")
+
+
+def first_fit_fresh_process():
+    """Import, data and first fit in a new interpreter: the fit's own time includes
+    building and compiling its CasADi Functions."""
+    import subprocess
+    import sys
+    code = (
+        "import time, numpy as np\n"
+        "t0 = time.perf_counter()\n"
+        "import invoc\n"
+        "from invoc.systems import unicycle\n"
+        "t1 = time.perf_counter()\n"
+        "problem = unicycle()\n"
+        "t = np.linspace(0, 10, 1000)\n"
+        "x = np.column_stack([np.cos(t), np.sin(t), 0.1 * t])\n"
+        "u = np.sin(t)[:, None]\n"
+        "obs = invoc.Trajectory(t, x, u)\n"
+        "t2 = time.perf_counter()\n"
+        "invoc.fit(problem, obs, method='residual')\n"
+        "t3 = time.perf_counter()\n"
+        "invoc.fit(problem, obs, method='residual')\n"
+        "t4 = time.perf_counter()\n"
+        "print(t1 - t0, t3 - t2, t4 - t3)\n")
+    env = dict(os.environ)
+    src = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "src")
+    env["PYTHONPATH"] = os.pathsep.join([src, env.get("PYTHONPATH", "")])
+    runs = [list(map(float, subprocess.run([sys.executable, "-c", code], env=env, check=True,
+                                           capture_output=True, text=True).stdout.split()))
+            for _ in range(3)]
+    imp, first, second = np.min(runs, axis=0)
+    print(f"\n4. Fresh process (best of 3): import invoc {1e3 * imp:.0f} ms; first unicycle "
+          f"fit {1e3 * first:.1f} ms (target < 100 ms; functions built inside it); second "
+          f"fit {1e3 * second:.1f} ms")
 
 
 def main(argv=None):
@@ -182,6 +265,7 @@ def main(argv=None):
     table_pooled(args.repeats, min(args.distinct, 100 if args.quick else args.distinct),
                  [1, 10, 100] if args.quick else [1, 10, 100, 1000])
     table_breakdown(args.repeats)
+    first_fit_fresh_process()
     print(f"\nload average at the end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
 

@@ -27,9 +27,12 @@ definite whenever the residual determines the costate.  Minimising over
 
     H_i = H_{cc} - G^T K^{-1} G,
 
-computed by a banded Cholesky factorization (LAPACK ``pbtrf``).  Every block
-is built for all intervals and quadrature nodes at once (NumPy broadcasting);
-nothing loops over samples.  Transversality ``p(t_f) = 0`` removes the last
+computed by static condensation: each interval's interior nodes appear in
+its own block only and are eliminated interval by interval (batched dense
+Cholesky), and the interval end nodes that remain form a block-tridiagonal
+system factored by one banded Cholesky (LAPACK ``pbtrf``).  Every block is
+built for all intervals and quadrature nodes at once (batched products of
+small contiguous blocks); nothing loops over samples.  Transversality ``p(t_f) = 0`` removes the last
 node's unknowns.
 """
 
@@ -42,8 +45,7 @@ import numpy as np
 from numpy.polynomial import legendre as npleg
 from scipy.interpolate import PPoly
 from numpy.linalg import LinAlgError
-from scipy.linalg import cho_solve_banded, cholesky_banded
-from scipy.linalg.lapack import dgeqrf
+from scipy.linalg.lapack import dgeqrf, dpbtrf, dpbtrs
 
 from ._residual_blocks import BlockEvaluator
 from .normalize import factor_of
@@ -144,9 +146,10 @@ class DirectReduction:
         # shared inverse Vandermonde matrix, then rescaled to powers of t - b_i
         # (highest power first, as PPoly wants).
         h = np.diff(self.breaks)
-        coef = np.einsum("ja,ina->jin", _monomial_map(d), vals)       # (d+1, Ni, n)
+        coef = np.matmul(vals, _monomial_map(d).T).transpose(2, 0, 1)  # (d+1, Ni, n)
         coef /= h[None, :, None] ** np.arange(d, -1, -1)[:, None, None]
-        return PPoly(coef, self.breaks)
+        # The breaks are the (validated, increasing) mesh: skip PPoly's checks.
+        return PPoly.construct_fast(np.ascontiguousarray(coef), self.breaks)
 
 
 def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
@@ -243,119 +246,80 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
         The blocks are not finite along the observation (message without the
         observation index, which the caller adds).
     """
-    n, k = evaluator.n, evaluator.k
+    n, m, k = evaluator.n, evaluator.m, evaluator.k
     d, q = degree, points
     Ni = breaks.shape[0] - 1
     xi, wq, _, L, D = reference_tables(d, q)
+    # Local node order: the interval's two end nodes first, then its
+    # interior nodes, so that every partition of the interval's blocks below
+    # is a slice.
+    order = np.r_[0, d, 1:d] if d > 1 else np.arange(2)
+    L, D = L[:, order], D[:, order]
     half = 0.5 * np.diff(breaks)                             # (Ni,)
     tq = ((breaks[:-1] + half)[:, None] + half[:, None] * xi[None, :]).ravel()
-    W = (half[:, None] * wq[None, :])                        # (Ni, q)
-    s = 1.0 / half                                           # d(xi)/dt
+    sw = np.sqrt(half[:, None] * wq[None, :]).reshape(-1, 1, 1)   # sqrt(quadrature weight)
 
+    hamiltonian = hamiltonian_weight is not None
     abar, bbar, phi, f = evaluator(tq, obs.state_at(tq), obs.input_at(tq),
-                                   hamiltonian=hamiltonian_weight is not None)
-    for name, arr in (("dphi/dx, dphi/du", abar), ("df/dx, df/du", bbar)):
-        if arr.strides[0] == 0:           # a constant block, broadcast
-            arr = arr[:1]
-        bad = ~np.isfinite(arr.reshape(arr.shape[0], -1)).all(axis=1)
-        if bad.any():
-            raise ValueError(f"{name} is not finite at t = {tq[np.argmax(bad)]:.6g}")
+                                   hamiltonian=hamiltonian)
+    _check_finite(tq, abar, "dphi/dx, dphi/du")
+    _check_finite(tq, bbar, "df/dx, df/du")
+    if hamiltonian and not (np.isfinite(phi).all() and np.isfinite(f).all()):
+        raise ValueError("phi or f is not finite along the observation")
 
+    # The weighted residual rows of every quadrature node, interval by
+    # interval: r_i = A_i P_i + b_i c with P_i the interval's d + 1 node
+    # values (node-major) and rows (component of [costate equation;
+    # stationarity; Hamiltonian], quadrature node j).  A_i's column (a, y) is
+    # sqrt(w_j) (L_a(xi_j) Bbar + s D_a(xi_j) Cbar) e_y.  Everything below is
+    # a batched product of these small dense blocks.
     P = tq.shape[0]
-    Wf = W.ravel()                                           # (P,)
-    Ws = Wf * np.repeat(s, q)                                # quadrature weight x d(xi)/dt
-    bbar_t = bbar.transpose(0, 2, 1)
-    BtB = np.matmul(bbar_t, bbar)                            # (P, n, n)
-    BtA = np.matmul(bbar_t, abar)                            # (P, n, k)
-    if hamiltonian_weight is not None:
-        if not (np.isfinite(phi).all() and np.isfinite(f).all()):
-            raise ValueError("phi or f is not finite along the observation")
-        eta2 = float(hamiltonian_weight) ** 2
-        BtB += eta2 * f[:, :, None] * f[:, None, :]
-        BtA += eta2 * f[:, :, None] * phi[:, None, :]
-    E = bbar[:, :n, :]                                       # Cbar^T Bbar = fx^T, (P, n, n)
-    Ax = abar[:, :n, :]                                      # Cbar^T Abar = phix^T, (P, n, k)
+    rows = n + m + hamiltonian
+    B = np.empty((Ni, rows, q, n))
+    b = np.empty((Ni, rows, q, k))
+    np.multiply(bbar.reshape(Ni, q, n + m, n).transpose(0, 2, 1, 3),
+                sw.reshape(Ni, 1, q, 1), out=B[:, :n + m])
+    np.multiply(abar.reshape(Ni, q, n + m, k).transpose(0, 2, 1, 3),
+                sw.reshape(Ni, 1, q, 1), out=b[:, :n + m])
+    if hamiltonian:
+        eta = float(hamiltonian_weight)
+        np.multiply(f.reshape(Ni, q, n), eta * sw.reshape(Ni, q, 1), out=B[:, -1])
+        np.multiply(phi.reshape(Ni, q, k), eta * sw.reshape(Ni, q, 1), out=b[:, -1])
+    d1, blk = d + 1, (d + 1) * n
+    # L_a(xi_j) B: an outer product per (interval, row, node), as one batched
+    # matmul (broadcasting over five small axes is several times slower).
+    Lt = _tiled(L, Ni * rows)                                # (Ni rows q, d+1, 1)
+    A = np.matmul(Lt, B.reshape(-1, 1, n)).reshape(Ni, rows, q, d1, n)
+    sd = (sw.reshape(Ni, q) / half[:, None])[:, :, None] * D[None]   # sqrt(w) s D_a
+    for y in range(n):   # p-dot enters row y (the costate equation) of component y only
+        A[:, y, :, :, y] += sd
+    A = A.reshape(Ni, rows * q, blk)
+    At = np.ascontiguousarray(A.transpose(0, 2, 1))          # (Ni, blk, rows q)
+    b = b.reshape(Ni, rows * q, k)
+    factor = _CondensedCholesky(At @ A, d, n, transversality)
+    G = At @ b                                               # (Ni, blk, k)
+    nodes = -factor.solve(G)                                 # (n_nodes, n, k)
 
-    # K blocks per interval, indices (i, a, b, x, y): the integral of
-    # M_a^T M_b with M_a = L_a Bbar + s D_a Cbar (see the module docstring).
-    nn = n * n
-    d1 = d + 1
-    LL = (L[:, :, None] * L[:, None, :]).reshape(q, -1)      # (q, (d+1)^2)
-    LD = (L[:, :, None] * D[:, None, :]).reshape(q, -1)
-    X1 = (Wf[:, None, None] * BtB).reshape(Ni, q, nn)
-    X2 = (Ws[:, None, None] * E.transpose(0, 2, 1)).reshape(Ni, q, nn)
-    K = (LL.T @ X1).reshape(Ni, d1, d1, n, n)
-    T2 = (LD.T @ X2).reshape(Ni, d1, d1, n, n)               # L_a D_b E^T
-    K += T2
-    K += T2.transpose(0, 2, 1, 4, 3)                         # D_a L_b E
-    DD = D.T @ (wq[:, None] * D)                             # (d+1, d+1)
-    diag = np.arange(n)
-    # The pdot^T pdot term is a multiple of the identity in (x, y).
-    K[:, :, :, diag, diag] += ((s * s * half)[:, None, None] * DD[None])[..., None]
-    blk = d1 * n
-    Kb = K.transpose(0, 1, 3, 2, 4).reshape(Ni, blk, blk)
-
-    # G blocks: (Ni, (d+1) n, k).
-    Y1 = (Wf[:, None, None] * BtA).reshape(Ni, q, n * k)
-    Y2 = (Ws[:, None, None] * Ax).reshape(Ni, q, n * k)
-    Gb = (L.T @ Y1 + D.T @ Y2).reshape(Ni, blk, k)
-    del P
-
-    # Assemble: interval i's unknowns are rows i*d*n .. i*d*n + blk - 1, and
-    # neighbouring intervals share n of them.
-    n_nodes = Ni * d + 1
-    Nn = n_nodes * n
-    ab = _assemble_banded(Kb, d * n, Nn)
-    G = _assemble_vector(Gb, d * n, Nn)
-
-    nfree = Nn - n if transversality else Nn
-    cb = cholesky_banded(ab[:, :nfree], lower=False, check_finite=False)
-    # An exactly singular K (a costate direction the residual leaves free) can
-    # survive the factorization with a rounding-size pivot instead of failing.
-    pivots = cb[-1] ** 2
-    if pivots.min() <= PIVOT_RTOL * ab[-1, :nfree].max():
-        raise LinAlgError(f"pivot {pivots.min():.3e} of the costate block at unknown "
-                          f"{int(np.argmin(pivots))} (node {int(np.argmin(pivots)) // n}) is "
-                          "at rounding level")
-    Y = cho_solve_banded((cb, False), G[:nfree], check_finite=False)
-    cmap = np.zeros((Nn, k))
-    cmap[:nfree] = -Y
-    sqw = np.sqrt(Wf)[:, None, None]
-    idx = np.arange(Ni)[:, None] * d + np.arange(d1)[None, :]
+    idx = np.arange(Ni)[:, None] * d + order[None, :]
 
     def residuals(cm):
-        # The residual at every quadrature node for each unit weight vector
-        # (columns k), the costate being cm @ e.
-        nodes = cm.reshape(n_nodes, n * k)[idx]              # (Ni, d+1, n*k), a copy
-        pq = (L @ nodes).reshape(Ni * q, n, k)               # p at the Gauss points
-        dpq = ((D @ nodes) * s[:, None, None]).reshape(Ni * q, n, k)
-        r = abar + np.matmul(bbar, pq)                       # (P, n+m, k)
-        r[:, :n, :] += dpq
-        rh = None
-        if hamiltonian_weight is not None:
-            rh = phi + np.einsum("pn,pnk->pk", f, pq)
-        return r, rh
+        # The weighted residual at every quadrature node for each unit weight
+        # vector (columns k), the costate being cm @ e.
+        local = cm.reshape(-1, n * k)[idx].reshape(Ni, blk, k)
+        return A @ local + b                                 # (Ni, q rows, k)
 
-    r, rh = residuals(cmap)
+    r = residuals(nodes)
     for _ in range(refinements):
         # Corrected semi-normal equations (Bjorck): the gradient of the
         # squared residual in P, from the residual itself rather than from
         # K and G, drives one correction solve with the same factor.  This
         # recovers the accuracy that forming K = A^T A loses.
-        U1 = np.matmul(bbar_t, r)                            # (P, n, k)
-        if rh is not None:
-            U1 += eta2 * f[:, :, None] * rh[:, None, :]
-        V1 = (Wf[:, None, None] * U1).reshape(Ni, q, n * k)
-        V2 = (Ws[:, None, None] * r[:, :n, :]).reshape(Ni, q, n * k)
-        grad = _assemble_vector((L.T @ V1 + D.T @ V2).reshape(Ni, blk, k), d * n, Nn)
-        cmap[:nfree] -= cho_solve_banded((cb, False), grad[:nfree], check_finite=False)
-        r, rh = residuals(cmap)
-    cmap = cmap.reshape(n_nodes, n, k)
+        nodes -= factor.solve(At @ r)
+        r = residuals(nodes)
     if form == "schur":
-        Hcc = abar.reshape(-1, k).T @ (abar * Wf[:, None, None]).reshape(-1, k)
-        if hamiltonian_weight is not None:
-            Hcc += eta2 * (phi.T @ (Wf[:, None] * phi))
-        H = Hcc - G[:nfree].T @ (-cmap.reshape(Nn, k)[:nfree])
+        Hcc = b.reshape(-1, k).T @ b.reshape(-1, k)
+        local = nodes.reshape(-1, n * k)[idx].reshape(Ni, blk, k)
+        H = Hcc + np.einsum("ibk,ibl->kl", G, local)
         R = factor_of(0.5 * (H + H.T))
     else:
         # H = sum_j w_j r_j^T r_j = R^T R.  J(c, P) is stationary in P at the
@@ -365,9 +329,150 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
         # factor R (QR of the weighted residual rows) keeps c^T H c = |R c|^2
         # nonnegative and lets the weights be solved from R, at its condition
         # number rather than its square.
-        rows = [(r * sqw).reshape(-1, k)]
-        if rh is not None:
-            rows.append(rh * np.sqrt(eta2 * Wf)[:, None])
-        R = _triangular_factor(np.vstack(rows) if len(rows) > 1 else rows[0], k)
-    return DirectReduction(R=R, costate_map=cmap, breaks=np.asarray(breaks, float), degree=d)
+        R = _triangular_factor(r.reshape(-1, k), k)
+    return DirectReduction(R=R, costate_map=nodes, breaks=np.asarray(breaks, float), degree=d)
 
+
+def _tiled(L: np.ndarray, count: int) -> np.ndarray:
+    """``L (q, d+1)`` repeated ``count`` times as ``(count q, d+1, 1)`` (cached, read-only)."""
+    key = (L.shape, L.tobytes(), count)
+    out = _TILES.get(key)
+    if out is None:
+        if len(_TILES) > 8:
+            _TILES.clear()
+        out = _TILES[key] = np.tile(L, (count, 1))[:, :, None]
+        out.setflags(write=False)
+    return out
+
+
+_TILES: dict = {}
+
+
+def _check_finite(tq: np.ndarray, arr: np.ndarray, name: str) -> None:
+    if arr.strides[0] == 0:           # a constant block, broadcast
+        arr = arr[:1]
+    # One reduction in the common case; the offending time only on failure.
+    if np.isfinite(np.add.reduce(arr.reshape(-1))):
+        return
+    bad = ~np.isfinite(arr.reshape(arr.shape[0], -1)).all(axis=1)
+    if bad.any():
+        raise ValueError(f"{name} is not finite at t = {tq[np.argmax(bad)]:.6g}")
+
+
+def _spd_inverse(K: np.ndarray, scale: float) -> np.ndarray:
+    """Inverses of symmetric positive definite blocks ``K (B, s, s)`` by Cholesky.
+
+    Raises LinAlgError when a block has a pivot at or below ``PIVOT_RTOL *
+    scale`` (not positive definite, or singular to rounding).
+
+    The blocks are small (``s = (d - 1) n``) and many, so the factorization
+    runs one matrix entry at a time over all blocks at once, the block index
+    last in memory: NumPy's batched ``cholesky`` and ``inv`` pay a LAPACK
+    call per block.
+    """
+    s = K.shape[1]
+    KT = np.ascontiguousarray(K.transpose(1, 2, 0))          # (s, s, B)
+    C = np.zeros_like(KT)                                    # K = C C^T, C lower
+    for j in range(s):
+        piv = KT[j, j] - np.einsum("pb,pb->b", C[j, :j], C[j, :j]) if j else KT[j, j].copy()
+        bad = ~(piv > PIVOT_RTOL * scale)
+        if bad.any():
+            blk = int(np.argmax(bad))
+            raise LinAlgError(f"pivot {piv[blk]:.3e} of the costate block of interval {blk} "
+                              "is at rounding level")
+        C[j, j] = np.sqrt(piv)
+        if j + 1 < s:
+            rest = KT[j + 1:, j] - np.einsum("ipb,pb->ib", C[j + 1:, :j], C[j, :j]) if j \
+                else KT[j + 1:, j]
+            C[j + 1:, j] = rest / C[j, j]
+    # C^-1 (lower triangular), row by row.
+    Ci = np.zeros_like(C)
+    for i in range(s):
+        Ci[i, i] = 1.0 / C[i, i]
+        if i:
+            Ci[i, :i] = -np.einsum("pb,pqb->qb", C[i, :i], Ci[:i, :i]) * Ci[i, i]
+    # K^-1 = C^-T C^-1, back in (B, s, s) layout for the batched products.
+    Cb = np.ascontiguousarray(Ci.transpose(2, 0, 1))
+    return np.matmul(np.ascontiguousarray(Cb.transpose(0, 2, 1)), Cb)
+
+
+class _CondensedCholesky:
+    """Solve ``K X = G`` for the banded costate matrix ``K`` assembled from interval blocks.
+
+    ``K`` is the sum of the intervals' blocks ``Kb[i] ((d+1) n, (d+1) n)``,
+    neighbours sharing one node; each block's unknowns are ordered first
+    node, last node, interior nodes.  The ``d - 1`` interior nodes of each
+    interval appear in its block only, so they are eliminated interval by
+    interval (static condensation: batched dense inverses of
+    ``((d-1) n)``-square blocks); what remains couples the interval end
+    nodes only, a block-tridiagonal matrix of bandwidth ``2n - 1`` factored
+    by one banded Cholesky (LAPACK ``pbtrf``).  That is a third of the
+    unknowns and half the bandwidth of the whole system, and LAPACK's
+    unblocked banded code pays per column.  With transversality the last
+    node is fixed at zero.
+    """
+
+    def __init__(self, Kb: np.ndarray, d: int, n: int, transversality: bool):
+        Ni, blk, _ = Kb.shape
+        self.d, self.n, self.Ni = d, n, Ni
+        diag = np.diagonal(Kb, axis1=1, axis2=2)
+        # Largest diagonal entry of the assembled K (end nodes get two blocks).
+        shared = diag[:-1, n:2 * n] + diag[1:, :n]
+        scale = max(diag.max(), shared.max()) if Ni > 1 else diag.max()
+        e = 2 * n
+        if d > 1:
+            Kie = Kb[:, e:, :e]                               # (Ni, (d-1) n, 2n)
+            Kinv = _spd_inverse(Kb[:, e:, e:], scale)
+            self.Z = np.matmul(Kinv, Kie)                     # Kii^-1 Kie
+            # [Kii^-1; Kei Kii^-1]: both halves of a solve's condensation in
+            # one product.
+            ni = Kinv.shape[1]
+            self.V = np.empty((Ni, ni + 2 * n, ni))
+            self.V[:, :ni] = Kinv
+            self.V[:, ni:] = self.Z.transpose(0, 2, 1)
+            S = Kb[:, :e, :e] - np.matmul(
+                np.ascontiguousarray(Kie.transpose(0, 2, 1)), self.Z)
+        else:
+            S = Kb
+        size = (Ni + 1) * n
+        ab = _assemble_banded(S, n, size)
+        self.nfree = size - n if transversality else size
+        self.cb, info = dpbtrf(ab[:, :self.nfree])
+        if info != 0:
+            raise LinAlgError(f"the costate block is not positive definite (leading minor "
+                              f"{info} of the condensed system)")
+        # An exactly singular K (a costate direction the residual leaves free)
+        # can survive the factorization with a rounding-size pivot instead of
+        # failing.
+        pivots = self.cb[-1] ** 2
+        if pivots.min() <= PIVOT_RTOL * scale:
+            j = int(np.argmin(pivots))
+            raise LinAlgError(f"pivot {pivots.min():.3e} of the costate block at node "
+                              f"{j // n * d} is at rounding level")
+
+    def solve(self, Gb: np.ndarray) -> np.ndarray:
+        """``X (n_nodes, n, k)`` with ``K X = G``, ``G`` given per interval ``(Ni, blk, k)``."""
+        d, n, Ni = self.d, self.n, self.Ni
+        k = Gb.shape[2]
+        ge = Gb[:, :2 * n]
+        if d > 1:
+            ni = self.V.shape[2]
+            YW = np.matmul(self.V, Gb[:, 2 * n:])
+            Y = YW[:, :ni]                                    # interior part, end nodes at 0
+            ge = ge - YW[:, ni:]
+        rhs = _assemble_vector(ge, n, (Ni + 1) * n)
+        Xe = np.zeros(((Ni + 1) * n, k))
+        Xe[:self.nfree], info = dpbtrs(self.cb, rhs[:self.nfree])
+        if info != 0:  # pragma: no cover - only for invalid arguments
+            raise ValueError(f"dpbtrs failed with info={info}")
+        Xe = Xe.reshape(Ni + 1, n, k)
+        out = np.empty((Ni * d + 1, n, k))
+        out[::d] = Xe
+        if d > 1:
+            # Each interval's two end nodes, a view (consecutive in memory).
+            st = Xe.strides
+            pairs = np.lib.stride_tricks.as_strided(Xe, shape=(Ni, 2 * n, k),
+                                                    strides=(st[0], st[1], st[2]))
+            Y -= np.matmul(self.Z, pairs)
+            out[:-1].reshape(Ni, d, n, k)[:, 1:] = Y.reshape(Ni, d - 1, n, k)
+        return out
