@@ -28,6 +28,12 @@ METHODS = {
     "eiv": "invoc.ioc.eiv:fit_eiv",
 }
 
+#: The methods for a :class:`~invoc.discrete.DiscreteOptimalControlProblem`.
+DISCRETE_METHODS = {
+    "residual": "invoc.ioc.discrete_residual:fit_discrete_residual",
+    "eiv": "invoc.ioc.discrete_eiv:fit_discrete_eiv",
+}
+
 
 def check_observations(problem: "OptimalControlProblem", observations) -> list[Trajectory]:
     """Return ``observations`` as a non-empty list of trajectories matching ``problem``.
@@ -74,6 +80,9 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
     method : str
         One of :data:`METHODS`: ``"residual"`` (the dissertation's method,
         no forward solves), ``"mombaur"``, ``"abbeel"``, ``"ratliff"``.
+        For a discrete-time problem: ``"residual"``
+        (:mod:`invoc.ioc.discrete_residual`) or ``"eiv"``
+        (:mod:`invoc.ioc.discrete_eiv`).
     **options
         The chosen method's options, documented in its module
         (:mod:`invoc.ioc.residual`, ...).  An unknown option raises TypeError.
@@ -82,8 +91,11 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
     -------
     IOCResult
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
-    module, func = METHODS[method].split(":")
+    from ..discrete import DiscreteOptimalControlProblem
+    table = DISCRETE_METHODS if isinstance(problem, DiscreteOptimalControlProblem) else METHODS
+    if method not in table:
+        kind = " for a discrete-time problem" if table is DISCRETE_METHODS else ""
+        raise ValueError(f"method must be one of {sorted(table)}{kind}, got {method!r}")
+    module, func = table[method].split(":")
     fn = getattr(importlib.import_module(module), func)
     return fn(problem, observations, **options)
