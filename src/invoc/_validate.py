@@ -150,13 +150,13 @@ def same_time(a: float, b: float, span: float) -> bool:
     return abs(a - b) <= HORIZON_RTOL * span
 
 
-def check_horizon(problem, trajectory, arg: str) -> None:
-    """``trajectory`` (anything with ``t0``, ``tf``) must span ``[problem.t0, problem.tf]``."""
-    span = problem.tf - problem.t0
-    if not (same_time(trajectory.t0, problem.t0, span)
-            and same_time(trajectory.tf, problem.tf, span)):
-        raise ValueError(f"{arg} spans [{trajectory.t0:.10g}, {trajectory.tf:.10g}], but the "
-                         f"problem's horizon is [{problem.t0:.10g}, {problem.tf:.10g}]")
+def check_horizon(problem, trajectory, arg: str) -> tuple[float, float]:
+    """``trajectory`` (anything with sample times ``t``) must span the problem's horizon.
+
+    Returns ``(t0, tf)``: the problem's, or for a free final time the
+    trajectory's own end (:meth:`~invoc.OptimalControlProblem.horizon_of`).
+    """
+    return problem.horizon_of(trajectory, arg)
 
 
 # ---------------------------------------------------------------------------

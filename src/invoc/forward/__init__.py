@@ -13,6 +13,10 @@ One entry point, :func:`solve_forward`, with ``method=``:
 ``"riccati"``
     The exact solution of a linear-quadratic problem by the Riccati
     differential equation (:mod:`invoc.forward.lqr`).
+
+For a :class:`~invoc.discrete.DiscreteOptimalControlProblem` the methods are
+``"ddp"`` (default), ``"ilqr"`` (:mod:`invoc.forward.ddp`) and ``"direct"``
+(:mod:`invoc.forward.direct_discrete`).
 """
 
 from __future__ import annotations
@@ -20,9 +24,12 @@ from __future__ import annotations
 import inspect
 from typing import TYPE_CHECKING
 
+from ..discrete import DiscreteOptimalControlProblem, DiscreteTrajectory
 from ..trajectory import Trajectory
 from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
 from .indirect import integrate_extremal, solve_indirect
+from .ddp import solve_ddp
+from .direct_discrete import solve_direct_discrete
 from .mesh_refinement import refine_collocation
 from .second_order import SecondOrderCheck, check_second_order
 from .lqr import (DiscreteRiccatiSolution, LinearQuadraticForm, RiccatiSolution,
@@ -32,13 +39,16 @@ from .lqr import (DiscreteRiccatiSolution, LinearQuadraticForm, RiccatiSolution,
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
 
-__all__ = ["solve_forward", "OPTIONS", "check_forward_options", "Mesh", "DEFAULT_IPOPT_OPTIONS", "solve_indirect",
-           "integrate_extremal", "check_second_order", "SecondOrderCheck"]
+__all__ = ["solve_forward", "OPTIONS", "check_forward_options", "default_method", "Mesh",
+           "DEFAULT_IPOPT_OPTIONS", "solve_indirect", "integrate_extremal", "check_second_order",
+           "SecondOrderCheck"]
 __all__ += ["solve_riccati", "solve_riccati_fgh", "solve_discrete_riccati", "lq_from_problem",
             "solve_lq_problem", "RiccatiSolution", "DiscreteRiccatiSolution",
             "LinearQuadraticForm"]
 
 METHODS = ("collocation", "indirect", "riccati")
+#: Methods for discrete-time problems.
+DISCRETE_METHODS = ("ddp", "ilqr", "direct")
 
 
 # ----------------------------------------------------------------------------
@@ -78,16 +88,51 @@ def _indirect(problem, c, x0, xf, *, bvp_tol: float = 1e-10, max_nodes: int = 10
 
 def _riccati(problem, c, x0, xf, *, solve_ivp_kwargs: dict | None = None,
              n_samples: int = 2001, raise_on_failure: bool = True) -> Trajectory:
+    if problem.free_final_time or problem.terminal not in ("free", "fixed"):
+        raise ValueError("method='riccati' needs a fixed final time and a terminal state "
+                         "that is free or fixed as a whole; use 'collocation' or "
+                         "'indirect'")
     return solve_lq_problem(problem, c, x0, solve_ivp_kwargs=solve_ivp_kwargs,
                             n_samples=n_samples, raise_on_failure=raise_on_failure)
 
 
+def _discrete_warm_start(problem, warm_start):
+    if warm_start is not None:
+        if not isinstance(warm_start, DiscreteTrajectory):
+            raise ValueError("warm_start must be a DiscreteTrajectory for a discrete problem")
+        warm_start.check_problem(problem, "warm_start")
+
+
+def _ddp(problem, weights, x0, xf, *, initial_inputs=None, warm_start=None,
+         ddp_options: dict | None = None, raise_on_failure: bool = True, _method="ddp"):
+    _discrete_warm_start(problem, warm_start)
+    if warm_start is not None and initial_inputs is None:
+        initial_inputs = warm_start.u
+    return solve_ddp(problem, weights, x0, xf, method=_method, initial_inputs=initial_inputs,
+                     ddp_options=ddp_options, raise_on_failure=raise_on_failure)
+
+
+def _ilqr(problem, weights, x0, xf, *, initial_inputs=None, warm_start=None,
+          ddp_options: dict | None = None, raise_on_failure: bool = True):
+    return _ddp(problem, weights, x0, xf, initial_inputs=initial_inputs, warm_start=warm_start,
+                ddp_options=ddp_options, raise_on_failure=raise_on_failure, _method="ilqr")
+
+
+def _direct(problem, weights, x0, xf, *, initial_inputs=None, warm_start=None,
+            ipopt_options: dict | None = None, raise_on_failure: bool = True):
+    _discrete_warm_start(problem, warm_start)
+    return solve_direct_discrete(problem, weights, x0, xf, initial_inputs=initial_inputs,
+                                 warm_start=warm_start, ipopt_options=ipopt_options,
+                                 raise_on_failure=raise_on_failure)
+
+
 def _keywords(fn) -> tuple[str, ...]:
     return tuple(name for name, prm in inspect.signature(fn).parameters.items()
-                 if prm.kind is prm.KEYWORD_ONLY)
+                 if prm.kind is prm.KEYWORD_ONLY and not name.startswith("_"))
 
 
-_SOLVERS = {"collocation": _collocation, "indirect": _indirect, "riccati": _riccati}
+_SOLVERS = {"collocation": _collocation, "indirect": _indirect, "riccati": _riccati,
+            "ddp": _ddp, "ilqr": _ilqr, "direct": _direct}
 
 #: The options each method accepts (``solve_forward(..., method=m, **options)``).
 #: Callers that pass an option to whichever method a user chose (a warm start,
@@ -96,7 +141,16 @@ OPTIONS: dict[str, frozenset[str]] = {
     "collocation": frozenset(_keywords(_collocation)),
     "indirect": frozenset(_keywords(_indirect) + _keywords(_collocation)),
     "riccati": frozenset(_keywords(_riccati)),
+    "ddp": frozenset(_keywords(_ddp)),
+    "ilqr": frozenset(_keywords(_ilqr)),
+    "direct": frozenset(_keywords(_direct)),
 }
+
+
+def default_method(problem) -> str:
+    """The method ``solve_forward`` uses when none is given: ``"collocation"``,
+    or ``"ddp"`` for a discrete-time problem."""
+    return "ddp" if isinstance(problem, DiscreteOptimalControlProblem) else "collocation"
 
 
 def check_forward_options(method: str, options: dict) -> None:
@@ -107,18 +161,19 @@ def check_forward_options(method: str, options: dict) -> None:
     (the bi-level IOC methods, :func:`invoc.metrics.predict`) make it up
     front so that a typo fails before any work is done.
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if method not in OPTIONS:
+        raise ValueError(f"method must be one of {METHODS} (continuous) or "
+                         f"{DISCRETE_METHODS} (discrete), got {method!r}")
     unknown = sorted(set(options) - OPTIONS[method])
     if unknown:
-        others = [m for m in METHODS if m != method and set(unknown) <= OPTIONS[m]]
+        others = [m for m in OPTIONS if m != method and set(unknown) <= OPTIONS[m]]
         hint = f" (they are options of method={others[0]!r})" if others else ""
         raise TypeError(f"solve_forward(method={method!r}) got unexpected option(s) "
                         f"{unknown}{hint}; its options are {sorted(OPTIONS[method])}")
 
 
 def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
-                  method: str = "collocation", **options) -> Trajectory:
+                  method: str | None = None, **options) -> Trajectory:
     """Solve the forward optimal control problem (1.1) for given weights.
 
     Parameters
@@ -130,10 +185,12 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     x0 : array_like, shape (n,)
         Initial state.
     xf : array_like, shape (n,), optional
-        Final state; required when ``problem.terminal == "fixed"``, ignored
-        (must be None) when it is ``"free"``.
-    method : {"collocation", "indirect", "riccati"}
-        See the module docstring.
+        Final state; required when some component of ``problem.terminal`` is
+        ``"fixed"`` (the entries of free components are ignored and may be
+        NaN), None when every component is free.
+    method : {"collocation", "indirect", "riccati"} or {"ddp", "ilqr", "direct"}
+        See the module docstring.  Default ``"collocation"`` for a continuous
+        problem, ``"ddp"`` for a discrete one.
     **options
         The chosen method's options (listed in :data:`OPTIONS`); an option
         the method does not take raises TypeError, like :func:`invoc.fit`.
@@ -174,6 +231,19 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         n_samples : int
             Samples of the returned trajectory (default 2001).
 
+        Discrete problems, ``"ddp"``, ``"ilqr"`` and ``"direct"``:
+
+        initial_inputs : array_like (T, m), optional
+            The nominal inputs the iterations start from.
+        warm_start : DiscreteTrajectory, optional
+            Its inputs are the nominal inputs (unless ``initial_inputs``);
+            ``"direct"`` starts from the whole trajectory.
+        ddp_options : dict, optional
+            ``"ddp"``/``"ilqr"``: keys of
+            :data:`invoc.forward.ddp.DEFAULT_DDP_OPTIONS`.
+        ipopt_options : dict, optional
+            ``"direct"``: passed to IPOPT.
+
         Every method:
 
         raise_on_failure : bool
@@ -183,8 +253,11 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
 
     Returns
     -------
-    Trajectory
+    Trajectory (DiscreteTrajectory for a discrete problem)
         With ``costate`` and ``stats`` (:class:`~invoc.trajectory.SolverStats`).
+        For a free final time (``problem.tf_bounds``) ``traj.t[-1]`` is the
+        optimal final time; the collocation solve starts from the middle of
+        ``tf_bounds`` unless ``warm_start`` gives another horizon.
 
     Raises
     ------
@@ -203,7 +276,18 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     >>> traj.stats.success
     True
     """
+    if method is None:
+        method = default_method(problem)
     check_forward_options(method, options)
+    if method in DISCRETE_METHODS:
+        if not isinstance(problem, DiscreteOptimalControlProblem):
+            raise ValueError(f"method={method!r} is for discrete-time problems; this one is "
+                             f"continuous (methods {METHODS})")
+        # The discrete solvers check weights and boundary values themselves.
+        return _SOLVERS[method](problem, weights, x0, xf, **options)
+    if isinstance(problem, DiscreteOptimalControlProblem):
+        raise ValueError(f"method must be one of {DISCRETE_METHODS} for a discrete-time "
+                         f"problem, got {method!r}")
     c = problem.check_weights(weights)
     x0, xf = problem.check_boundary(x0, xf)
     return _SOLVERS[method](problem, c, x0, xf, **options)

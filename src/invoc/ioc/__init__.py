@@ -8,8 +8,11 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from ..discrete import DiscreteOptimalControlProblem
 from ._observations import check_observations
 from .abbeel import fit_abbeel
+from .discrete_eiv import fit_discrete_eiv
+from .discrete_residual import fit_discrete_residual
 from .eiv import fit_eiv
 from .mombaur import fit_mombaur
 from .ratliff import fit_ratliff
@@ -29,6 +32,12 @@ METHODS = {
     "abbeel": fit_abbeel,
     "ratliff": fit_ratliff,
     "eiv": fit_eiv,
+}
+
+#: The methods for a :class:`~invoc.discrete.DiscreteOptimalControlProblem`.
+DISCRETE_METHODS = {
+    "residual": fit_discrete_residual,
+    "eiv": fit_discrete_eiv,
 }
 
 
@@ -67,6 +76,10 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
             Bi-level (section 2.1.3): maximum margin planning by
             subgradient descent
             (:func:`invoc.ioc.ratliff.fit_ratliff`).
+
+        For a discrete-time problem: ``"residual"``
+        (:func:`invoc.ioc.discrete_residual.fit_discrete_residual`) or
+        ``"eiv"`` (:func:`invoc.ioc.discrete_eiv.fit_discrete_eiv`).
     **options
         The chosen method's options, documented with its function; the names
         shared by all methods are in ``docs/vocabulary.md``.  An unknown
@@ -76,6 +89,8 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
     -------
     IOCResult
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
-    return METHODS[method](problem, observations, **options)
+    table = DISCRETE_METHODS if isinstance(problem, DiscreteOptimalControlProblem) else METHODS
+    if method not in table:
+        kind = " for a discrete-time problem" if table is DISCRETE_METHODS else ""
+        raise ValueError(f"method must be one of {sorted(table)}{kind}, got {method!r}")
+    return table[method](problem, observations, **options)
