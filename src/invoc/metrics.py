@@ -327,11 +327,11 @@ def predict(problem: "OptimalControlProblem", weights, observation: Trajectory, 
     if not isinstance(observation, Trajectory):
         raise ValueError(f"observation must be a Trajectory, got {type(observation).__name__}")
     observation.check_problem(problem, "observation")
-    from .forward import OPTIONS, check_forward_options
+    from .forward import OPTIONS, check_forward_options, default_method
 
     opts = check_options(forward_options, ("x0", "xf", "raise_on_failure"), "forward_options",
                          why="they come from the observation")
-    method = opts.pop("method", "collocation")
+    method = opts.pop("method", None) or default_method(problem)
     check_forward_options(method, opts)
     if "warm_start" in OPTIONS[method]:
         opts.setdefault("warm_start", observation)

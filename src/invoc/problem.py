@@ -425,7 +425,7 @@ class OptimalControlProblem:
     @property
     def time_invariant(self) -> bool:
         """True when neither ``f`` nor ``phi`` depends on ``t`` (then ``H`` is constant)."""
-        s = self._symbols
+        s = self.symbols
         return not (ca.depends_on(s["f"], s["t"]) or ca.depends_on(s["phi"], s["t"]))
 
     @property

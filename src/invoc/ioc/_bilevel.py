@@ -20,6 +20,7 @@ import numpy as np
 from ..errors import ForwardSolveError
 from ..forward import OPTIONS as FORWARD_OPTIONS
 from ..forward import check_forward_options as _check_solver_options
+from ..forward import default_method as default_forward_method
 from ..forward import solve_forward
 from ..metrics import normalize_weights
 from .._validate import check_horizon as _check_horizon
@@ -63,7 +64,7 @@ class ForwardFailure:
     status: str
 
 
-def check_forward_options(forward_options: dict | None) -> dict:
+def check_forward_options(forward_options: dict | None, problem=None) -> dict:
     """Validate the ``forward_options=`` pass-through of a bi-level method.
 
     ValueError for the keys the method sets itself, TypeError (from
@@ -74,7 +75,9 @@ def check_forward_options(forward_options: dict | None) -> dict:
                          why="the IOC method sets them (boundary conditions come from each "
                          "observation)")
     options = dict(opts)
-    _check_solver_options(options.pop("method", "collocation"), options)
+    method = options.pop("method", None) or (
+        "collocation" if problem is None else default_forward_method(problem))
+    _check_solver_options(method, options)
     return opts
 
 
@@ -126,7 +129,7 @@ class ForwardSolves:
         self.forward_options = forward_options
         # A method that needs no initial guess (riccati) gets none, and is not
         # retried from another.
-        method = forward_options.get("method", "collocation")
+        method = forward_options.get("method") or default_forward_method(problem)
         self.warm_mode = warm_start if "warm_start" in FORWARD_OPTIONS[method] else "none"
         self.problems = problems if problems is not None else [problem] * len(observations)
         self._last: list[Trajectory | None] = [None] * len(observations)
@@ -209,7 +212,7 @@ def prepare(problem: "OptimalControlProblem", observations, forward_options) -> 
     """Validate the common inputs; return the observations as a list and the options."""
     obs = check_observations(problem, observations)
     check_horizon(problem, obs)
-    return obs, check_forward_options(forward_options)
+    return obs, check_forward_options(forward_options, problem)
 
 
 def as_rng(seed) -> np.random.Generator:
