@@ -12,7 +12,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from invoc import Trajectory, fit, solve_forward
+from invoc import fit, solve_forward
 from invoc.forward import solve_indirect
 from invoc.ioc import METHODS
 from invoc.ioc.abbeel import fit_abbeel
