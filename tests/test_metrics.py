@@ -122,7 +122,7 @@ def test_projection_evaluator_matches_direct_quadrature():
     for pred in preds:
         slow = trajectory_error(pred, obs)
         assert ev(pred) == pytest.approx(slow, rel=1e-10, abs=1e-18)
-    assert all(isinstance(v, tuple) for v in ev._cache.values())   # fast path in use
+    assert set(ev.paths()) == {"projection"}   # fast path in use
     # Near the optimum the two terms of the split stay accurate (no cancellation).
     assert ev(preds[0]) < 1e-12 and ev(preds[3]) > ev(preds[0])
 
@@ -138,7 +138,7 @@ def test_projection_evaluator_falls_back_when_not_polynomial():
     obs = poly_traj(np.linspace(0.0, 2.0, 6), [P([0, 1]), P([0])], [P([1])])
     ev = TrajectoryErrorEvaluator(obs)
     first, second = ev(pred), ev(pred)
-    assert list(ev._cache.values()) == ["direct"]
+    assert ev.paths() == ["direct"]
     assert first == second == trajectory_error(pred, obs)
 
 

@@ -252,6 +252,11 @@ class TrajectoryErrorEvaluator:
             return trajectory_error(predicted, obs)
         return self._fast(predicted, *hit)
 
+    def paths(self) -> list[str]:
+        """For each prediction mesh seen so far, the computation it uses:
+        ``"projection"`` (the fast split) or ``"direct"``."""
+        return ["direct" if isinstance(v, str) else "projection" for v in self._cache.values()]
+
     def _energy(self) -> float:
         """``integral ||[x_obs; u_obs]||^2 dt``."""
         obs = self.observed

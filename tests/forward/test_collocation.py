@@ -31,25 +31,16 @@ from hypothesis import strategies as st
 from invoc import OptimalControlProblem, solve_forward
 from invoc.errors import ForwardSolveError
 from invoc.forward.lqr import solve_lq_problem
-from invoc.systems import linear_quadratic, unicycle
+from invoc.systems import linear_quadratic, lqr_trial, unicycle
 
 MESH = {"intervals": 40, "degree": 9}
 T_FINE = np.linspace(0.0, 10.0, 4001)
 
 
 def random_lqr(rng: np.random.Generator, n: int = 5, m: int = 3):
-    """A random stable, controllable LQR instance: problem, weights, x0."""
-    while True:
-        A = rng.normal(size=(n, n))
-        A *= 0.9 / np.abs(np.linalg.eigvals(A)).max()
-        B = rng.normal(size=(n, m))
-        ctrb = np.hstack([np.linalg.matrix_power(A, i) @ B for i in range(n)])
-        sv = np.linalg.svd(ctrb, compute_uv=False)
-        if sv[-1] > 1e-8 * sv[0]:
-            break
-    weights = np.concatenate([rng.uniform(0.0, 1.0, n), rng.uniform(0.05, 1.0, m)])
-    x0 = rng.normal(0.0, np.sqrt(5.0), n)
-    return linear_quadratic(A, B, 10.0), weights, x0
+    """A random stable, controllable LQR instance (eq. 2.40): problem, weights, x0."""
+    trial = lqr_trial(rng, n, m)
+    return trial.problem, trial.weights, trial.x0
 
 
 def _errors(traj, exact):

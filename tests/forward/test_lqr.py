@@ -20,13 +20,11 @@ from invoc.forward.lqr import (
     solve_riccati,
     solve_riccati_fgh,
 )
-from invoc.systems import elastica, linear_quadratic, unicycle
+from invoc.systems import elastica, linear_quadratic, random_stable_lqr, unicycle
 
 
 def _random_system(rng, n, m):
-    A = rng.normal(size=(n, n))
-    A *= 0.9 / np.abs(np.linalg.eigvals(A)).max()
-    return A, rng.normal(size=(n, m))
+    return random_stable_lqr(rng, n, m)
 
 
 # ---------------------------------------------------------------- closed forms

@@ -20,6 +20,7 @@ from scipy.integrate import solve_ivp
 
 from invoc import ForwardSolveError, Trajectory
 from invoc.ioc import _bilevel
+from invoc.systems import lqr_trial
 
 
 def lqr_observation(A, B, weights, x0, tf=10.0, samples=501) -> Trajectory:
@@ -55,18 +56,10 @@ def lqr_observation(A, B, weights, x0, tf=10.0, samples=501) -> Trajectory:
     return Trajectory(t, x, u)
 
 
-def random_lqr(rng, n=5, m=3, eps=0.05):
-    """A stable controllable random instance as in eq. (2.40) and REFERENCE.md."""
-    while True:
-        A = rng.normal(size=(n, n))
-        B = rng.normal(size=(n, m))
-        A = 0.9 * A / np.max(np.abs(np.linalg.eigvals(A)))
-        ctrb = np.hstack([np.linalg.matrix_power(A, i) @ B for i in range(n)])
-        if np.linalg.matrix_rank(ctrb, tol=1e-8) == n:
-            break
-    weights = np.concatenate([rng.uniform(0.0, 1.0, n), rng.uniform(eps, 1.0, m)])
-    x0 = rng.normal(0.0, np.sqrt(5.0), n)
-    return A, B, weights, x0
+def random_lqr(rng, n=5, m=3):
+    """A stable controllable random instance of eq. (2.40): ``invoc.systems.lqr_trial``."""
+    trial = lqr_trial(rng, n, m)
+    return trial.extra["A"], trial.extra["B"], trial.weights, trial.x0
 
 
 def walkthrough():
