@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
+from ._channels import channel_names, costate_names
 from ._files import atomic_write
 from ._validate import HORIZON_RTOL, check_times, check_values
 
@@ -323,9 +324,10 @@ class Trajectory:
     # ---------------------------------------------------------------- files
     def _columns(self, state_names=None, input_names=None):
         n, m = self.n_states, self.n_inputs
-        xs = list(state_names) if state_names else [f"x{i + 1}" for i in range(n)]
-        us = list(input_names) if input_names else [f"u{i + 1}" for i in range(m)]
-        ps = [f"p{i + 1}" for i in range(n)] if self._p is not None else []
+        default = channel_names(n, m)
+        xs = list(state_names) if state_names else list(default[:n])
+        us = list(input_names) if input_names else list(default[n:])
+        ps = list(costate_names(n)) if self._p is not None else []
         return ["t"] + xs + us + ps
 
     def save(self, path: str | os.PathLike, *, state_names=None, input_names=None) -> None:

@@ -32,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from .._blas import apply_solver_threads
+from .._channels import channel_names
 from ..errors import IdentifiabilityWarning, IOCSolveError
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS
 from ._uncertainty import WeightCovariance, constrained_least_squares_covariance
@@ -263,7 +264,7 @@ def fit_discrete_eiv(problem, observations, *, noise_levels=None,
     for wmsg in caught:
         warnings.warn(IdentifiabilityWarning(f"discrete errors-in-variables IOC: "
                                              f"{wmsg.message}"), stacklevel=3)
-    names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
+    names = channel_names(n, m)
     return IOCResult(
         weights=weights, method="eiv", success=success, message=f"IPOPT: {status}",
         normalization=f"c[{normalization_index}] = {value:g}", residual=gof,

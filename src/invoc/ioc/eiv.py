@@ -57,6 +57,7 @@ import numpy as np
 
 from ..errors import IdentifiabilityWarning, IOCSolveError
 from .._blas import apply_solver_threads
+from .._channels import channel_names
 from .._validate import HORIZON_RTOL, check_index
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
 from ..trajectory import SolverStats, Trajectory
@@ -82,7 +83,7 @@ class _Data:
 
 def _as_data(problem, obs, i: int) -> _Data:
     n, m = problem.n_states, problem.n_inputs
-    names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
+    names = channel_names(n, m)
     if isinstance(obs, Trajectory):
         obs.check_problem(problem, f"observation {i}")
         return _Data(obs.t, np.hstack([obs.x, obs.u]), np.arange(n + m), names)
@@ -442,7 +443,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     unc = weight_covariance(w, ca.vertcat(*[b.resid for b in blocks]), g_all, wopt, fixed, k)
     diag = _identifiability(problem, trajectories, normalization_index, normalization_value,
                             transversality, final_time)
-    names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
+    names = channel_names(n, m)
     measured = sorted({int(ch) for d in data for ch in d.channels})
     return IOCResult(
         weights=weights, method="eiv", success=success,

@@ -15,7 +15,7 @@ import numpy as np
 
 from .._files import atomic_write
 from ..trajectory import Trajectory
-from .samples import Samples
+from .samples import Samples, channel_names
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -90,6 +90,7 @@ def plot_observations(problem: "OptimalControlProblem", observations,
     n, m = problem.n_states, problem.n_inputs
     names = list(problem.state_names) + list(problem.input_names)
     rows = n + m
+    channels = channel_names(n, m)
     fig = Figure(figsize=(8.0, 1.9 * rows + 0.8), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
@@ -106,7 +107,7 @@ def plot_observations(problem: "OptimalControlProblem", observations,
             pv = np.hstack([pred.state_at(tp), pred.input_at(tp)])
         for j in range(rows):
             ax = axes[j]
-            channel = f"x{j + 1}" if j < n else f"u{j - n + 1}"
+            channel = channels[j]
             if isinstance(raw, Samples) and raw.has(channel):
                 ax.plot(raw.t, raw.channel(channel), ".", ms=3, color=colors[i], alpha=0.5,
                         label=f"{labels[i]}: samples" if j == 0 else None)

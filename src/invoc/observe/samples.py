@@ -10,7 +10,6 @@ file that lacks some channels, and what the errors-in-variables method takes.
 
 from __future__ import annotations
 
-import re
 import time
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -18,6 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
+from .._channels import channel_names, parse_channel
 from .._validate import check_times, check_values, same_time
 from ..trajectory import SolverStats, Trajectory
 from .inputs import recover_inputs
@@ -27,32 +27,6 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
 
 __all__ = ["Samples", "parse_channel", "channel_names", "from_samples"]
-
-_CHANNEL = re.compile(r"^([xu])([1-9][0-9]*)$")
-
-
-def parse_channel(name: str) -> tuple[str, int]:
-    """Split a channel name into its kind and zero-based index.
-
-    ``"x3" -> ("x", 2)``, ``"u1" -> ("u", 0)``.
-
-    Raises
-    ------
-    ValueError
-        If ``name`` is not of the form ``x<i>`` or ``u<i>`` with ``i >= 1``.
-    """
-    match = _CHANNEL.match(str(name))
-    if match is None:
-        raise ValueError(f"channel name {name!r} is not of the form 'x<i>' or 'u<i>' "
-                         "(i = 1, 2, ...)")
-    return match.group(1), int(match.group(2)) - 1
-
-
-def channel_names(n_states: int, n_inputs: int) -> tuple[str, ...]:
-    """All channel names of a problem in the canonical order ``x1..xn, u1..um``."""
-    return (tuple(f"x{i + 1}" for i in range(n_states))
-            + tuple(f"u{j + 1}" for j in range(n_inputs)))
-
 
 class Samples:
     """Raw, possibly partial samples of a trajectory.
