@@ -66,11 +66,12 @@ DEFAULT_IPOPT_OPTIONS = {
 class Mesh:
     """A collocation mesh: interval boundaries as fractions of the horizon, and a degree.
 
-    Parameters
+    Build one with :meth:`Mesh.make`.
+
+    Attributes
     ----------
-    intervals : int or sequence of float
-        Number of equal intervals, or the increasing interval boundaries as
-        fractions of ``[t0, tf]`` from 0 to 1.
+    fractions : tuple of float
+        The increasing interval boundaries as fractions of ``[t0, tf]``, from 0 to 1.
     degree : int
         Number of Radau collocation points per interval (the state polynomial's
         degree).
@@ -81,6 +82,20 @@ class Mesh:
 
     @classmethod
     def make(cls, intervals=30, degree: int = 8) -> "Mesh":
+        """A validated mesh.
+
+        Parameters
+        ----------
+        intervals : int or sequence of float
+            Number of equal intervals, or the increasing interval boundaries as
+            fractions of ``[t0, tf]`` from 0 to 1.
+        degree : int
+            Number of Radau collocation points per interval, 1 to 9.
+
+        Returns
+        -------
+        Mesh
+        """
         if isinstance(intervals, (int, np.integer)) and not isinstance(intervals, bool):
             if intervals < 1:
                 raise ValueError(f"intervals must be >= 1, got {intervals}")
