@@ -98,11 +98,13 @@ nav:
       - Mombaur et al.: methods/mombaur.md
       - Abbeel and Ng: methods/abbeel-ng.md
       - Ratliff et al.: methods/ratliff.md
+      - Discrete time: methods/discrete.md
   - Forward solvers:
       - solvers/index.md
       - Collocation: solvers/collocation.md
       - Indirect: solvers/indirect.md
       - Riccati: solvers/riccati.md
+      - DDP, iLQR, direct (discrete time): solvers/ddp.md
   - Observations and the command line: observations.md
   - Results:
       - Gallery: gallery.md
