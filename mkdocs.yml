@@ -64,6 +64,7 @@ plugins:
   - gen-files:
       scripts:
         - tools/gen_reference.py
+        - tools/gen_gallery.py
   - literate-nav:
       nav_file: SUMMARY.md
   - mkdocstrings:

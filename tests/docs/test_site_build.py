@@ -93,3 +93,12 @@ def test_every_public_name_is_in_the_reference(site, monkeypatch):
             if not where & documented:
                 missing.append(f"{modname}.{name}")
     assert not missing, f"public names missing from the API reference: {missing}"
+
+
+def test_gallery_shows_every_result(site):
+    """Every figure and table of docs/results/ is on the gallery page (curated or appended)."""
+    html = (site / "gallery" / "index.html").read_text()
+    for path in sorted((ROOT / "docs" / "results").iterdir()):
+        if path.name != "README.md" and path.suffix in (".png", ".svg", ".md", ".csv"):
+            assert f"results/{path.name}" in html or f"results/{path.stem}/" in html, \
+                f"{path.name} is not in the gallery"
