@@ -13,7 +13,15 @@ def add_parser(sub):
     p.add_argument("--systems", nargs="+", default=None, help="systems (lqr unicycle elastica)")
     p.add_argument("--methods", nargs="+", default=None,
                    help="methods (mombaur abbeel ratliff residual)")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes (local backend; with --backend dask and no "
+                        "--scheduler, the LocalCluster's workers)")
+    p.add_argument("--backend", choices=("local", "dask"), default="local",
+                   help="where the units run: joblib processes here (local) or a Dask "
+                        "cluster (dask)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="Dask scheduler address (e.g. tcp://10.0.0.5:8786); without it "
+                        "--backend dask starts a LocalCluster of --jobs workers")
     p.add_argument("--seed", type=int, default=0, help="experiment seed")
     p.add_argument("--out", default=None, help="output folder (default results/NAME)")
     p.add_argument("--quick", action="store_true",
@@ -35,10 +43,13 @@ def run(args) -> int:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     if args.trials is not None and args.trials < 1:
         raise ValueError(f"--trials must be >= 1, got {args.trials}")
+    if args.scheduler is not None and args.backend != "dask":
+        raise ValueError("--scheduler needs --backend dask")
     out = args.out or os.path.join("results", args.name)
     result = run_experiment(args.name, out=out, trials=args.trials, systems=args.systems,
                             methods=args.methods, jobs=args.jobs, seed=args.seed,
-                            quick=args.quick, progress=not args.no_progress)
+                            quick=args.quick, progress=not args.no_progress,
+                            backend=args.backend, scheduler=args.scheduler)
     md = result.attrs.get("markdown")
     if md:
         print(md)

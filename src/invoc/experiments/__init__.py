@@ -51,8 +51,16 @@ EXPERIMENTS = {
 
 def run_experiment(name: str, *, out: str, trials: int | None = None, systems=None,
                    methods=None, jobs: int = 1, seed: int = 0, quick: bool = False,
-                   progress: bool = True) -> pd.DataFrame:
-    """Run (or resume) experiment ``name``; see :data:`EXPERIMENTS`."""
+                   progress: bool = True, backend: str = "local",
+                   scheduler: str | None = None, client=None) -> pd.DataFrame:
+    """Run (or resume) experiment ``name``; see :data:`EXPERIMENTS`.
+
+    ``backend="dask"`` runs the units on a Dask cluster: the scheduler at
+    ``scheduler`` (an address such as ``tcp://10.0.0.5:8786``), an existing
+    ``client``, or else a loopback ``LocalCluster`` of ``jobs`` worker
+    processes.  The table is the same as with the local backend; the store
+    ``out/results.sqlite`` is written by this process only.
+    """
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; choose from {sorted(EXPERIMENTS)}")
     spec = EXPERIMENTS[name]
@@ -68,5 +76,7 @@ def run_experiment(name: str, *, out: str, trials: int | None = None, systems=No
         trials = spec.quick_trials if quick else spec.trials
     module, func = spec.target.split(":")
     fn = getattr(importlib.import_module(f".{module}", __name__), func)
-    return fn(out, trials=trials, systems=systems, methods=methods, jobs=jobs, seed=seed,
-              quick=quick, progress=progress)
+    from .runner import backend as _backend
+    with _backend(backend, scheduler=scheduler, jobs=jobs, client=client):
+        return fn(out, trials=trials, systems=systems, methods=methods, jobs=jobs, seed=seed,
+                  quick=quick, progress=progress)

@@ -7,20 +7,103 @@ processes and are written to the store as each finishes.  Every unit draws
 its random numbers from a seed derived from the experiment seed and the
 unit's own indices, never from the order of execution, so results do not
 depend on ``jobs``.
+
+Backends: ``"local"`` (joblib processes on this machine) and ``"dask"``
+(a :mod:`dask.distributed` cluster: the scheduler at ``scheduler``, or a
+:class:`~distributed.LocalCluster` of ``jobs`` worker processes started for
+the run).  With either, the store is written by this process only, as each
+unit's result arrives; a Dask worker that dies loses only the units it was
+running, which the scheduler reruns on another worker.  :func:`backend`
+sets the backend for every :func:`run_units` call inside it (an experiment
+may run several), sharing one cluster.
 """
 
 from __future__ import annotations
 
+import contextvars
 import time
 import traceback
 from collections.abc import Callable
+from contextlib import contextmanager
 from typing import Any
 
 import pandas as pd
 
 from .store import ResultStore, config_hash
 
-__all__ = ["run_units", "unit_seed"]
+__all__ = ["run_units", "unit_seed", "backend", "BACKENDS", "LostUnitsError"]
+
+BACKENDS = ("local", "dask")
+
+
+class LostUnitsError(RuntimeError):
+    """Units whose Dask workers kept dying (``.keys``); every other unit is in the store."""
+
+    def __init__(self, message: str, keys: list[str]):
+        super().__init__(message)
+        self.keys = list(keys)
+
+
+#: The active backend: ("local" | "dask", dask Client or None).
+_BACKEND: contextvars.ContextVar = contextvars.ContextVar("invoc_backend",
+                                                          default=("local", None))
+
+
+@contextmanager
+def backend(name: str = "local", *, scheduler: str | None = None, jobs: int = 1, client=None):
+    """Run the :func:`run_units` calls inside on ``name``'s workers.
+
+    Parameters
+    ----------
+    name : {"local", "dask"}
+    scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``); without
+        one (and without ``client``), a loopback ``LocalCluster`` of ``jobs``
+        worker processes is started and closed on exit.
+    jobs : int
+        Worker processes of that LocalCluster (ignored with ``scheduler``).
+    client : distributed.Client, optional
+        An existing client to use (not closed on exit).
+    """
+    if name not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
+    if name == "local":
+        if scheduler is not None or client is not None:
+            raise ValueError("scheduler and client need backend='dask'")
+        token = _BACKEND.set(("local", None))
+        try:
+            yield None
+        finally:
+            _BACKEND.reset(token)
+        return
+    from .._dask import check_client, local_client
+    if client is not None:
+        check_client(client)
+        token = _BACKEND.set(("dask", client))
+        try:
+            yield client
+        finally:
+            _BACKEND.reset(token)
+        return
+    if scheduler is not None:
+        from distributed import Client
+        try:
+            cl = Client(scheduler, timeout="30s")
+        except OSError as exc:
+            raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from exc
+        with cl:
+            token = _BACKEND.set(("dask", cl))
+            try:
+                yield cl
+            finally:
+                _BACKEND.reset(token)
+        return
+    with local_client(max(1, int(jobs))) as cl:
+        token = _BACKEND.set(("dask", cl))
+        try:
+            yield cl
+        finally:
+            _BACKEND.reset(token)
 
 
 def unit_seed(seed: int, *indices: int) -> list[int]:
@@ -57,9 +140,17 @@ def run_units(experiment: str, config: dict[str, Any], units: list[dict],
         A module-level function ``unit -> record dict`` (picklable for joblib).
     store : ResultStore
     jobs : int
-        Worker processes; 1 runs in this process.
+        Worker processes of the local backend; 1 runs in this process.
+        (With the Dask backend the cluster's workers run the units.)
     progress : bool
         Show a tqdm progress bar.
+
+    Raises
+    ------
+    LostUnitsError
+        Dask backend only: some units were lost with their workers more
+        often than the scheduler retries (``distributed.scheduler.allowed-failures``);
+        every other unit is stored, and rerunning runs just those.
     """
     keys = [u["key"] for u in units]
     if len(set(keys)) != len(keys):
@@ -72,8 +163,18 @@ def run_units(experiment: str, config: dict[str, Any], units: list[dict],
         from tqdm.auto import tqdm
         bar = tqdm(total=len(units), initial=len(units) - len(todo), desc=experiment,
                    unit="unit", leave=False)
+    kind, client = _BACKEND.get()
+    lost: list[str] = []
     try:
-        if jobs == 1 or len(todo) <= 1:
+        if kind == "dask" and todo:
+            from .._dask import map_bounded, n_workers
+            # Units are small dicts: many in flight keep every worker busy.
+            window = 4 * n_workers(client)
+            stream = map_bounded(client, _run_one, ((worker, u) for u in todo),
+                                 window=window, name=experiment,
+                                 on_lost=lambda i, exc: lost.append(todo[i]["key"]))
+            results = (rec for _, rec in stream)
+        elif jobs == 1 or len(todo) <= 1:
             results = (_run_one(worker, u) for u in todo)
         else:
             from joblib import Parallel, delayed
@@ -87,4 +188,9 @@ def run_units(experiment: str, config: dict[str, Any], units: list[dict],
     finally:
         if bar is not None:
             bar.close()
+    if lost:
+        raise LostUnitsError(f"{experiment}: {len(lost)} unit(s) lost with their Dask workers "
+                             f"(each worker running them died): {', '.join(lost[:10])}"
+                             f"{' ...' if len(lost) > 10 else ''}; the other units are stored, "
+                             "rerun the same command to run these", lost)
     return pd.DataFrame([done[k] for k in keys])

@@ -152,6 +152,68 @@ def _reduce_chunk(evaluator, observations, indices, settings):
     return out, time.process_time() - cpu, time.perf_counter() - wall
 
 
+#: Most observations per task on a Dask cluster: a chunk's data and its
+#: reductions are what one worker holds at a time (about 0.3 MB of samples
+#: and interpolants per 1000-sample unicycle observation).
+CLUSTER_CHUNK = 25
+
+_REMOTE_EVALUATORS: dict = {}
+
+
+def _remote_evaluator(blob: bytes) -> BlockEvaluator:
+    # One evaluator per serialized problem and worker thread: deserializing
+    # and building its mapped Functions costs milliseconds, and its buffers
+    # must not be shared between threads.
+    import hashlib
+    import pickle
+    import threading
+    key = (hashlib.sha1(blob).hexdigest(), threading.get_ident())
+    ev = _REMOTE_EVALUATORS.get(key)
+    if ev is None:
+        if len(_REMOTE_EVALUATORS) > 16:
+            _REMOTE_EVALUATORS.clear()
+        ev = _REMOTE_EVALUATORS[key] = pickle.loads(blob)
+    return ev
+
+
+def _reduce_chunk_remote(blob, observations, indices, settings):
+    return _reduce_chunk(_remote_evaluator(blob), observations, indices, settings)
+
+
+def _reduce_on_cluster(client, evaluator, obs_list, settings):
+    """The per-observation reductions as tasks of a Dask cluster, in chunks.
+
+    Each chunk of observations is submitted once with its data (a chunk
+    lost with its worker is rerun elsewhere by the scheduler), at most two
+    chunks per worker are in flight, and only the reductions come back.
+    """
+    import pickle
+
+    from .._dask import check_client, map_bounded, n_workers
+    check_client(client)
+    workers = n_workers(client)
+    M = len(obs_list)
+    size = max(1, min(CLUSTER_CHUNK, -(-M // (4 * workers))))
+    starts = range(0, M, size)
+    blob = pickle.dumps(evaluator)
+    transversality = settings["transversality"]
+
+    def pieces():
+        for a in starts:
+            b = min(a + size, M)
+            # Only this chunk's entries of the per-observation settings.
+            local = {**settings, "transversality": {i: transversality[i] for i in range(a, b)}}
+            yield blob, obs_list[a:b], range(a, b), local
+
+    parts: list = [None] * len(starts)
+    cpu = wall = 0.0
+    for j, (reductions, c, w) in map_bounded(client, _reduce_chunk_remote, pieces(),
+                                             window=2 * workers, name="invoc-residual"):
+        parts[j] = reductions
+        cpu, wall = cpu + c, wall + w
+    return [r for part in parts for r in part], cpu, wall, workers
+
+
 # ---------------------------------------------------------------------------
 # Validation
 # ---------------------------------------------------------------------------
@@ -216,7 +278,7 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
                   hamiltonian_weight: float = 1.0, degree: int = DEFAULT_DEGREE,
                   quadrature_points: int | None = None, mesh=None, n_jobs: int | None = 1,
                   costates: bool = True, refinements: int = 1,
-                  solve_ivp_kwargs: dict | None = None):
+                  solve_ivp_kwargs: dict | None = None, client=None):
     """Each observation's reduced form ``H_i`` (and costate map), without normalizing.
 
     The first half of :func:`fit_residual`, exposed for callers who pool
@@ -262,6 +324,15 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
     }
     M = len(obs_list)
     workers = 1
+    if client is not None:
+        if n_jobs is not None and n_jobs != 1:
+            raise ValueError("give n_jobs (local processes) or client (a Dask cluster), "
+                             f"not both; got n_jobs={n_jobs!r}")
+        reductions, cpu, wall, workers = _reduce_on_cluster(client, evaluator, obs_list,
+                                                            settings)
+        settings["workers"] = workers
+        settings["cpu_time"], settings["busy_time"] = cpu, wall
+        return reductions, settings
     if n_jobs is not None and n_jobs != 1 and M > 1:
         from joblib import effective_n_jobs
         workers = min(effective_n_jobs(n_jobs), M)
@@ -291,7 +362,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
                  degree: int = DEFAULT_DEGREE, quadrature_points: int | None = None,
                  mesh=None, n_jobs: int | None = 1, costates: bool = True,
                  refinements: int = 1, identifiability_rtol: float = IDENTIFIABILITY_RTOL,
-                 solve_ivp_kwargs: dict | None = None) -> IOCResult:
+                 solve_ivp_kwargs: dict | None = None, client=None) -> IOCResult:
     """Learn cost weights by minimizing the residual of the necessary conditions.
 
     Called as ``invoc.fit(problem, observations, method="residual", ...)``.
@@ -341,8 +412,16 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     n_jobs : int or None
         Worker processes for the per-observation reductions (joblib
         semantics: -1 all cores).  Default 1 (in process).
+    client : distributed.Client, optional
+        Run the per-observation reductions on this Dask cluster instead (in
+        chunks of at most :data:`CLUSTER_CHUNK` observations, each chunk's
+        data sent to one worker once; a chunk whose worker dies is rerun
+        elsewhere).  Only the ``k x k`` reductions (and, with
+        ``costates=True``, the costate maps) come back; the weights are the
+        same as in process.  Not with ``n_jobs``.  See ``docs/scale.md``.
     costates : bool
-        Return the recovered costates (default True).
+        Return the recovered costates (default True; on a cluster, pass
+        False unless you need them: each is a ``(3 N, n, k)`` array).
     refinements : int
         Correction steps of the direct solver's costate by the corrected
         semi-normal equations (default 1; 0 is ~25% faster, 2 gains the
@@ -427,7 +506,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         problem, observations, solver=solver, transversality=transversality,
         final_time=final_time, hamiltonian_weight=hamiltonian_weight, degree=degree,
         quadrature_points=quadrature_points, mesh=mesh, n_jobs=n_jobs, costates=costates,
-        refinements=refinements, solve_ivp_kwargs=solve_ivp_kwargs)
+        refinements=refinements, solve_ivp_kwargs=solve_ivp_kwargs, client=client)
     reduction_time = time.perf_counter() - start
     obs_list = check_observations(problem, observations)
     Ri = np.stack([r.R for r in reductions])                      # (M, k, k)
@@ -496,6 +575,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         "final_time": final_time, "hamiltonian_weight": float(hamiltonian_weight),
         "degree": settings["degree"], "quadrature_points": settings["points"],
         "mesh": settings["mesh"], "n_jobs": n_jobs, "costates": bool(costates),
+        "backend": "local" if client is None else "dask",
         "refinements": settings["refinements"],
         "identifiability_rtol": rtol, "solve_ivp_kwargs": solve_ivp_kwargs,
     }
