@@ -32,8 +32,12 @@ its own block only and are eliminated interval by interval (batched dense
 Cholesky), and the interval end nodes that remain form a block-tridiagonal
 system factored by one banded Cholesky (LAPACK ``pbtrf``).  Every block is
 built for all intervals and quadrature nodes at once (batched products of
-small contiguous blocks); nothing loops over samples.  Transversality ``p(t_f) = 0`` removes the last
-node's unknowns.
+small contiguous blocks); nothing loops over samples.  Transversality
+``p_i(t_f) = 0`` removes the last node's unknowns of the components it holds
+for (all of them for a free terminal state; for a per-component terminal
+condition the last node's unknowns are first reordered, kept before removed,
+which keeps the condensed matrix banded because they couple only within the
+last interval's dense block).
 """
 
 from __future__ import annotations
@@ -180,6 +184,26 @@ def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
     return ab
 
 
+def _permute_tail(ab: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """Reorder the trailing ``blk`` unknowns of an upper banded matrix.
+
+    ``ab`` is LAPACK upper banded storage with ``blk`` rows (bandwidth
+    ``blk - 1``); ``local`` the new order of the last ``blk`` unknowns.  The
+    trailing ``blk x blk`` block is dense and nothing before it couples to
+    the unknowns that move, so the result has the same bandwidth.
+    """
+    blk, size = ab.shape
+    u = blk - 1
+    r, c = np.triu_indices(blk)
+    dense = np.zeros((blk, blk))
+    dense[r, c] = ab[u + r - c, size - blk + c]
+    dense = dense + np.triu(dense, 1).T
+    dense = dense[np.ix_(local, local)]
+    out = ab.copy()
+    out[u + r - c, size - blk + c] = dense[r, c]
+    return out
+
+
 def _triangular_factor(rows: np.ndarray, k: int) -> np.ndarray:
     """``R`` (k x k, upper triangular) with ``R^T R = rows^T rows``."""
     if rows.shape[0] < k:
@@ -224,8 +248,9 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
         Costate polynomial degree ``d >= 1``.
     points : int
         Gauss-Legendre points per interval ``q``.
-    transversality : bool
-        Impose ``p(t_f) = 0``.
+    transversality : bool or ndarray of bool, shape (n,)
+        Impose ``p(t_f) = 0`` (all components), or ``p_i(t_f) = 0`` where
+        the mask is True.
     hamiltonian_weight : float or None
         ``eta`` of the free-final-time row; None leaves the row out.
     form : {"residual", "schur"}
@@ -409,10 +434,11 @@ class _CondensedCholesky:
     by one banded Cholesky (LAPACK ``pbtrf``).  That is a third of the
     unknowns and half the bandwidth of the whole system, and LAPACK's
     unblocked banded code pays per column.  With transversality the last
-    node is fixed at zero.
+    node is fixed at zero (``transversality`` True), or those of its
+    components where the mask ``transversality (n,)`` is True.
     """
 
-    def __init__(self, Kb: np.ndarray, d: int, n: int, transversality: bool):
+    def __init__(self, Kb: np.ndarray, d: int, n: int, transversality):
         Ni, blk, _ = Kb.shape
         self.d, self.n, self.Ni = d, n, Ni
         diag = np.diagonal(Kb, axis1=1, axis2=2)
@@ -436,7 +462,13 @@ class _CondensedCholesky:
             S = Kb
         size = (Ni + 1) * n
         ab = _assemble_banded(S, n, size)
-        self.nfree = size - n if transversality else size
+        mask = np.broadcast_to(np.asarray(transversality, bool), (n,))
+        self.tail = None
+        if mask.any() and not mask.all():
+            # The last node's kept components first, the removed ones last.
+            self.tail = np.concatenate([np.flatnonzero(~mask), np.flatnonzero(mask)])
+            ab = _permute_tail(ab, np.concatenate([np.arange(n), n + self.tail]))
+        self.nfree = size - int(mask.sum())
         self.cb, info = dpbtrf(ab[:, :self.nfree])
         if info != 0:
             raise LinAlgError(f"the costate block is not positive definite (leading minor "
@@ -461,10 +493,14 @@ class _CondensedCholesky:
             Y = YW[:, :ni]                                    # interior part, end nodes at 0
             ge = ge - YW[:, ni:]
         rhs = _assemble_vector(ge, n, (Ni + 1) * n)
+        if self.tail is not None:
+            rhs[-n:] = rhs[-n:][self.tail]
         Xe = np.zeros(((Ni + 1) * n, k))
         Xe[:self.nfree], info = dpbtrs(self.cb, rhs[:self.nfree])
         if info != 0:  # pragma: no cover - only for invalid arguments
             raise ValueError(f"dpbtrs failed with info={info}")
+        if self.tail is not None:
+            Xe[-n:][self.tail] = Xe[-n:].copy()
         Xe = Xe.reshape(Ni + 1, n, k)
         out = np.empty((Ni * d + 1, n, k))
         out[::d] = Xe
