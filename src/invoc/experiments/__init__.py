@@ -17,6 +17,7 @@ import pandas as pd
 from .common import COLORS, METHODS, SYSTEMS
 from .figures import (NOISE_METHODS, fig_2_5, fig_2_6, fig_2_7, fig_2_8, fig_2_9,
                       noise_robustness, scaling)
+from .runner import backend as backend_context
 from .table21 import table_2_1
 
 __all__ = ["EXPERIMENTS", "run_experiment", "COLORS", "METHODS", "SYSTEMS"]
@@ -53,8 +54,16 @@ EXPERIMENTS = {
 
 def run_experiment(name: str, *, out: str, trials: int | None = None, systems=None,
                    methods=None, jobs: int = 1, seed: int = 0, quick: bool = False,
-                   progress: bool = True) -> pd.DataFrame:
-    """Run (or resume) experiment ``name``; see :data:`EXPERIMENTS`."""
+                   progress: bool = True, backend: str = "local",
+                   scheduler: str | None = None, client=None) -> pd.DataFrame:
+    """Run (or resume) experiment ``name``; see :data:`EXPERIMENTS`.
+
+    ``backend="dask"`` runs the units on a Dask cluster: the scheduler at
+    ``scheduler`` (an address such as ``tcp://10.0.0.5:8786``), an existing
+    ``client``, or else a loopback ``LocalCluster`` of ``jobs`` worker
+    processes.  The table is the same as with the local backend; the store
+    ``out/results.sqlite`` is written by this process only.
+    """
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; choose from {sorted(EXPERIMENTS)}")
     spec = EXPERIMENTS[name]
@@ -68,5 +77,6 @@ def run_experiment(name: str, *, out: str, trials: int | None = None, systems=No
             raise ValueError(f"unknown method {m!r} for {name}; choose from {spec.methods}")
     if trials is None:
         trials = spec.quick_trials if quick else spec.trials
-    return spec.run(out, trials=trials, systems=systems, methods=methods, jobs=jobs, seed=seed,
-              quick=quick, progress=progress)
+    with backend_context(backend, scheduler=scheduler, jobs=jobs, client=client):
+        return spec.run(out, trials=trials, systems=systems, methods=methods, jobs=jobs,
+                        seed=seed, quick=quick, progress=progress)
