@@ -240,9 +240,8 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         Collocation intervals per observation; default
         ``clip(samples / 4, 10, 200)``, so nodes lie near the samples.
     degree : int
-        Collocation points per interval (default 6; with the default
-        intervals the discretization error of noise-free unicycle and LQR
-        data is below 1e-9 in the weights).
+        Collocation points per interval (default 6; measured:
+        ``docs/measured-choices.md``).
     normalization : {"first"}
         The residual method's ``"first"``: ``c[normalization_index] =
         normalization_value`` (default ``c[0] = 1``, the dissertation's).  The

@@ -422,8 +422,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         :data:`DEFAULT_DEGREE`).
     quadrature_points : int, optional
         Gauss-Legendre points per mesh interval (default ``max(degree, 2)``;
-        one more point changed the weights by less than 1e-12 on the
-        chapter-2 problems, at 25% more time).
+        measured: ``docs/measured-choices.md``).
     mesh : None, "samples", "breaks" or int
         Costate mesh of the direct solver: the observation's sample times
         (default), its interpolants' break points, or that many equal
