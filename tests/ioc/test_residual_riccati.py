@@ -75,7 +75,7 @@ def test_forward_and_reversed_routes_give_one_form():
     ev = BlockEvaluator(trial.problem)
     fwd = reduce_riccati(ev, obs[0], False, None, None, costates=False)
     # Reversed time, then eliminate p(tf) by hand from the full cost-to-come.
-    from invoc.forward.lqr import solve_riccati_fgh
+    from invoc.riccati import solve_riccati_fgh
     k, n = trial.problem.n_basis, trial.problem.n_states
     o = obs[0]
 
@@ -116,7 +116,7 @@ def test_block_riccati_equations_2_53_to_2_55():
     """
     from scipy.integrate import solve_ivp
 
-    from invoc.forward.lqr import solve_riccati_fgh
+    from invoc.riccati import solve_riccati_fgh
     trial, obs = lqr_case(seed=6, n=2, m=1, count=2)
     ev = BlockEvaluator(trial.problem)
     k, n, m = trial.problem.n_basis, trial.problem.n_states, trial.problem.n_inputs

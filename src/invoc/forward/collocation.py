@@ -180,6 +180,30 @@ class LGRGrid:
                                ca.DM(vals.ravel()), self.Nc + 1, self.Nc)
         self.quad_w = (h[:, None] * w[None, :]).ravel()
 
+    def dynamics_defects(self, problem: "OptimalControlProblem", X, U, T=None, duration=None):
+        """The collocation constraints ``X D / duration - f(T, X_c, U)``, ``(n, Nc)``.
+
+        ``X (n, Nc + 1)`` and ``U (m, Nc)`` are CasADi symbols of the node
+        values; ``T (1, Nc)`` the collocation times (default the grid's) and
+        ``duration`` the horizon length when the grid is laid out on
+        ``[0, 1]`` (a free final time).  The forward transcription and the
+        errors-in-variables method impose the dynamics with these same rows.
+        """
+        Nc = self.Nc
+        T = ca.DM(self.t_colloc).T if T is None else T
+        slope = ca.mtimes(X, self.D)
+        if duration is not None:
+            slope = slope / duration
+        return slope - problem.mapped("f", Nc)(T, X[:, 1:], U)
+
+    def unpack(self, w: np.ndarray, n: int, m: int):
+        """``(X (Nc+1, n), U (Nc, m), rest)`` from a variable vector that starts
+        with ``[vec(X); vec(U)]`` (CasADi's ``vec`` is column-major)."""
+        Nc = self.Nc
+        X = w[: n * (Nc + 1)].reshape(Nc + 1, n)
+        U = w[n * (Nc + 1): n * (Nc + 1) + m * Nc].reshape(Nc, m)
+        return X, U, w[n * (Nc + 1) + m * Nc:]
+
     def interpolation_matrices(self, t) -> tuple[ca.DM, ca.DM]:
         """Sparse ``(S, Nc+1)`` and ``(S, Nc)`` matrices giving the state-like and
         input-like polynomials at the times ``t (S,)`` from their node values."""
@@ -258,15 +282,13 @@ class _Transcription:
             Tf = ca.MX.sym("T")
             variables.append(Tf)
             T = t0 + (Tf - t0) * ca.DM(grid.t_colloc).T
-            defect = ca.mtimes(X, grid.D) / (Tf - t0)
+            defect = grid.dynamics_defects(problem, X, U, T, Tf - t0)
             scale = Tf - t0
         else:
             T = ca.DM(grid.t_colloc).T
-            defect = ca.mtimes(X, grid.D)
+            defect = grid.dynamics_defects(problem, X, U, T)
             scale = 1.0
-        F = problem.mapped("f", Nc)(T, X[:, 1:], U)
         Phi = problem.mapped("phi", Nc)(T, X[:, 1:], U)
-        defect = defect - F
         J = scale * ca.mtimes(ca.mtimes(c.T, Phi), ca.DM(grid.quad_w))
         nlp = {"x": ca.vertcat(*variables), "p": c, "f": J, "g": ca.vec(defect)}
         opts = {"expand": True, "print_time": False, "ipopt": dict(ipopt_options)}
@@ -285,11 +307,8 @@ class _Transcription:
 
     def unpack(self, w: np.ndarray):
         """``(X (Nc+1, n), U (Nc, m), tf)`` from the NLP variables."""
-        n, m, Nc = self.n, self.m, self.Nc
-        X = w[: n * (Nc + 1)].reshape(Nc + 1, n)  # CasADi vec() is column-major
-        U = w[n * (Nc + 1): n * (Nc + 1) + m * Nc].reshape(Nc, m)
-        tf = float(w[-1]) if self.free_tf else None
-        return X, U, tf
+        X, U, rest = self.grid.unpack(w, self.n, self.m)
+        return X, U, float(rest[-1]) if self.free_tf else None
 
     def bounds(self, problem, x0, xf):
         n, m, Nc = self.n, self.m, self.Nc

@@ -4,7 +4,7 @@ Eq. (2.34)-(2.36): with ``z = [c; p]`` and ``v = pdot``, the residual
 ``F(t) z + G v`` with ``F = [Abar, Bbar]``, ``G = Cbar = [I; 0]`` and the
 dynamics ``zdot = A z + B v``, ``A = 0``, ``B = [0; I]`` form the generalized
 LQR problem of appendix B, solved by integrating its Riccati differential
-equation (:func:`invoc.forward.lqr.solve_riccati_fgh`) for each observation
+equation (:func:`invoc.riccati.solve_riccati_fgh`) for each observation
 on its own (the block structure of eqs. 2.52-2.55: the observations share
 only ``c``, so their Riccati equations decouple and the pooled value is the
 sum of theirs).
@@ -47,6 +47,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.interpolate import make_interp_spline
 
+from ..riccati import solve_riccati_fgh
 from ._residual_blocks import BlockEvaluator
 from .normalize import factor_of
 
@@ -122,8 +123,6 @@ def reduce_riccati(evaluator: BlockEvaluator, obs, transversality: bool,
     numpy.linalg.LinAlgError
         ``P_pp(t_0)`` is singular (the costate is not determined).
     """
-    from ..forward.lqr import solve_riccati_fgh
-
     n, m, k = evaluator.n, evaluator.m, evaluator.k
     nz = k + n
     t0, tf = obs.t0, obs.tf

@@ -160,7 +160,7 @@ class _Block:
         self.P = ca.MX.sym("P", n, Nc + 1) if optimality else None
         T = ca.DM(grid.t_colloc).T
         Xc = self.X[:, 1:]
-        g = [ca.vec(ca.mtimes(self.X, grid.D) - problem.mapped("f", Nc)(T, Xc, self.U))]
+        g = [ca.vec(grid.dynamics_defects(problem, self.X, self.U, T))]
         if optimality:
             Pc = self.P[:, 1:]
             out = problem.mapped("pontryagin", Nc)(T, Xc, self.U, Pc, c)
@@ -183,11 +183,8 @@ class _Block:
         self.vars = [ca.vec(self.X), ca.vec(self.U)] + ([ca.vec(self.P)] if optimality else [])
 
     def unpack(self, w, n, m):
-        Nc = self.grid.Nc
-        X = w[: n * (Nc + 1)].reshape(Nc + 1, n)
-        U = w[n * (Nc + 1): n * (Nc + 1) + m * Nc].reshape(Nc, m)
-        P = w[n * (Nc + 1) + m * Nc:].reshape(Nc + 1, n) if self.P is not None else None
-        return X, U, P
+        X, U, rest = self.grid.unpack(w, n, m)
+        return X, U, rest.reshape(self.grid.Nc + 1, n) if self.P is not None else None
 
     def size(self, n, m):
         Nc = self.grid.Nc

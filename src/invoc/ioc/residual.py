@@ -34,7 +34,7 @@ Two solvers compute ``H_i``:
 ``"riccati"``
     The dissertation's route: the generalized LQR problem (2.36) in
     ``z = [c; p]``, by integrating its Riccati differential equation
-    (appendix B; :func:`invoc.forward.lqr.solve_riccati_fgh`), then a Schur
+    (appendix B; :func:`invoc.riccati.solve_riccati_fgh`), then a Schur
     complement over ``p(t_0)`` (:mod:`invoc.ioc._residual_riccati`).
 
 Boundary conditions and final time add to the residual what the
