@@ -104,3 +104,45 @@ def test_bad_callables():
         problem.check_weights([1.0, 2.0])
     with pytest.raises(ValueError, match="finite"):
         problem.check_state([np.nan, 0, 0], "x0")
+
+
+def test_with_basis_keeps_everything_but_the_basis():
+    # The perturbed costs of section 2.4.3 extend the basis this way.
+    problem = OptimalControlProblem(
+        lambda t, x, u: [x[1], u[0]], lambda t, x, u: [x[0] ** 2, u[0] ** 2], 2, 1, "free",
+        tf_bounds=(1.0, 5.0), terminal=("fixed", "free"), input_bounds=([-2.0], [3.0]),
+        state_names=["q", "v"], name="cart")
+    wider = problem.with_basis(lambda t, x, u: [*problem.basis_function(t, x, u), x[1] ** 2])
+    assert wider.n_basis == 3 and wider.name == "cart"
+    assert (wider.tf, wider.tf_bounds, wider.terminal) == (None, (1.0, 5.0), ("fixed", "free"))
+    assert wider.state_names == ("q", "v")
+    np.testing.assert_array_equal(wider.input_bounds[0], [-2.0])
+    np.testing.assert_array_equal(wider.input_bounds[1], [3.0])
+    t, x, u = np.array([0.5]), np.array([[2.0, -1.0]]), np.array([[0.5]])
+    np.testing.assert_allclose(wider.eval_basis(t, x, u), [[4.0, 0.25, 1.0]])
+    np.testing.assert_allclose(wider.eval_dynamics(t, x, u), problem.eval_dynamics(t, x, u))
+    # The compile layer: one bounded cache per problem, shared by mapped().
+    assert wider.mapped("phi", 7) is wider.mapped("phi", 7)
+    assert wider.cache_count("mapped") >= 1 and problem.cache_count("mapped") >= 1
+    assert set(wider.symbols) == {"t", "x", "u", "p", "c", "f", "phi"}
+    with pytest.warns(DeprecationWarning, match="use .mapped"):
+        assert wider._mapped("phi", 7) is wider.mapped("phi", 7)
+
+
+def test_cache_is_bounded_per_group_least_recently_used_out():
+    from invoc.problem import CACHE_SIZE
+    problem = unicycle()
+    builds = []
+
+    def build(i):
+        builds.append(i)
+        return i
+    problem.cache(("keep", 0), lambda: "nlp")
+    for i in range(CACHE_SIZE + 5):
+        assert problem.cache(("churn", i), lambda i=i: build(i)) == i
+        problem.cache(("churn", 0), lambda: build("again"))    # 0 stays most recent
+    assert problem.cache_count("churn") == CACHE_SIZE
+    assert "again" not in builds                     # never evicted, never rebuilt
+    problem.cache(("churn", 1), lambda: build("rebuilt"))   # evicted long ago
+    assert builds[-1] == "rebuilt"
+    assert problem.cache(("keep", 0), lambda: "other") == "nlp"   # another group: untouched

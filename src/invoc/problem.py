@@ -357,9 +357,11 @@ class OptimalControlProblem:
         :meth:`basis_function`: ``problem.with_basis(lambda t, x, u:
         [*problem.basis_function(t, x, u), extra])``.
         """
+        free = self.tf is None
         return OptimalControlProblem(
-            self._user_dynamics, basis, self.n_states, self.n_inputs, self.tf, t0=self.t0,
-            terminal=self.terminal, input_bounds=self.input_bounds,
+            self._user_dynamics, basis, self.n_states, self.n_inputs,
+            "free" if free else self.tf, t0=self.t0, terminal=self.terminal,
+            tf_bounds=self.tf_bounds if free else None, input_bounds=self.input_bounds,
             state_names=self.state_names, input_names=self.input_names,
             basis_names=basis_names, name=name or self.name)
 
