@@ -17,7 +17,8 @@ from invoc.ioc.abbeel import _max_margin, fit_abbeel
 from invoc.metrics import evaluate, predict
 from invoc.systems import linear_quadratic
 
-HISTORY_FIELDS = {"iteration", "weights", "margin", "feature_error", "n_forward_solves"}
+HISTORY_FIELDS = {"iteration", "weights", "margin", "feature_error", "n_forward_solves",
+                  "progress"}
 
 
 @pytest.fixture(scope="module")

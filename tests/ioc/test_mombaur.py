@@ -17,7 +17,7 @@ from invoc.ioc.mombaur import fit_mombaur
 from invoc.metrics import evaluate, predict, trajectory_error
 from invoc.systems import linear_quadratic
 
-HISTORY_FIELDS = {"iteration", "weights", "trajectory_error", "n_forward_solves"}
+HISTORY_FIELDS = {"iteration", "weights", "trajectory_error", "n_forward_solves", "progress"}
 
 
 @pytest.fixture(scope="module")

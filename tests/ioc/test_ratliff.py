@@ -18,7 +18,7 @@ from invoc.metrics import evaluate
 from invoc.systems import linear_quadratic
 
 HISTORY_FIELDS = {"iteration", "weights", "feature_error", "objective", "step_size",
-                  "n_forward_solves"}
+                  "n_forward_solves", "progress"}
 
 
 @pytest.fixture(scope="module")
