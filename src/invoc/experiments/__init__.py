@@ -46,6 +46,13 @@ EXPERIMENTS = {
     "noise-robustness": _Spec("figures:noise_robustness", "parameter error against noise: "
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
+    "table-C.1": _Spec("discrete:table_c_1", "LQR against DDP on a linear-quadratic problem "
+                       "(eqs. C.42-C.45, Table C.1)", 1, 1, ("ddp",)),
+    "fig-C.4": _Spec("discrete:fig_c_4", "DDP on the saturated double integrator for "
+                     "decreasing R (eqs. C.46-C.62, fig. C.4)", 1, 1, ("ddp",)),
+    "quadrotor-discrete": _Spec("discrete:quadrotor_discrete", "discrete residual and "
+                                "errors-in-variables IOC on the 13-state discrete quadrotor",
+                                5, 1, ("residual", "eiv")),
 }
 
 

@@ -98,6 +98,10 @@ DEFAULT_DDP_OPTIONS = {
     "max_regularization": 1e10,
     "regularization_factor": 10.0,
     "backend": "auto",
+    #: Compile the CasADi sweeps to C with the system compiler (CasADi's
+    #: "shell" compiler; needs gcc or clang): about twenty times faster sweeps,
+    #: seconds of compilation per problem.
+    "jit": False,
     #: 2: DDP (or iLQR with method="ilqr"); 1: first-order DDP (figure C.5).
     "order": 2,
     #: Fixed final state: tolerance on max |x_T - x_f| and outer iterations.
@@ -113,13 +117,64 @@ DEFAULT_DDP_OPTIONS = {
 
 @dataclass
 class _Compiled:
-    backward: ca.Function      # mapaccum over the reversed horizon
-    forward: ca.Function       # mapaccum over the horizon
-    terminal: ca.Function      # (x, p, c) -> (L_T, L_T,x, L_T,xx)
+    backward: "_Buffered"      # mapaccum over the reversed horizon
+    forward: "_Buffered"       # mapaccum over the horizon
+    terminal: "_Buffered"      # (x, p, c) -> (L_T, L_T,x, L_T,xx)
     stage: ca.Function         # (k, x, u, p, c) -> derivatives (NumPy backend), mapped
 
 
-def _compile(problem, second_order: bool) -> _Compiled:
+def _over_horizon(step: ca.Function, T: int, n_accum: int, jit: bool) -> "_Buffered":
+    """``step`` accumulated over the horizon (``mapaccum``), as one zero-copy call.
+
+    Without ``jit`` the accumulated function is expanded into one SX
+    function (evaluated by CasADi's virtual machine); with ``jit`` it is
+    compiled to C by the system compiler (CasADi's "shell" compiler), a loop
+    over the stages.
+    """
+    acc = step.mapaccum(step.name().replace("_step", ""), T, n_accum)
+    if jit:
+        ins = acc.mx_in()
+        fn = ca.Function(acc.name() + "_jit", ins, acc.call(ins),
+                         {"jit": True, "compiler": "shell",
+                          "jit_options": {"flags": ["-O2"], "verbose": False}})
+    else:
+        fn = acc.expand()
+    return _Buffered(fn)
+
+
+class _Buffered:
+    """Evaluation of a CasADi Function on NumPy arrays without copies (``Function.buffer``).
+
+    Converting arguments and results between NumPy and CasADi matrices cost
+    five to fifty times the evaluation of a sweep over 500 stages.  Inputs
+    are given flat in CasADi's column-major order (an ``(n, T)`` input is a
+    C-ordered ``(T, n)`` array); an input shorter than expected is repeated
+    (a constant per stage).  The results are flat arrays, overwritten by the
+    next call.
+    """
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self._buf, self._eval = fn.buffer()
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self.args):
+            if a.size:
+                self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *inputs) -> list[np.ndarray]:
+        for a, v in zip(self.args, inputs):
+            if not a.size:
+                continue
+            v = np.asarray(v, dtype=float).ravel()
+            a.reshape(-1, v.size)[:] = v
+        self._eval()
+        return self.res
+
+
+def _compile(problem, second_order: bool, jit: bool = False) -> _Compiled:
     s = problem.symbols
     n, m, T = problem.n_states, problem.n_inputs, problem.horizon
     k, x, u, p = s["k"], s["x"], s["u"], s["p"]
@@ -144,21 +199,23 @@ def _compile(problem, second_order: bool) -> _Compiled:
     Vxx_new = Qxx + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
     Vxx_new = 0.5 * (Vxx_new + Vxx_new.T)
     step = ca.Function("backward_step", [Vx, Vxx, k, x, u, p, d, c, mu],
-                       [Vx_new, Vxx_new, K, kff, Quu, ca.dot(kff, Qu),
-                        0.5 * ca.dot(kff, Quu @ kff)])
-    backward = step.mapaccum("backward", T, 2).expand()
+                       [ca.densify(e) for e in (Vx_new, Vxx_new, K, kff, Quu, ca.dot(kff, Qu),
+                                                0.5 * ca.dot(kff, Quu @ kff))])
+    backward = _over_horizon(step, T, 2, jit)
 
     xk, xbar, ubar = ca.SX.sym("xk", n), ca.SX.sym("xbar", n), ca.SX.sym("ubar", m)
     kf, KK, eps = ca.SX.sym("kff", m), ca.SX.sym("K", m, n), ca.SX.sym("eps")
     lb, ub = ca.SX.sym("lb", m), ca.SX.sym("ub", m)
     unew = ca.fmin(ca.fmax(ubar + eps * kf + KK @ (xk - xbar), lb), ub)
     fstep = ca.Function("forward_step", [xk, k, xbar, ubar, kf, KK, p, c, eps, lb, ub],
-                        [problem.F(k, xk, unew, p), unew, ca.dot(c, problem.phi(k, xk, unew, p))])
-    forward = fstep.mapaccum("forward", T, 1).expand()
+                        [ca.densify(e) for e in (problem.F(k, xk, unew, p), unew,
+                                                 ca.dot(c, problem.phi(k, xk, unew, p)))])
+    forward = _over_horizon(fstep, T, 1, jit)
 
     LT = ca.dot(c, s["phi_T"])
     LTx, LTxx = ca.gradient(LT, x), ca.hessian(LT, x)[0]
-    terminal = ca.Function("terminal", [x, p, c], [LT, LTx, LTxx])
+    terminal = _Buffered(ca.Function("terminal", [x, p, c],
+                                     [ca.densify(e) for e in (LT, LTx, LTxx)]))
 
     # NumPy backend: every stage derivative along the horizon in one mapped call;
     # the dynamics' second derivatives as one (n, nz*nz) block per stage.
@@ -169,14 +226,9 @@ def _compile(problem, second_order: bool) -> _Compiled:
     return _Compiled(backward=backward, forward=forward, terminal=terminal, stage=stage)
 
 
-def _compiled(problem, second_order: bool) -> _Compiled:
-    return problem.cache(("ddp", bool(second_order)), lambda: _compile(problem, second_order))
-
-
-def _reverse_blocks(a: np.ndarray, T: int) -> np.ndarray:
-    """Reverse the order of the T horizontal blocks of ``a (r, T*w)``."""
-    r, tw = a.shape
-    return a.reshape(r, T, tw // T)[:, ::-1, :].reshape(r, tw)
+def _compiled(problem, second_order: bool, jit: bool = False) -> _Compiled:
+    return problem.cache(("ddp", bool(second_order), bool(jit)),
+                         lambda: _compile(problem, second_order, jit))
 
 
 # ---------------------------------------------------------------------------
@@ -233,9 +285,9 @@ class _Sweeps:
     """Backward and forward sweeps of one problem, weights and backend."""
 
     def __init__(self, problem, c, second_order: bool, backend: str, defects=None,
-                 state_regularization: float = 0.0):
+                 state_regularization: float = 0.0, jit: bool = False):
         self.problem, self.c, self.backend = problem, c, backend
-        self.comp = _compiled(problem, second_order)
+        self.comp = _compiled(problem, second_order, jit and backend == "casadi")
         self.T, self.n, self.m = problem.horizon, problem.n_states, problem.n_inputs
         self.lb, self.ub = problem.input_bounds
         self.par = problem.parameters
@@ -244,17 +296,16 @@ class _Sweeps:
 
     def terminal(self, xT):
         LT, LTx, LTxx = self.comp.terminal(xT, self.par[-1], self.c)
-        return float(LT), np.asarray(LTx).ravel(), np.asarray(LTxx)
+        return float(LT[0]), LTx.copy(), LTxx.reshape(self.n, self.n).T.copy()
 
     def forward(self, x0, xbar, ubar, kff, K, eps):
         """Rollout of ``u = ubar + eps kff + K (x - xbar)``: ``(x, u, sum of stage costs)``."""
         T, n, m = self.T, self.n, self.m
         if self.backend == "casadi":
-            out = self.comp.forward(x0, self.problem.stages[None, :], xbar[:T].T, ubar.T,
-                                    kff.T, K.transpose(1, 0, 2).reshape(m, T * n),
-                                    self.par[:T].T, self.c, eps, self.lb, self.ub)
-            xs, us, Ls = (np.asarray(o) for o in out)
-            return np.vstack([x0, xs.T]), us.T, float(Ls.sum())
+            xs, us, Ls = self.comp.forward(x0, self.problem.stages, xbar[:T], ubar, kff,
+                                           K.transpose(0, 2, 1), self.par[:T], self.c, eps,
+                                           self.lb, self.ub)
+            return np.vstack([x0, xs.reshape(T, n)]), us.reshape(T, m).copy(), float(Ls.sum())
         F, phi = self.problem.F, self.problem.phi
         x = np.empty((T + 1, n))
         u = np.empty((T, m))
@@ -272,11 +323,11 @@ class _Sweeps:
         stage, instead a float: its smallest eigenvalue there (<= 0)."""
         T, n, m = self.T, self.n, self.m
         if self.backend == "casadi":
-            rev = lambda a: a[::-1].T  # noqa: E731 - stage order reversed for the sweep
-            out = self.comp.backward(VxT, VxxT, self.problem.stages[::-1][None, :], rev(x[:T]),
-                                     rev(u), rev(self.par[:T]), rev(self.defects), self.c, mu)
-            Vx, _, Kh, kffh, Quuh, dV1, dV2 = (np.asarray(o) for o in out)
-            Quu = _reverse_blocks(Quuh, T).reshape(m, T, m).transpose(1, 0, 2)
+            # The sweep runs forward over the stages in reversed order.
+            out = self.comp.backward(VxT, VxxT.T, self.problem.stages[::-1], x[:T][::-1],
+                                     u[::-1], self.par[:T][::-1], self.defects[::-1], self.c, mu)
+            Vx, _, Kh, kffh, Quuh, dV1, dV2 = out
+            Quu = Quuh.reshape(T, m, m)[::-1]
             if not np.all(np.isfinite(Quu)):
                 return -np.inf
             # The latest stage (largest k) where Q_uu + mu I fails is the first
@@ -284,9 +335,9 @@ class _Sweeps:
             eig = np.linalg.eigvalsh(Quu + mu * np.eye(m)).min(axis=1)
             if np.any(eig <= 0) or not np.all(np.isfinite(Kh)):
                 return float(eig[eig <= 0].max()) if np.any(eig <= 0) else -np.inf
-            K = _reverse_blocks(Kh, T).reshape(m, T, n).transpose(1, 0, 2)
-            kff = kffh[:, ::-1].T
-            Vxs = np.vstack([Vx[:, ::-1].T, VxT])
+            K = Kh.reshape(T, n, m).transpose(0, 2, 1)[::-1].copy()
+            kff = kffh.reshape(T, m)[::-1].copy()
+            Vxs = np.vstack([Vx.reshape(T, n)[::-1], VxT])
             return K, kff, float(dV1.sum()), float(dV2.sum()), Vxs
         return self._backward_numpy(x, u, mu, VxT, VxxT)
 
@@ -407,7 +458,7 @@ def solve_ddp(problem, weights, x0, xf=None, *, method: str = "ddp", initial_inp
         raise ValueError("ddp_options['backend']='casadi' does not handle input bounds; "
                          "use 'numpy' or 'auto' (box-DDP)")
     second_order = method == "ddp"
-    sweeps = _Sweeps(problem, c, second_order, backend)
+    sweeps = _Sweeps(problem, c, second_order, backend, jit=bool(opts["jit"]))
     fixed = xf is not None
     nu = np.zeros(problem.n_states)           # multiplier of x_T = x_f
     rho = float(opts["penalty"]) if fixed else 0.0
