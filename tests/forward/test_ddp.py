@@ -247,3 +247,14 @@ def test_failure_raises_typed_error():
         solve_forward(problem, [1.0, 0.5, 0.2, 0.4], [1.0, -1.0, 0.6], method="ilqr",
                       ddp_options={"max_iterations": 1})
     assert info.value.method == "ilqr" and info.value.trajectory is not None
+
+
+def test_jit_compiled_sweeps_match():
+    import shutil
+    if not (shutil.which("gcc") or shutil.which("cc") or shutil.which("clang")):
+        pytest.skip("no C compiler on this machine: ddp_options['jit'] needs one")
+    problem = _unicycle(T=8)
+    w, x0 = [1.0, 0.5, 0.2, 0.4], [1.0, -1.0, 0.6]
+    a = solve_forward(problem, w, x0, method="ilqr", ddp_options={"jit": True})
+    b = solve_forward(problem, w, x0, method="ilqr")
+    np.testing.assert_allclose(a.u, b.u, atol=1e-12)

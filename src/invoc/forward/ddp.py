@@ -65,6 +65,7 @@ programming", ICRA 2014.
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
 
@@ -133,10 +134,16 @@ def _over_horizon(step: ca.Function, T: int, n_accum: int, jit: bool) -> "_Buffe
     """
     acc = step.mapaccum(step.name().replace("_step", ""), T, n_accum)
     if jit:
+        import tempfile
         ins = acc.mx_in()
+        # The generated C file and the compiled library go to the temporary
+        # folder, not to the working directory.
+        tmp = tempfile.gettempdir()
         fn = ca.Function(acc.name() + "_jit", ins, acc.call(ins),
                          {"jit": True, "compiler": "shell",
-                          "jit_options": {"flags": ["-O2"], "verbose": False}})
+                          "jit_name": f"invoc_{acc.name()}",
+                          "jit_options": {"flags": ["-O2"], "verbose": False,
+                                          "directory": tmp}})
     else:
         fn = acc.expand()
     return _Buffered(fn)
@@ -330,11 +337,20 @@ class _Sweeps:
             Quu = Quuh.reshape(T, m, m)[::-1]
             if not np.all(np.isfinite(Quu)):
                 return -np.inf
-            # The latest stage (largest k) where Q_uu + mu I fails is the first
-            # the sweep met; the stages before it were computed from garbage.
-            eig = np.linalg.eigvalsh(Quu + mu * np.eye(m)).min(axis=1)
-            if np.any(eig <= 0) or not np.all(np.isfinite(Kh)):
+            Qr = Quu + mu * np.eye(m)
+            try:   # one batched factorization; the eigenvalues only on failure
+                np.linalg.cholesky(Qr)
+                definite = True
+            except np.linalg.LinAlgError:
+                definite = False
+            if not definite:
+                # The latest stage (largest k) where Q_uu + mu I fails is the
+                # first the sweep met; the stages before it were computed from
+                # garbage.
+                eig = np.linalg.eigvalsh(Qr).min(axis=1)
                 return float(eig[eig <= 0].max()) if np.any(eig <= 0) else -np.inf
+            if not np.all(np.isfinite(Kh)):
+                return -np.inf
             K = Kh.reshape(T, n, m).transpose(0, 2, 1)[::-1].copy()
             kff = kffh.reshape(T, m)[::-1].copy()
             Vxs = np.vstack([Vx.reshape(T, n)[::-1], VxT])
