@@ -64,6 +64,7 @@ plugins:
   - gen-files:
       scripts:
         - tools/gen_reference.py
+        - tools/gen_gallery.py
   - literate-nav:
       nav_file: SUMMARY.md
   - mkdocstrings:
@@ -98,11 +99,13 @@ nav:
       - Mombaur et al.: methods/mombaur.md
       - Abbeel and Ng: methods/abbeel-ng.md
       - Ratliff et al.: methods/ratliff.md
+      - Discrete time: methods/discrete.md
   - Forward solvers:
       - solvers/index.md
       - Collocation: solvers/collocation.md
       - Indirect: solvers/indirect.md
       - Riccati: solvers/riccati.md
+      - DDP, iLQR, direct (discrete time): solvers/ddp.md
   - Observations and the command line: observations.md
   - Results:
       - Gallery: gallery.md
