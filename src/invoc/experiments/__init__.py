@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import pandas as pd
 
 from .common import COLORS, METHODS, SYSTEMS
+from .discrete import fig_c_4, quadrotor_discrete, table_c_1
 from .figures import (NOISE_METHODS, fig_2_5, fig_2_6, fig_2_7, fig_2_8, fig_2_9,
                       noise_robustness, scaling)
 from .runner import backend as backend_context
@@ -49,11 +50,11 @@ EXPERIMENTS = {
     "noise-robustness": _Spec(noise_robustness, "parameter error against noise: "
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
-    "table-C.1": _Spec("discrete:table_c_1", "LQR against DDP on a linear-quadratic problem "
+    "table-C.1": _Spec(table_c_1, "LQR against DDP on a linear-quadratic problem "
                        "(eqs. C.42-C.45, Table C.1)", 1, 1, ("ddp",)),
-    "fig-C.4": _Spec("discrete:fig_c_4", "DDP on the saturated double integrator for "
+    "fig-C.4": _Spec(fig_c_4, "DDP on the saturated double integrator for "
                      "decreasing R (eqs. C.46-C.62, fig. C.4)", 1, 1, ("ddp",)),
-    "quadrotor-discrete": _Spec("discrete:quadrotor_discrete", "discrete residual and "
+    "quadrotor-discrete": _Spec(quadrotor_discrete, "discrete residual and "
                                 "errors-in-variables IOC on the 13-state discrete quadrotor",
                                 5, 1, ("residual", "eiv")),
 }
