@@ -1,4 +1,4 @@
-"""The experiments of chapter 2, runnable and resumable.
+"""The experiments of chapters 2 and 5, runnable (chapter 2: resumable).
 
 Each experiment is a function ``(out, *, trials, systems, methods, jobs,
 seed, quick, progress) -> pandas.DataFrame`` (one row per unit) that writes
@@ -27,6 +27,7 @@ class _Spec:
     trials: int          # default trials per system
     quick_trials: int
     methods: tuple = METHODS
+    systems: tuple = SYSTEMS
 
 
 EXPERIMENTS = {
@@ -46,6 +47,9 @@ EXPERIMENTS = {
     "noise-robustness": _Spec("figures:noise_robustness", "parameter error against noise: "
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
+    "table-5.1": _Spec("table51:table_5_1", "quadrotor: learning from demonstration against "
+                       "time-optimal control (Table 5.1, figs. 5.2-5.6)", 1, 1,
+                       ("residual", "eiv"), ("quadrotor",)),
 }
 
 
@@ -56,11 +60,11 @@ def run_experiment(name: str, *, out: str, trials: int | None = None, systems=No
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; choose from {sorted(EXPERIMENTS)}")
     spec = EXPERIMENTS[name]
-    systems = tuple(systems) if systems else SYSTEMS
+    systems = tuple(systems) if systems else spec.systems
     methods = tuple(methods) if methods else spec.methods
     for s in systems:
-        if s not in SYSTEMS:
-            raise ValueError(f"unknown system {s!r}; choose from {SYSTEMS}")
+        if s not in spec.systems:
+            raise ValueError(f"unknown system {s!r} for {name}; choose from {spec.systems}")
     for m in methods:
         if m not in spec.methods:
             raise ValueError(f"unknown method {m!r} for {name}; choose from {spec.methods}")

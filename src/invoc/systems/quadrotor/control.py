@@ -127,18 +127,23 @@ class PDPolicy:
 
 
 class OpenLoopAttitude:
-    """An open-loop attitude-and-thrust schedule (the time-optimal policy on 3-D).
+    """An attitude-and-thrust schedule, open loop or with position feedback on top.
 
     ``schedule(t) -> (phi*, theta*, psi*, p*, q*, r*, u4)`` is given to the
     inner loop directly, bypassing the position loop: this is how the 2-D
     bang-bang policy (pitch rate and thrust, section 5.4) flies the 3-D
-    vehicle.  After the schedule ends (``t > t_end``) a position LQR takes
-    over at ``goal`` if one is given.
+    vehicle.  With ``feedback`` (an outer loop returning *corrective*
+    accelerations, e.g. a :class:`PositionLQR` on the deviation from the
+    schedule's flight) the corrections are added through the linearization
+    (A.15-A.16): a feedforward-plus-feedback trajectory tracker.  After the
+    schedule ends (``t > t_end``) a position LQR takes over at ``goal`` if one
+    is given.
     """
 
-    def __init__(self, schedule, t_end: float, goal=None):
+    def __init__(self, schedule, t_end: float, goal=None, feedback=None):
         self.schedule, self.t_end = schedule, float(t_end)
         self.hold = None if goal is None else PositionLQR(goal)
+        self.feedback = feedback
 
 
 def attitude_setpoints(a: np.ndarray, yaw: np.ndarray, x: np.ndarray,
@@ -190,7 +195,17 @@ class HierarchicalController:
             if t <= outer.t_end or outer.hold is None:
                 sp = np.asarray(outer.schedule(min(t, outer.t_end)), float)
                 B = x.shape[0]
-                sp = np.broadcast_to(sp, (B, 7)) if sp.ndim == 1 else sp
+                sp = np.array(np.broadcast_to(sp, (B, 7)) if sp.ndim == 1 else sp)
+                if outer.feedback is not None:
+                    da, _ = outer.feedback(t, x)
+                    g, m = self.params.gravity, self.params.mass
+                    c, s = np.cos(sp[:, 2]), np.sin(sp[:, 2])
+                    sp[:, 0] += (-s * da[:, 0] + c * da[:, 1]) / g
+                    sp[:, 1] += (-c * da[:, 0] - s * da[:, 1]) / g
+                    sp[:, 6] -= m * da[:, 2] / np.maximum(np.cos(x[:, 6]) * np.cos(x[:, 7]),
+                                                           0.3)
+                    lim = self.tilt_limit
+                    sp[:, 0:2] = np.clip(sp[:, 0:2], -lim, lim)
                 self._set = (sp[:, 0:3], sp[:, 3:6], sp[:, 6])
                 return
             outer = outer.hold

@@ -31,7 +31,7 @@ from ...problem import OptimalControlProblem
 
 __all__ = ["QuadrotorParameters", "NOMINAL", "STATE_NAMES", "INPUT_NAMES", "BASIS_NAMES",
            "problem", "dynamics", "rotation", "euler_rate_matrix", "hover_state",
-           "hover_input", "mixing_matrix"]
+           "hover_input", "mixing_matrix", "hover_guess"]
 
 STATE_NAMES = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r")
 INPUT_NAMES = ("u1", "u2", "u3", "u4")
@@ -215,3 +215,15 @@ def problem(goal=(2.0, 0.0, 0.0), goal_yaw: float = 0.0, *, tf: float = 3.0,
                                  name="quadrotor")
     prob.quadrotor = {"params": params, "goal": goal.copy(), "goal_yaw": psi_g}
     return prob
+
+
+def hover_guess(prob: OptimalControlProblem, x0, xf=None, samples: int = 31):
+    """A starting guess for forward solves: states from ``x0`` to ``xf`` in a straight
+    line, inputs at hover (the collocation default, zero thrust, is far from any flight)."""
+    from ...trajectory import Trajectory
+    x0 = np.asarray(x0, float)
+    xf = x0 if xf is None else np.asarray(xf, float)
+    t = np.linspace(prob.t0, prob.tf, samples)
+    s = ((t - prob.t0) / (prob.tf - prob.t0))[:, None]
+    params = getattr(prob, "quadrotor", {}).get("params", NOMINAL)
+    return Trajectory(t, x0 + s * (xf - x0), np.tile(hover_input(params), (samples, 1)))
