@@ -32,16 +32,16 @@ def test_switching_time_optimization_reaches_the_goal():
 
 def test_costate_fit_reproduces_known_extremal():
     """A bang-bang extremal integrated from chosen costates (the reference) is recognized."""
-    c = np.array([-0.4, 0.05, -0.2, -0.05])
-    sched = TO.extremal(c, X0, 1.0, MODEL)
-    assert len(sched.pitch_switches) == 2 and len(sched.thrust_switches) == 2
+    c = np.array([-0.18, 0.01, -0.1, -0.02])
+    sched = TO.extremal(c, X0, 1.1, MODEL)
+    assert len(sched.pitch_switches) == 2 and len(sched.thrust_switches) == 4
     fit = TO.fit_costates(sched, X0, MODEL)
     np.testing.assert_allclose(fit.c, c, rtol=1e-7, atol=1e-9)
     assert fit.structure_matches
     np.testing.assert_allclose(fit.pitch_switches, sched.pitch_switches, atol=1e-8)
     np.testing.assert_allclose(fit.thrust_switches, sched.thrust_switches, atol=1e-8)
     # A schedule that is not an extremal (one switch moved) is rejected.
-    moved = sched.with_parameters(sched.parameters + np.array([0, 0, 0.03, 0, 0]))
+    moved = sched.with_parameters(sched.parameters + np.array([0, 0, 0.03, 0, 0, 0, 0]))
     assert not TO.fit_costates(moved, X0, MODEL).structure_matches
     with pytest.raises(ValueError, match="pitch switch"):
         TO.fit_costates(TO.BangBangSchedule(1, True, (), (0.3,), 1.0), X0, MODEL)
@@ -56,3 +56,17 @@ def test_ilc_reduces_terminal_error_on_mismatched_vehicle():
     first, later = res.error_norms[0], res.error_norms[5:].mean()
     assert later < 0.5 * first
     assert res.position_errors[0] > 0.2          # the model mismatch shows on the first flight
+
+
+def test_refinement_finds_the_extremal_the_costate_fit_certifies():
+    """STO (thrust starting high) -> collocation with free final time -> the structure of
+    the refined solution -> least time of that structure: an extremal (fit residual ~0)."""
+    ref = TO.refine(STO_2M, X0, XF, MODEL)
+    assert ref.stats.success and ref.tf < STO_2M.T - 0.03
+    sched = TO.polish_schedule(TO.schedule_from_trajectory(ref, MODEL), X0, XF, MODEL)
+    assert sched.T == pytest.approx(ref.tf, rel=2e-3)
+    np.testing.assert_allclose(TO.propagate(sched, X0, MODEL), XF, atol=1e-8)
+    fit = TO.fit_costates(sched, X0, MODEL)
+    assert fit.residual < 1e-8 and fit.structure_matches
+    # The STO schedule itself is not an extremal (its structure is not the optimal one).
+    assert not TO.fit_costates(STO_2M, X0, MODEL).structure_matches

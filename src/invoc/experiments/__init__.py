@@ -28,6 +28,7 @@ class _Spec:
     quick_trials: int
     methods: tuple = METHODS
     systems: tuple = SYSTEMS
+    default_methods: tuple | None = None   # when not all of ``methods`` run by default
 
 
 EXPERIMENTS = {
@@ -49,7 +50,7 @@ EXPERIMENTS = {
                               10, 2, NOISE_METHODS),
     "table-5.1": _Spec("table51:table_5_1", "quadrotor: learning from demonstration against "
                        "time-optimal control (Table 5.1, figs. 5.2-5.6)", 1, 1,
-                       ("residual", "eiv"), ("quadrotor",)),
+                       ("residual", "eiv"), ("quadrotor",), ("residual",)),
 }
 
 
@@ -69,7 +70,7 @@ def run_experiment(name: str, *, out: str, trials: int | None = None, systems=No
         raise ValueError(f"unknown experiment {name!r}; choose from {sorted(EXPERIMENTS)}")
     spec = EXPERIMENTS[name]
     systems = tuple(systems) if systems else spec.systems
-    methods = tuple(methods) if methods else spec.methods
+    methods = tuple(methods) if methods else (spec.default_methods or spec.methods)
     for s in systems:
         if s not in spec.systems:
             raise ValueError(f"unknown system {s!r} for {name}; choose from {spec.systems}")

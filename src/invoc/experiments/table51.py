@@ -20,7 +20,6 @@ The chain of chapter 5 on the simulated vehicle (:mod:`invoc.systems.quadrotor`)
 
 from __future__ import annotations
 
-import inspect
 import json
 import os
 import time
@@ -40,7 +39,7 @@ PUBLISHED_5_1 = {"x0_error": (0.5, 0.5), "xf_error": (0.49, 0.21),
 
 def _settings(quick: bool, trials: int) -> dict:
     if quick:
-        return {"demos": 2, "exemplars": 2, "starts": max(trials, 1) * 4, "ilc": 5,
+        return {"demos": 1, "exemplars": 2, "starts": max(trials, 1) * 3, "ilc": 4,
                 "eiv": False}
     return {"demos": 5, "exemplars": 10, "starts": max(trials, 1) * 20, "ilc": 20, "eiv": True}
 
@@ -70,13 +69,14 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
     """Run the chapter-5 comparison; writes tables, reports and figures to ``out``.
 
     ``trials`` scales the number of starts of the Table 5.1 flights (20 per
-    trial, 4 in quick mode).  Returns one row per Table 5.1 flight
+    trial, 3 in quick mode).  ``methods``: ``"residual"`` always; add
+    ``"eiv"`` for errors-in-variables IOC on the positions and yaw of one
+    demonstration (full mode only: slow at 12 states).  Returns one row per Table 5.1 flight
     (``method``, ``start``, ``x0_error``, ``xf_error``, ``status``);
     ``attrs["markdown"]`` holds the table, ``attrs["artifacts"]`` the files.
     """
     from ..forward import solve_forward
     from ..ioc import fit
-    from ..problem import OptimalControlProblem
     from ..systems import quadrotor as Q
     from ..systems.quadrotor import demonstrations as D
     from ..systems.quadrotor import learning as L
@@ -138,8 +138,9 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
             eiv_info = {"run": True, "success": False, "message": repr(exc)}
         timings["eiv"] = time.perf_counter() - t0
         say(f"EIV on positions and yaw of one demonstration: {eiv_info.get('message')}")
-    elif not cfg["eiv"]:
-        say("EIV skipped in quick mode (minutes per demonstration at 12 states)")
+    else:
+        say("EIV not run (quick mode, or 'eiv' not in --methods: it takes more than ten "
+            "minutes per demonstration at 12 states on 2 cores)")
 
     # 3. Novel exemplars -----------------------------------------------------
     t0 = time.perf_counter()
@@ -164,22 +165,20 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
     model = TO.PlanarModel()
     x0p, xfp = np.zeros(5), np.array([goal[0], goal[2], 0.0, 0.0, 0.0])
     structures = [(-1, True, 2, 2)] if quick else None
-    sched = TO.switching_time_optimization(x0p, xfp, model, structures=structures, seed=seed)
+    sto = TO.switching_time_optimization(x0p, xfp, model, structures=structures, seed=seed)
+    sto_fit = TO.fit_costates(sto, x0p, model)
+    ref = TO.refine(sto, x0p, xfp, model)
+    refined_T = float(ref.tf)
+    sched = TO.polish_schedule(TO.schedule_from_trajectory(ref, model), x0p, xfp, model)
     cfit = TO.fit_costates(sched, x0p, model)
-    refined_T, refine_msg = None, "free final time not available in OptimalControlProblem"
-    if "tf_bounds" in inspect.signature(OptimalControlProblem.__init__).parameters:
-        try:
-            ref = TO.refine(sched, x0p, xfp, model)
-            refined_T, refine_msg = float(ref.tf), "ok"
-        except Exception as exc:
-            refine_msg = f"refinement failed: {exc}"
+    refine_msg = (f"STO schedule certified: {sto_fit.structure_matches}; refined schedule "
+                  f"T = {sched.T:.4f} s certified: {cfit.structure_matches}")
     ilc = TO.iterative_learning_control(sched, Q.mismatched_vehicle(), x0p, xfp, model,
                                         iterations=cfg["ilc"])
     timings["time_optimal"] = time.perf_counter() - t0
-    say(f"time-optimal: STO T = {sched.T:.3f} s, costate fit structure match "
-        f"{cfit.structure_matches}, refinement: {refine_msg}"
-        + (f" (T* = {refined_T:.3f} s)" if refined_T else "")
-        + f"; ILC terminal error {ilc.error_norms[0]:.3f} -> {ilc.error_norms[-1]:.3f}")
+    say(f"time-optimal: STO T = {sto.T:.3f} s, collocation T* = {refined_T:.3f} s; "
+        f"{refine_msg}; ILC terminal error {ilc.error_norms[0]:.3f} -> "
+        f"{ilc.error_norms[-1]:.3f}")
 
     # 6. Table 5.1 flights ----------------------------------------------------
     t0 = time.perf_counter()
@@ -215,14 +214,20 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
     df = pd.DataFrame(rows)
     mean = df.groupby("method")[["x0_error", "xf_error"]].mean()
 
-    md = _markdown(mean, T_to, T_learned, refined_T, sched, cfit, ilc, res, report, single,
+    md = _markdown(mean, T_to, T_learned, refined_T, sto, sto_fit, sched, cfit, ilc, res,
+                   report, single,
                    notes, pol, perr, learned, eiv_info, rec_err, len(exemplars), failed, quick,
                    n)
     _write(out, "table-5.1.md", md, artifacts)
     df.to_csv(os.path.join(out, "table-5.1.csv"), index=False)
     artifacts.append(os.path.join(out, "table-5.1.csv"))
     summary = {"settings": cfg, "timings_s": timings, "T_time_optimal": T_to,
-               "T_learned": T_learned, "T_sto": sched.T, "T_refined": refined_T,
+               "T_learned": T_learned, "T_sto": sto.T, "T_refined": refined_T,
+               "schedule": {"pitch_sign0": sched.pitch_sign0,
+                            "thrust_high0": sched.thrust_high0,
+                            "pitch_switches": list(sched.pitch_switches),
+                            "thrust_switches": list(sched.thrust_switches), "T": sched.T},
+               "costates": cfit.c.tolist(),
                "ilc_error_norms": ilc.error_norms.tolist(),
                "ilc_position_errors": ilc.position_errors.tolist(),
                "gains": pol.policy.gains.tolist(), "residual_weights": res.weights.tolist(),
@@ -245,7 +250,8 @@ def _write(out, name, text, artifacts):
     artifacts.append(path)
 
 
-def _markdown(mean, T_to, T_learned, refined_T, sched, cfit, ilc, res, report, single, notes,
+def _markdown(mean, T_to, T_learned, refined_T, sto, sto_fit, sched, cfit, ilc, res, report,
+              single, notes,
               pol, perr, learned, eiv_info, rec_err, n_ex, n_failed, quick, n) -> str:
     pub = PUBLISHED_5_1
     lines = [f"Table 5.1 reproduced on the simulated mismatched vehicle with gusts "
@@ -263,15 +269,19 @@ def _markdown(mean, T_to, T_learned, refined_T, sched, cfit, ilc, res, report, s
              "method's flight time (time-optimal: the end of its ILC-adapted schedule; new: "
              "when the nominal learned flight settles within 0.1 m of the goal).", "",
              "## Time-optimal baseline", "",
-             f"- switching-time optimization: T = {sched.T:.4f} s, pitch switches "
-             f"{np.round(sched.pitch_switches, 4).tolist()}, thrust switches "
+             f"- switching-time optimization (structures tried, least T kept): T = "
+             f"{sto.T:.4f} s, pitch switches {np.round(sto.pitch_switches, 4).tolist()}, "
+             f"thrust switches {np.round(sto.thrust_switches, 4).tolist()}; costate fit: "
+             f"structure reproduced {sto_fit.structure_matches} (not an extremal)",
+             f"- collocation refinement (free final time, input bounds): T* = {refined_T:.4f} s",
+             f"- its bang-bang structure, least time: T = {sched.T:.4f} s, pitch "
+             f"{'+' if sched.pitch_sign0 > 0 else '-'} then switches "
+             f"{np.round(sched.pitch_switches, 4).tolist()}, thrust "
+             f"{'max' if sched.thrust_high0 else 'min'} then switches "
              f"{np.round(sched.thrust_switches, 4).tolist()}",
-             f"- costate fit: c = {np.round(cfit.c, 5).tolist()}, relative residual "
-             f"{cfit.residual:.2g}, switching structure reproduced: {cfit.structure_matches} "
-             f"(prescribed switches: pitch {np.round(cfit.pitch_switches, 4).tolist()}, thrust "
-             f"{np.round(cfit.thrust_switches, 4).tolist()})",
-             f"- collocation refinement (free final time): "
-             + (f"T* = {refined_T:.4f} s" if refined_T else "not run"),
+             f"- costate fit of that schedule: c = {np.round(cfit.c, 5).tolist()}, relative "
+             f"residual {cfit.residual:.2g}, switching structure reproduced: "
+             f"{cfit.structure_matches}",
              f"- ILC on the mismatched vehicle, weighted terminal error per iteration: "
              + ", ".join(f"{v:.3f}" for v in ilc.error_norms),
              f"- position error at T: first flight {ilc.position_errors[0]:.3f} m, last "
@@ -303,7 +313,8 @@ def _markdown(mean, T_to, T_learned, refined_T, sched, cfit, ilc, res, report, s
                       zip(report.basis_names, eiv_info["weights"], se)]
             lines += ["", f"parameter error (unit-norm): {eiv_info['parameter_error']:.3g}", ""]
     else:
-        lines += ["Errors-in-variables IOC was not run (quick mode).", ""]
+        lines += ["Errors-in-variables IOC was not run (quick mode, or not requested with "
+                  "`--methods residual eiv`).", ""]
     return "\n".join(lines) + "\n"
 
 

@@ -14,9 +14,11 @@ Pontryagin's principle for minimum time (5.19-5.32): with
 ``H = 1 + p^T f`` the costates are ``p1 = c1, p2 = c2, p3 = c3 - c1 t,
 p4 = c4 - c2 t`` (5.22) and ``p5' = (F/m)(p3 cos theta - p4 sin theta)``
 (5.23 with the sine and cosine in their right places, see REFERENCE.md);
-``omega = -omega_max sign(p5)`` off singular arcs (5.29) and
-``F = F_max`` where ``Phi = p3 sin theta + p4 cos theta <= 0``, else
-``F_min`` (5.31-5.32).  The final time is free, so ``H = 0`` throughout.
+``omega = -omega_max sign(p5)`` off singular arcs (5.29) and, since ``F``
+enters ``H`` as ``-Phi F / m`` with ``Phi = p3 sin theta + p4 cos theta``,
+``F = F_max`` where ``Phi > 0``, else ``F_min`` (eq. 5.32 prints the
+inequality the other way round; minimizing 5.20 gives this one).  The final
+time is free, so ``H = 0`` throughout.
 
 The method, step by step (a function each):
 
@@ -48,6 +50,7 @@ from scipy.optimize import least_squares
 from .model import NOMINAL
 
 __all__ = ["PlanarModel", "BangBangSchedule", "propagate", "switching_time_optimization",
+           "schedule_from_trajectory", "polish_schedule",
            "CostateFit", "fit_costates", "extremal", "refine", "planar_problem",
            "ILCResult", "iterative_learning_control", "fly_schedule", "terminal_error"]
 
@@ -189,9 +192,9 @@ def switching_time_optimization(x0, xf, model: PlanarModel = PlanarModel(), *,
     model : PlanarModel
     structures : sequence of (pitch_sign0, thrust_high0, n_pitch, n_thrust), optional
         Candidate switching structures.  Default: the pitch rate flipping 2 or
-        4 times from either sign, the thrust at its maximum with 0 or 2 flips
-        to the minimum (a rest-to-rest translation needs as many parameters
-        as terminal conditions, five).
+        4 times from either sign, the thrust starting at either bound with 0,
+        2 or 4 flips (a rest-to-rest translation needs at least as many
+        parameters as terminal conditions, five).
     weights : (5,) array_like
         Diagonal of ``W`` in (5.33).
     T_guess : float, optional
@@ -216,8 +219,8 @@ def switching_time_optimization(x0, xf, model: PlanarModel = PlanarModel(), *,
     xf = np.asarray(xf, float)
     w = np.sqrt(np.asarray(weights, float))
     if structures is None:
-        structures = [(s, True, n1, n2) for s in (-1, 1) for n1 in (2, 4) for n2 in (0, 2)
-                      if n1 + n2 + 1 >= 5]
+        structures = [(s, hi, n1, n2) for s in (-1, 1) for hi in (True, False)
+                      for n1 in (2, 4) for n2 in (0, 2, 4) if n1 + n2 + 1 >= 5]
     if T_guess is None:
         dist = np.hypot(*(xf[:2] - x0[:2]))
         T_guess = 2.0 * np.sqrt(max(dist, 0.1) / (0.5 * model.gravity))
@@ -405,7 +408,7 @@ def fit_costates(schedule: BangBangSchedule, x0, model: PlanarModel = PlanarMode
         pz.size == len(schedule.pitch_switches) and fz.size == len(schedule.thrust_switches)
         and np.all(np.abs(pz - np.asarray(schedule.pitch_switches)) < tol_t)
         and np.all(np.abs(fz - np.asarray(schedule.thrust_switches)) < tol_t)
-        and bool(np.all((Phi(tt_mid := 0.5 * (seg[:-1] + seg[1:])) <= 0)
+        and bool(np.all((Phi(tt_mid := 0.5 * (seg[:-1] + seg[1:])) > 0)
                         == (schedule.inputs(tt_mid, model)[:, 1] == model.thrust_max))))
     return CostateFit(c, res, A, r, pz, fz, matches, p5, Phi)
 
@@ -415,7 +418,7 @@ def extremal(c, x0, T: float, model: PlanarModel = PlanarModel(), *,
     """The bang-bang extremal of given costate parameters ``c`` from ``x0`` over ``[0, T]``.
 
     Integrates the state and ``p5`` under the minimum-principle controls
-    (5.29, 5.32) with events at the zeros of ``p5`` and ``Phi``; ``p5(0)``
+    (5.29, and 5.32 with its inequality corrected) with events at the zeros of ``p5`` and ``Phi``; ``p5(0)``
     comes from ``H = 0`` (its magnitude) and ``pitch_sign0`` (the sign of
     ``omega(0)``; by default the one that makes ``H = 0`` solvable).  The
     result is an exact extremal of the time-optimal problem to the state it
@@ -433,7 +436,7 @@ def extremal(c, x0, T: float, model: PlanarModel = PlanarModel(), *,
 
     def thrust(t, x):
         Phi = (c[2] - c[0] * t) * np.sin(x[4]) + (c[3] - c[1] * t) * np.cos(x[4])
-        return model.thrust_max if Phi <= 0 else model.thrust_min
+        return model.thrust_max if Phi > 0 else model.thrust_min
 
     F0 = thrust(0.0, x0)
     N0 = 1.0 + _hamiltonian_terms(np.zeros(1), x0[None], np.array([[0.0, F0]]), model)[0] @ c
@@ -662,3 +665,54 @@ def iterative_learning_control(schedule: BangBangSchedule, vehicle, x0, xf,
         P[:-1] = np.clip(P[:-1], 1e-3, P[-1] - 1e-3)
     errors = np.array(errors)
     return ILCResult(schedules, errors, np.linalg.norm(errors, axis=1), np.array(pos), J)
+
+
+def schedule_from_trajectory(traj, model: PlanarModel = PlanarModel(), *,
+                             samples: int = 4000) -> BangBangSchedule:
+    """The bang-bang structure of a (refined) trajectory's inputs.
+
+    Each input is classified by the bound it is nearer to on a fine grid;
+    a switch is placed midway through each change.  The result seeds a
+    switching-time optimization with that structure
+    (:func:`polish_schedule`).
+    """
+    t = np.linspace(traj.t0, traj.tf, samples)
+    u = traj.input_at(t)
+    pitch = np.where(u[:, 0] >= 0, 1, -1)
+    mid = 0.5 * (model.thrust_min + model.thrust_max)
+    high = u[:, 1] >= mid
+
+    def switches(levels):
+        k = np.flatnonzero(levels[1:] != levels[:-1])
+        return tuple(0.5 * (t[k] + t[k + 1]))
+
+    return BangBangSchedule(int(pitch[0]), bool(high[0]), switches(pitch), switches(high),
+                            float(traj.tf))
+
+
+def polish_schedule(schedule: BangBangSchedule, x0, xf, model: PlanarModel = PlanarModel(),
+                    ) -> BangBangSchedule:
+    """The least final time of a given switching structure that meets the goal exactly.
+
+    ``min T`` over the switching times and ``T`` subject to ``x(T) = xf``
+    (SLSQP from ``schedule``'s own times): with more switching times than
+    terminal conditions, (5.33) alone leaves a family of schedules, and the
+    time-optimal one among them is the extremal.
+    """
+    from scipy.optimize import minimize
+    x0, xf = np.asarray(x0, float), np.asarray(xf, float)
+    P0 = schedule.parameters
+
+    def cons(P):
+        return propagate(schedule.with_parameters(P), x0, model) - xf
+
+    order = np.diff(np.eye(P0.size), axis=0)   # consecutive differences
+    n1 = len(schedule.pitch_switches)
+    rows = [r for j, r in enumerate(order) if j != n1 - 1 or n1 == 0]
+    ineq = [{"type": "ineq", "fun": lambda P, A=np.array(rows): A @ P}] if rows else []
+    sol = minimize(lambda P: P[-1], P0, jac=lambda P: np.eye(P0.size)[-1], method="SLSQP",
+                   constraints=[{"type": "eq", "fun": cons}] + ineq,
+                   bounds=[(0.0, None)] * P0.size, options={"ftol": 1e-14, "maxiter": 500})
+    if not sol.success or np.abs(cons(sol.x)).max() > 1e-8:
+        raise RuntimeError(f"polishing the schedule failed: {sol.message}")
+    return schedule.with_parameters(sol.x)

@@ -1,0 +1,89 @@
+"""Learning the quadrotor's cost (5.2.2), its identifiability, and the PD policy (5.2.4)."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from invoc import fit, solve_forward
+from invoc.systems import quadrotor as Q
+from invoc.systems.quadrotor import demonstrations as D
+from invoc.systems.quadrotor import learning as L
+from invoc.systems.quadrotor import policy as P
+
+PROBLEM = Q.problem(goal=D.GOAL, tf=D.HORIZON, terminal="fixed")
+
+
+@pytest.fixture(scope="module")
+def perfect_flights():
+    """Optimal flights of the pilot's weights from three 3-D perturbed starts (40 x 8 mesh)."""
+    rng = np.random.default_rng(0)
+    starts = D.perturbed_starts(3, rng, position=0.3, velocity=0.3, attitude=0.1, yaw=0.1,
+                                rates=0.3)
+    xf = Q.hover_state(D.GOAL)
+    return [solve_forward(PROBLEM, D.PILOT_WEIGHTS, x0, xf, intervals=40, degree=8,
+                          warm_start=Q.hover_guess(PROBLEM, x0, xf)) for x0 in starts]
+
+
+def test_residual_recovers_the_16_weights_from_perfect_flights(perfect_flights):
+    report = L.identifiability_report(PROBLEM, perfect_flights)
+    assert "undetermined" not in report.status
+    res = fit(PROBLEM, perfect_flights, method="residual")
+    determined = np.array([s in ("determined", "fixed") for s in report.status])
+    rel = np.abs(res.weights - D.PILOT_WEIGHTS) / D.PILOT_WEIGHTS
+    assert determined.sum() >= 12
+    assert rel[determined].max() < 1e-6
+
+
+def test_single_planar_maneuver_leaves_lateral_and_heading_weights_undetermined(
+        perfect_flights):
+    xf = Q.hover_state(D.GOAL)
+    planar = solve_forward(PROBLEM, D.PILOT_WEIGHTS, Q.hover_state(), xf, intervals=30,
+                           degree=6, warm_start=Q.hover_guess(PROBLEM, Q.hover_state(), xf))
+    report = L.identifiability_report(PROBLEM, [planar])
+    weak = set(report.names("undetermined")) | set(report.names("weak"))
+    # A flight in the x-z plane never excites these features' gradients.
+    for name in ("(y-yg)^2", "vy^2", "phi^2", "(psi-psig)^2", "p^2", "r^2", "u1^2", "u3^2"):
+        assert name in weak, name
+    for name in ("vx^2", "u2^2"):
+        assert report.status[Q.BASIS_NAMES.index(name)] == "determined"
+    completed, notes = L.complete_weights(report.weights, report)
+    assert np.all(completed > 0) and notes
+    # Tying the symmetric weights makes the planar maneuver informative about y, roll, p, u1.
+    tied, _ = L.fit_tied(PROBLEM, [planar])
+    for a, b in L.SYMMETRIC_PAIRS:
+        assert tied[a] == tied[b]
+
+
+def _pd_flight(K, goal, x0, yaw0, t):
+    """Positions and yaw of the point-mass PD closed loop (5.12-5.13), with derivatives."""
+    derivs = np.zeros((5, t.size, 3))
+    for i in range(3):
+        a, b = K[i], K[3 + i]
+        sol = solve_ivp(lambda s, z: [z[1], -a * z[0] - b * z[1]], (0, t[-1]),
+                        [x0[i] - goal[i], 0.0], t_eval=t, rtol=1e-12, atol=1e-13)
+        e, ed = sol.y
+        edd = -a * e - b * ed
+        e3 = -a * ed - b * edd
+        e4 = -a * edd - b * e3
+        derivs[:, :, i] = [e + goal[i], ed, edd, e3, e4]
+    a, b = K[7], K[8]
+    sol = solve_ivp(lambda s, z: [z[1], -a * z[0] - b * z[1]], (0, t[-1]), [yaw0, 0.0],
+                    t_eval=t, rtol=1e-12, atol=1e-13)
+    yd = np.array([sol.y[0], sol.y[1], -a * sol.y[0] - b * sol.y[1]])
+    return derivs, yd
+
+
+def test_pd_policy_least_squares_recovers_known_gains():
+    """Full-state flights of a known PD law (built by the exact flatness map) give its gains back."""
+    from invoc import Trajectory
+    K = np.array([6.0, 5.0, 9.0, 4.0, 3.5, 5.0, 0.0, 4.0, 3.0])
+    goal = np.array([2.0, 0.0, 0.0])
+    t = np.linspace(0, 3, 601)
+    flights = []
+    for x0, yaw0 in (([0.0, 0.3, -0.2], 0.3), ([0.5, -0.4, 0.3], -0.2)):
+        d, yd = _pd_flight(K, goal, np.array(x0), yaw0, t)
+        x, u = Q.flat_map(d, yd)
+        flights.append(Trajectory(t, x, u))
+    res = P.fit_pd_policy(flights, goal)
+    np.testing.assert_allclose(res.policy.gains, K, rtol=1e-4, atol=1e-6)
+    assert np.all(res.r_squared > 0.9999)
