@@ -1,0 +1,193 @@
+"""Pooled residual fits of many unicycle observations: in process, ``n_jobs=2``, Dask.
+
+Fits ``M`` = 100, 1,000 and 10,000 unicycle observations (1000 samples each,
+``costates=False``) three ways, in the same run:
+
+* in process (``n_jobs=1``);
+* ``n_jobs=2`` (joblib's loky processes, the observations split in 8 chunks);
+* ``client=`` a 2-worker :class:`distributed.LocalCluster` (worker processes,
+  one thread each, loopback), the observations in chunks of
+  ``invoc.ioc.residual.CLUSTER_CHUNK``, at most two chunks per worker in
+  flight.
+
+For each: wall time, time per observation, the peak resident memory of the
+client process and of the largest worker process during the fit (sampled
+every 20 ms with psutil), time(1,000) / time(100) and time(10,000) /
+time(1,000) (linear: 10; target, issue 16: <= 11 each), and, for the
+cluster, the number of tasks run against the number of chunks (each chunk's
+data is part of its task, so a task run is one shipment of its
+observations: equal counts mean no observation was sent twice).  The weights
+of the three are compared (they must agree to rounding).
+
+Observations: ``--distinct`` (default 50) collocation solves from random
+``x0 ~ N(0, 5 I)`` with one set of weights, resampled on 1000 points and
+cycled; every observation is a separate Trajectory and is reduced in full.
+The client holds all observations (about 0.1 MB each); that memory is
+reported separately ("data").
+
+The machine's load average is printed before and after: on a shared machine
+the absolute times move with the load, the ratios much less.
+
+Run:  python benchmarks/bench_scale.py [--sizes 100 1000 10000] [--distinct 50]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import threading
+import time
+import warnings
+
+import numpy as np
+import psutil
+
+import invoc
+from invoc import Trajectory, fit, solve_forward
+from invoc.systems import unicycle
+
+SAMPLES = 1000
+TRUTH = np.array([1.0, 0.6, 0.3, 0.8])
+
+
+class PeakMemory:
+    """Peak RSS of this process and of each of its descendants while active."""
+
+    def __init__(self, interval=0.02):
+        self.interval, self.peaks = interval, {}
+        self._stop = threading.Event()
+
+    def _sample(self):
+        me = psutil.Process()
+        for proc in [me] + me.children(recursive=True):
+            try:
+                rss = proc.memory_info().rss
+            except psutil.Error:
+                continue
+            self.peaks[proc.pid] = max(self.peaks.get(proc.pid, 0), rss)
+
+    def _run(self):
+        while not self._stop.wait(self.interval):
+            self._sample()
+
+    def __enter__(self):
+        self._sample()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self._sample()
+
+    def client(self):
+        return self.peaks.get(os.getpid(), 0)
+
+    def largest_child(self, exclude=()):
+        others = [v for pid, v in self.peaks.items() if pid != os.getpid() and pid not in exclude]
+        return max(others, default=0)
+
+
+def observations(distinct, count):
+    problem = unicycle()
+    rng = np.random.default_rng(1)
+    base, warm = [], None
+    while len(base) < distinct:
+        x0 = rng.normal(0.0, np.sqrt(5.0), 3)
+        try:
+            traj = solve_forward(problem, TRUTH, x0, warm_start=warm)
+        except invoc.ForwardSolveError:
+            continue
+        base.append(traj)
+        warm = traj
+    t = np.linspace(0.0, problem.tf, SAMPLES)
+    samples = [(b.state_at(t), b.input_at(t)) for b in base]
+    obs = [Trajectory(t, *samples[i % distinct]) for i in range(count)]
+    return problem, obs
+
+
+def mb(nbytes):
+    return nbytes / 2 ** 20
+
+
+def run(label, problem, obs, sizes, **options):
+    rows, weights = [], None
+    for M in sizes:
+        with PeakMemory() as mem:
+            start = time.perf_counter()
+            res = fit(problem, obs[:M], method="residual", costates=False, **options)
+            wall = time.perf_counter() - start
+        share = res.extra["reduction_cpu_time"] / max(res.extra["reduction_busy_time"], 1e-12)
+        rows.append((M, wall, mem.client(), mem.largest_child(),
+                     share))
+        weights = res.weights
+        print(f"{label:10s} {M:6d} {wall:9.2f} s {1e3 * wall / M:8.2f} ms/obs "
+              f"client {mb(mem.client()):7.0f} MB  largest worker "
+              f"{mb(mem.largest_child()):7.0f} MB  core share {share:4.2f}", flush=True)
+    return rows, weights
+
+
+def ratios(rows):
+    t = {M: w for M, w, *_ in rows}
+    out = []
+    for a, b in ((100, 1000), (1000, 10000)):
+        if a in t and b in t:
+            out.append(f"time({b})/time({a}) = {t[b] / t[a]:.2f}")
+    return "; ".join(out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[100, 1000, 10000])
+    ap.add_argument("--distinct", type=int, default=50)
+    ap.add_argument("--modes", nargs="+", default=["process", "n_jobs=2", "dask"],
+                    choices=["process", "n_jobs=2", "dask"])
+    args = ap.parse_args(argv)
+    warnings.simplefilter("error", invoc.IdentifiabilityWarning)
+    print(f"invoc {invoc.__version__}, {os.cpu_count()} CPUs, load average "
+          f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    start = time.perf_counter()
+    rss0 = psutil.Process().memory_info().rss
+    problem, obs = observations(args.distinct, max(args.sizes))
+    print(f"{len(obs)} observations of {SAMPLES} samples ({args.distinct} distinct solves) "
+          f"made in {time.perf_counter() - start:.1f} s; data "
+          f"{mb(psutil.Process().memory_info().rss - rss0):.0f} MB in the client")
+    fit(problem, obs[:2], method="residual")                     # compile in the client
+    print(f"{'':10s} {'M':>6s} {'wall':>11s}")
+    results = {}
+    if "process" in args.modes:
+        results["process"] = run("process", problem, obs, args.sizes)
+    if "n_jobs=2" in args.modes:
+        fit(problem, obs[:4], method="residual", n_jobs=2)        # start the workers
+        results["n_jobs=2"] = run("n_jobs=2", problem, obs, args.sizes, n_jobs=2)
+    if "dask" in args.modes:
+        from distributed import Client, LocalCluster
+        from invoc.ioc.residual import CLUSTER_CHUNK
+        with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                          host="127.0.0.1", dashboard_address=None, silence_logs=40) as cluster, \
+                Client(cluster) as client:
+            client.wait_for_workers(2)
+            fit(problem, obs[:4], method="residual", client=client)   # warm the workers
+            from distributed import get_task_stream
+            with get_task_stream(client) as ts:
+                results["dask"] = run("dask", problem, obs, args.sizes, client=client)
+            tasks = [t for t in ts.data if str(t["key"]).startswith("invoc-residual")]
+            keys = [t["key"] for t in tasks]
+            chunks = sum(-(-M // max(1, min(CLUSTER_CHUNK, -(-M // 8)))) for M in args.sizes)
+            print(f"dask: {len(tasks)} tasks run ({len(set(keys))} distinct) for {chunks} "
+                  f"chunks: each observation's data sent to a worker "
+                  f"{'once' if len(set(keys)) == len(keys) == chunks else 'MORE THAN ONCE'}")
+    print()
+    for label, (rows, _) in results.items():
+        print(f"{label:10s} {ratios(rows)}   (linear: 10; target <= 11)")
+    labels = list(results)
+    for other in labels[1:]:
+        diff = np.abs(results[other][1] - results[labels[0]][1]).max()
+        print(f"max |weights({other}) - weights({labels[0]})| at M = {max(args.sizes)}: "
+              f"{diff:.1e}")
+    print(f"load average at the end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+
+
+if __name__ == "__main__":
+    main()
