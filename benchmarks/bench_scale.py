@@ -43,11 +43,8 @@ import numpy as np
 import psutil
 
 import invoc
-from invoc import Trajectory, fit, solve_forward
-from invoc.systems import unicycle
-
-SAMPLES = 1000
-TRUTH = np.array([1.0, 0.6, 0.3, 0.8])
+from bench_residual import SAMPLES, unicycle_set
+from invoc import fit
 
 
 class PeakMemory:
@@ -90,20 +87,8 @@ class PeakMemory:
 
 
 def observations(distinct, count):
-    problem = unicycle()
-    rng = np.random.default_rng(1)
-    base, warm = [], None
-    while len(base) < distinct:
-        x0 = rng.normal(0.0, np.sqrt(5.0), 3)
-        try:
-            traj = solve_forward(problem, TRUTH, x0, warm_start=warm)
-        except invoc.ForwardSolveError:
-            continue
-        base.append(traj)
-        warm = traj
-    t = np.linspace(0.0, problem.tf, SAMPLES)
-    samples = [(b.state_at(t), b.input_at(t)) for b in base]
-    obs = [Trajectory(t, *samples[i % distinct]) for i in range(count)]
+    # bench_residual's pooled set: the same solves, resampled and cycled.
+    problem, _, obs, _ = unicycle_set(distinct, count)
     return problem, obs
 
 

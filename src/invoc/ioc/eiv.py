@@ -51,6 +51,7 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -59,7 +60,7 @@ from ..errors import IdentifiabilityWarning, IOCSolveError
 from .._blas import apply_solver_threads
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
 from ..trajectory import SolverStats, Trajectory
-from ._uncertainty import weight_covariance
+from ._uncertainty import WeightCovariance, constrained_least_squares_covariance
 from .result import IOCResult
 
 __all__ = ["fit_eiv", "estimate_noise_levels", "ACCEPT_FIT"]
@@ -173,12 +174,23 @@ class _Block:
         Ex, Eu = grid.interpolation_matrices(data.t)
         model = ca.vertcat(ca.mtimes(self.X, Ex.T), ca.mtimes(self.U, Eu.T))   # (n+m, S)
         rows = [int(j) for j in data.channels]
-        resid = (model[rows, :] - ca.DM(data.values.T)) / ca.DM(sigma[rows])
+        # The measured values and the channels' inverse noise levels are
+        # parameters of the NLP, not constants: one solver then serves any
+        # data at the same sample times and channels (_cached_solver).
+        self.Y = ca.MX.sym("Y", len(rows), len(data.t))
+        self.inv_sigma = ca.MX.sym("inv_sigma", len(rows))
+        resid = ca.mtimes(ca.diag(self.inv_sigma), model[rows, :] - self.Y)
+        self.params = [ca.vec(self.Y), self.inv_sigma]
         self.resid = ca.vec(resid)      # normalized misfit: unit noise variance per entry
         self.sq = ca.sumsqr(resid)
         self.n_values = data.values.size
         self.reg = input_reg * ca.sumsqr(self.U) / max(Nc * m, 1)
         self.vars = [ca.vec(self.X), ca.vec(self.U)] + ([ca.vec(self.P)] if optimality else [])
+
+    @staticmethod
+    def param_values(data: _Data, sigma: np.ndarray) -> np.ndarray:
+        """Values of :attr:`params` for ``data`` (``vec`` is column-major: sample by sample)."""
+        return np.concatenate([data.values.ravel(), 1.0 / sigma[data.channels]])
 
     def unpack(self, w, n, m):
         Nc = self.grid.Nc
@@ -204,13 +216,57 @@ def _initial_block_guess(grid: LGRGrid, data: _Data, n: int, m: int):
     return X, U
 
 
-def _solve(nlp, x0, lbx, ubx, ng, ipopt_options, what):
-    opts = {"expand": True, "print_time": False, "ipopt": ipopt_options}
+#: NLPs kept per problem (each with its IPOPT instance): a repeated fit of
+#: new data at the same sample times and channels reuses them.
+SOLVER_CACHE_SIZE = 16
+
+
+def _structure_key(grid: LGRGrid, data: _Data) -> tuple:
+    """What an NLP depends on besides the data values: mesh, sample times, channels."""
+    import hashlib
+    digest = hashlib.sha1(np.ascontiguousarray(data.t, float).tobytes()).hexdigest()
+    return (grid.Ni, grid.d, hashlib.sha1(np.asarray(grid.edges, float).tobytes()).hexdigest(),
+            digest,
+            tuple(int(c) for c in data.channels))
+
+
+def _cached_solver(problem, key, build):
+    """``build()``'s value for ``key``, built once per problem (least recently used kept).
+
+    Returns the cached value and whether it was built now.
+    """
+    from collections import OrderedDict
+    cache = problem.__dict__.setdefault("_eiv_solvers", OrderedDict())
+    value = cache.pop(key, None)
+    fresh = value is None
+    if fresh:
+        value = build()
+    cache[key] = value
+    while len(cache) > SOLVER_CACHE_SIZE:
+        cache.popitem(last=False)
+    return value, fresh
+
+
+@lru_cache(maxsize=64)
+def _grid(t0: float, tf: float, intervals: int, degree: int) -> LGRGrid:
+    # Building the Radau tables costs about 0.1 s; the grid is read-only.
+    return LGRGrid(t0, tf, Mesh.make(intervals, degree))
+
+
+def _csc(J: ca.DM):
+    import scipy.sparse as sp
+    rows, cols = J.sparsity().get_triplet()
+    return sp.csc_matrix((np.asarray(J.nonzeros(), float), (rows, cols)), shape=J.shape)
+
+
+def _nlpsol(what, nlp, ipopt_options):
     apply_solver_threads()
-    solver = ca.nlpsol(what, "ipopt", nlp, opts)
-    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=np.zeros(ng), ubg=np.zeros(ng))
-    st = solver.stats()
-    return sol, st
+    return ca.nlpsol(what, "ipopt", nlp,
+                     {"expand": True, "print_time": False, "ipopt": ipopt_options})
+
+
+def _options_key(options: dict) -> tuple:
+    return tuple(sorted((str(k), repr(v)) for k, v in options.items()))
 
 
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
@@ -314,23 +370,32 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     grids = []
     for d in data:
         Ni = intervals if intervals is not None else int(np.clip(-(-len(d.t) // 4), 10, 200))
-        grids.append(LGRGrid(problem.t0, problem.tf, Mesh.make(Ni, degree)))
+        grids.append(_grid(float(problem.t0), float(problem.tf), Ni, int(degree)))
 
     # (1) dynamics-constrained fit of each observation: completes the channels.
     # It runs on a coarse mesh (about one interval per 12 samples): with the
     # input free, a mesh as fine as the final one would interpolate the noise
     # and give the residual method a wiggly start.
-    fits, n_values, init_failures = [], 0, []
+    fits, n_values, init_failures, built = [], 0, [], []
     for i, (grid, d) in enumerate(zip(grids, data)):
-        coarse = LGRGrid(problem.t0, problem.tf,
-                         Mesh.make(int(np.clip(len(d.t) // 12, 4, 50)), grid.d))
-        blk = _Block(problem, coarse, d, sigma, None, transversality=False,
-                     free_final_time=False, optimality=False, input_reg=input_regularization)
+        coarse = _grid(float(problem.t0), float(problem.tf),
+                       int(np.clip(len(d.t) // 12, 4, 50)), grid.d)
+
+        def build_fit(coarse=coarse, d=d):
+            blk = _Block(problem, coarse, d, sigma, None, transversality=False,
+                         free_final_time=False, optimality=False,
+                         input_reg=input_regularization)
+            nlp = {"x": ca.vertcat(*blk.vars), "p": ca.vertcat(*blk.params),
+                   "f": blk.sq / blk.n_values + blk.reg, "g": blk.g}
+            return blk, _nlpsol("eiv_fit", nlp, dict(DEFAULT_IPOPT_OPTIONS))
+
+        (blk, fit_solver), fresh = _cached_solver(
+            problem, ("fit", _structure_key(coarse, d), float(input_regularization)), build_fit)
+        built.append(fresh)
         X0, U0 = _initial_block_guess(coarse, d, n, m)
         w0 = np.concatenate([X0.ravel(), U0.ravel()])
-        nlp = {"x": ca.vertcat(*blk.vars), "f": blk.sq / blk.n_values + blk.reg, "g": blk.g}
-        sol, st = _solve(nlp, w0, -np.inf, np.inf, blk.g.shape[0], dict(DEFAULT_IPOPT_OPTIONS),
-                         "eiv_fit")
+        sol = fit_solver(x0=w0, p=_Block.param_values(d, sigma), lbg=0.0, ubg=0.0)
+        st = fit_solver.stats()
         if not st.get("success", False):
             msg = (f"the initialization fit of observation {i} did not converge: "
                    f"IPOPT status {st.get('return_status')!r}")
@@ -370,30 +435,49 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
             fallback = f"fallback (unit weights, zero costates): residual start failed: {exc}"
         starts.append((fallback, unit, zeros))
 
-    # (3) the full errors-in-variables problem, built once, solved from each
-    # start in turn until one converges.
-    c = ca.MX.sym("c", k)
-    blocks = [_Block(problem, g, d, sigma, c, transversality=transversality,
-                     free_final_time=free_final_time, optimality=True, input_reg=0.0)
-              for g, d in zip(grids, data)]
-    J = sum(b.sq for b in blocks) / n_values
-    g_all = ca.vertcat(*[b.g for b in blocks])
-    w = ca.vertcat(c, *[v for b in blocks for v in b.vars])
+    # (3) the full errors-in-variables problem, built once per structure
+    # (meshes, sample times, channels, conditions, IPOPT options) and cached
+    # on the problem with the data as parameters, solved from each start in
+    # turn until one converges.
+    def build_full():
+        c = ca.MX.sym("c", k)
+        blocks = [_Block(problem, g, d, sigma, c, transversality=transversality,
+                         free_final_time=free_final_time, optimality=True, input_reg=0.0)
+                  for g, d in zip(grids, data)]
+        J = sum(b.sq for b in blocks) / sum(b.n_values for b in blocks)
+        g_all = ca.vertcat(*[b.g for b in blocks])
+        w = ca.vertcat(c, *[v for b in blocks for v in b.vars])
+        params = ca.vertcat(*[v for b in blocks for v in b.params])
+        solver = _nlpsol("eiv", {"x": w, "p": params, "f": J, "g": g_all}, opts)
+        # Jacobians of the misfit and the constraints, for the weights'
+        # covariance (built with the solver, reused with it).
+        resid = ca.vertcat(*[b.resid for b in blocks])
+        jac = ca.Function("eiv_jacobians", [w, params],
+                          [ca.jacobian(resid, w), ca.jacobian(g_all, w)])
+        try:
+            jac = jac.expand()
+        except RuntimeError:     # not expandable (MX-only nodes): keep MX
+            pass
+        return blocks, w, params, g_all, solver, jac
+
+    full_key = ("eiv", tuple(_structure_key(g, d) for g, d in zip(grids, data)),
+                bool(transversality), bool(free_final_time), _options_key(opts))
+    (blocks, w, params, g_all, solver, jac), fresh = _cached_solver(problem, full_key,
+                                                                    build_full)
+    built.append(fresh)
+    pvals = np.concatenate([_Block.param_values(d, sigma) for d in data])
     lbx = np.full(w.shape[0], -np.inf)
     ubx = np.full(w.shape[0], np.inf)
     if nonnegative:
         lbx[:k] = 0.0
     lbx[normalization_index] = ubx[normalization_index] = normalization_value
-    apply_solver_threads()
-    solver = ca.nlpsol("eiv", "ipopt", {"x": w, "f": J, "g": g_all},
-                       {"expand": True, "print_time": False, "ipopt": opts})
     tried, best = [], None
     for start_kind, c0, P0s in starts:
         c0 = np.maximum(c0, 0.0) if nonnegative else np.asarray(c0, float).copy()
         c0[normalization_index] = normalization_value
         w0 = np.concatenate([c0] + [np.concatenate([X.ravel(), U.ravel(), P.ravel()])
                                     for (X, U, _), P in zip(fits, P0s)])
-        sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        sol = solver(x0=w0, p=pvals, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
         st = solver.stats()
         ok = bool(st.get("success", False))
         tried.append(f"{start_kind.split(':')[0]}: {st.get('return_status')} "
@@ -413,7 +497,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                             f"status {status!r}; tried {'; '.join(tried)}")
 
     trajectories, per_obs, off = [], [], k
-    for b in blocks:
+    for b, d in zip(blocks, data):
         size = b.size(n, m)
         X, U, P = b.unpack(wopt[off: off + size], n, m)
         off += size
@@ -425,15 +509,20 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         trajectories.append(Trajectory._from_interpolants(
             t, X, np.vstack([u_pp(t[:1]), U]), P, x_pp, u_pp, p_pp, stats=stats,
             quad_points=g.d + 1, breaks=g.edges))
-        Ex, Eu = g.interpolation_matrices(b.data.t)
-        model = np.hstack([np.asarray(Ex) @ X, np.asarray(Eu) @ U])[:, b.data.channels]
-        per_obs.append(float(np.sum(((model - b.data.values) / sigma[b.data.channels]) ** 2)
+        Ex, Eu = g.interpolation_matrices(d.t)
+        model = np.hstack([np.asarray(Ex) @ X, np.asarray(Eu) @ U])[:, d.channels]
+        per_obs.append(float(np.sum(((model - d.values) / sigma[d.channels]) ** 2)
                              / b.n_values))
     gof = float(sol["f"])
     fixed = [normalization_index]
     if nonnegative:    # a weight at its bound 0 is held there, like the normalized one
         fixed += [j for j in range(k) if j != normalization_index and weights[j] <= 1e-9]
-    unc = weight_covariance(w, ca.vertcat(*[b.resid for b in blocks]), g_all, wopt, fixed, k)
+    try:
+        Jr, Jg = jac(wopt, pvals)
+        unc = constrained_least_squares_covariance(_csc(Jr), _csc(Jg), fixed, range(k))
+    except RuntimeError as exc:
+        unc = WeightCovariance(np.full((k, k), np.nan), np.full(k, np.nan),
+                               f"the Jacobians could not be evaluated: {exc}")
     diag = _identifiability(problem, trajectories, normalization_index, normalization_value,
                             transversality, final_time)
     names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
@@ -454,6 +543,8 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                      nonnegative=nonnegative, transversality=transversality,
                      final_time=final_time),
         extra={"start": start_kind, "initial_weights": c0, "starts_tried": tried,
+               "solver_cached": not built[-1],
+               "initialization_solvers_cached": int(sum(not b for b in built[:-1])),
                "initialization_failures": init_failures,
                "standard_errors_message": unc.message})
 
