@@ -114,6 +114,8 @@ nav:
       - The residual method: residual.md
       - Errors-in-variables: eiv.md
       - The three prior methods: prior_methods.md
+      - Discrete time, DDP and iLQR: discrete.md
+      - "Scale: Dask clusters": scale.md
       - Misprints: misprints.md
   - API reference: reference/
   - Writing these pages: contributing-docs.md

@@ -12,6 +12,7 @@ temporary folder (as ``tests/test_readme.py`` does for the README).
   argument parser and its experiment, systems and methods looked up in the
   registry;
 * ``pip install`` must name extras that ``pyproject.toml`` defines;
+  ``python3 benchmarks/NAME.py`` (timing runs) must name an existing script;
   ``mkdocs build --strict`` / ``mkdocs serve`` are what
   ``tests/docs/test_site_build.py`` runs; ``python3 -m pytest`` is this suite.
 
@@ -37,6 +38,13 @@ RUN_ELSEWHERE = {
     "residual.md": "tests/ioc/test_residual_docs.py",
     "observations.md": "tests/observe/test_docs.py",
     "eiv.md": "tests/ioc/test_eiv.py",
+}
+
+# Pages whose python blocks cannot run here, with the reason; they are compiled.
+CANNOT_RUN = {
+    "scale.md": "its examples connect to a Dask scheduler at an address of the reader's "
+                "cluster (tcp://10.0.0.5:8786); tests/ioc/test_residual_dask.py and "
+                "tests/experiments run the same calls on a LocalCluster",
 }
 
 # Names a page's examples take from the surrounding text rather than define.
@@ -93,8 +101,16 @@ def python_blocks(page: str) -> list[str]:
     return [body for lang, body in blocks(page) if lang in ("python", "py")]
 
 
-@pytest.mark.parametrize("page", [p for p in PAGES
-                                  if p not in RUN_ELSEWHERE and python_blocks(p)])
+@pytest.mark.parametrize("page", [p for p in PAGES if p in CANNOT_RUN])
+def test_python_blocks_that_cannot_run_compile(page):
+    code = python_blocks(page)
+    assert code, f"{page} has no python blocks: remove it from CANNOT_RUN"
+    for i, body in enumerate(code):
+        compile(body, f"docs/{page} python block {i + 1}", "exec")
+
+
+@pytest.mark.parametrize("page", [p for p in PAGES if p not in RUN_ELSEWHERE
+                                  and p not in CANNOT_RUN and python_blocks(p)])
 def test_python_blocks_run(page, tmp_path, monkeypatch):
     code = python_blocks(page)
     monkeypatch.chdir(tmp_path)
@@ -164,11 +180,16 @@ def run_command(command: str, shown: list[str], capsys):
         argv = shlex.split(part)
         if argv[:2] == ["python3", "-m"]:
             argv = argv[2:]
+        elif argv[0] == "python3":
+            argv = argv[1:]
         last = part == command.split("&&")[-1].strip()
         if argv[0] == "pip":
             check_pip(argv)
         elif argv == ["pytest"]:
             pass
+        elif argv[0].startswith("benchmarks/"):
+            # Timing runs (minutes, their figures are notes): the script must exist.
+            assert (ROOT / argv[0]).is_file(), f"no benchmark {argv[0]}"
         elif argv[0] == "mkdocs":
             assert argv[1:] in (["serve"], ["build", "--strict"]), argv
         elif argv[0] == "invoc":
