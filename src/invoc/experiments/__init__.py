@@ -51,6 +51,13 @@ EXPERIMENTS = {
     "table-5.1": _Spec("table51:table_5_1", "quadrotor: learning from demonstration against "
                        "time-optimal control (Table 5.1, figs. 5.2-5.6)", 1, 1,
                        ("residual", "eiv"), ("quadrotor",), ("residual",)),
+    "table-C.1": _Spec("discrete:table_c_1", "LQR against DDP on a linear-quadratic problem "
+                       "(eqs. C.42-C.45, Table C.1)", 1, 1, ("ddp",)),
+    "fig-C.4": _Spec("discrete:fig_c_4", "DDP on the saturated double integrator for "
+                     "decreasing R (eqs. C.46-C.62, fig. C.4)", 1, 1, ("ddp",)),
+    "quadrotor-discrete": _Spec("discrete:quadrotor_discrete", "discrete residual and "
+                                "errors-in-variables IOC on the 13-state discrete quadrotor",
+                                5, 1, ("residual", "eiv")),
 }
 
 
