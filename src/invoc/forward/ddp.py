@@ -65,7 +65,6 @@ programming", ICRA 2014.
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass
 
