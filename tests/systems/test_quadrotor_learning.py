@@ -87,3 +87,24 @@ def test_pd_policy_least_squares_recovers_known_gains():
     res = P.fit_pd_policy(flights, goal)
     np.testing.assert_allclose(res.policy.gains, K, rtol=1e-4, atol=1e-6)
     assert np.all(res.r_squared > 0.9999)
+
+
+def test_demonstration_record_and_reconstruction():
+    """A pilot demonstration: 50 Hz record with hover margins; the flatness reconstruction of
+    the manoeuvre follows the true flight's position and attitude (no spline-end wiggle)."""
+    demo = D.demonstrations(1, seed=3)[0]
+    rec = demo.record
+    assert rec.channels == ("x1", "x2", "x3", "x9")
+    assert rec.t[0] == pytest.approx(-0.5) and rec.t[-1] == pytest.approx(3.5)
+    assert np.allclose(np.diff(rec.t), 0.02)
+    man = demo.maneuver
+    assert man.t[0] == pytest.approx(0.0) and man.t[-1] == pytest.approx(3.0)
+    traj = demo.reconstruct()
+    assert traj.t0 == 0.0 and traj.tf == pytest.approx(3.0)
+    fl = demo.flight
+    sel = fl.t <= 3.0
+    err = np.abs(traj.state_at(fl.t[sel]) - fl.x[0, sel])
+    assert err[:, :3].max() < 0.01                  # positions: mm noise, smoothed
+    assert err[:, 6:9].max() < 0.2                  # attitude: a few degrees at worst
+    x_end = fl.x[0, sel][-1, :3]
+    assert np.linalg.norm(x_end - D.GOAL) < 0.3     # the pilot got there

@@ -105,11 +105,9 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
 
     # 2. Flatness and IOC ----------------------------------------------------
     t0 = time.perf_counter()
-    noise = (*(D.MOCAP_NOISE[0],) * 3, D.MOCAP_NOISE[1])
-    recon = [Q.flat_trajectory(d.record.t, d.record.values[:, :3], d.record.values[:, 3],
-                               noise=noise) for d in demos]
-    tq = demos[0].flight.t[10:-10]
-    rec_err = np.abs(recon[0].state_at(tq) - demos[0].flight.x[0, 10:-10]).max(axis=0)
+    recon = [d.reconstruct() for d in demos]
+    tq = demos[0].flight.t[demos[0].flight.t <= tf]
+    rec_err = np.abs(recon[0].state_at(tq) - demos[0].flight.x[0, :tq.size]).max(axis=0)
     res = fit(prob, recon, method="residual")
     timings["residual"] = time.perf_counter() - t0
     single = L.identifiability_report(prob, [d.intent for d in demos[:1]])
@@ -127,7 +125,7 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
         t0 = time.perf_counter()
         levels = [D.MOCAP_NOISE[0]] * 3 + [1.0] * 5 + [D.MOCAP_NOISE[1]] + [1.0] * 7
         try:
-            e = fit(prob, [demos[0].record], method="eiv", intervals=10, degree=4,
+            e = fit(prob, [demos[0].maneuver], method="eiv", intervals=10, degree=4,
                     noise_levels=levels, ipopt_options={"max_iter": 100},
                     raise_on_failure=False)
             eiv_info = {"run": True, "success": bool(e.success), "weights": e.weights.tolist(),
@@ -331,7 +329,7 @@ def _figures(out, artifacts, demos, recon, nominal_learned, flights_learned, fli
     ax3 = fig.add_subplot(1, 3, 1, projection="3d")
     axx, axa = fig.add_subplot(1, 3, 2), fig.add_subplot(1, 3, 3)
     for i, d in enumerate(demos):
-        r = d.record
+        r = d.maneuver
         ax3.plot(r.values[:, 0], r.values[:, 1], -r.values[:, 2], lw=1)
         axx.plot(r.t, r.values[:, 0], ".", ms=2, label=f"demo {i}" if i < 5 else None)
         axx.plot(r.t, r.values[:, 2], ".", ms=2, color="gray")

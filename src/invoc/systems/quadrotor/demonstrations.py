@@ -15,7 +15,11 @@ were, only simulated end to end:
    with an unsteady hand (a smooth random acceleration, an
    Ornstein-Uhlenbeck process); after the horizon he holds hover.
 3. **Recording**: position and yaw at 50 Hz with Gaussian noise (an
-   Optitrack-like system: about a millimetre, a few milliradians).
+   Optitrack-like system: about a millimetre, a few milliradians), from
+   half a second before the manoeuvre (he hovers at the start) to half a
+   second after it, as a motion-capture take does: the splines of the
+   flatness reconstruction then have no ends inside the manoeuvre (their
+   end wiggle puts tens of degrees of error into the attitude there).
 
 The learner sees only the records.
 """
@@ -82,7 +86,7 @@ class PilotModel:
             x = intent.state_at(tc)
             return x[:3], x[3:6], np.zeros(3), x[8]
 
-        self.tracker = PositionLQR(reference, integral_gains=(0.0, 0.0, 0.0))
+        self.tracker = PositionLQR(reference)
         self._noise, self._last = None, None
 
     def __call__(self, t: float, x: np.ndarray):
@@ -107,11 +111,32 @@ def _setpoints(intent: Trajectory):
 
 @dataclass
 class Demonstration:
-    """One demonstration: what the learner sees (``record``) and what it does not."""
+    """One demonstration: what the learner sees (``record``) and what it does not.
+
+    ``record`` spans ``[-margin, tf + margin]`` (hover before and after);
+    :attr:`maneuver` is its part on the problem's horizon ``[0, tf]``.
+    """
 
     record: Samples          # position and yaw at 50 Hz with noise
-    flight: Flight           # the true flight (for validation only)
+    flight: Flight           # the true flight on [0, tf + margin] (for validation only)
     intent: Trajectory       # the pilot's intended optimal flight
+    horizon: float = HORIZON
+
+    @property
+    def maneuver(self) -> Samples:
+        t = self.record.t
+        sel = (t >= -1e-9) & (t <= self.horizon + 1e-9)
+        return Samples(t[sel], self.record.values[sel], self.record.channels)
+
+    def reconstruct(self, noise=None, params=None) -> Trajectory:
+        """The flatness reconstruction on ``[0, tf]`` from the whole record."""
+        from .flatness import flat_trajectory
+        from .model import NOMINAL
+        noise = (*(MOCAP_NOISE[0],) * 3, MOCAP_NOISE[1]) if noise is None else noise
+        r = self.record
+        return flat_trajectory(r.t, r.values[:, :3], r.values[:, 3], noise=noise,
+                               params=NOMINAL if params is None else params,
+                               window=(0.0, self.horizon))
 
 
 def perturbed_starts(count: int, rng: np.random.Generator, *, position: float = 0.1,
@@ -131,7 +156,8 @@ def perturbed_starts(count: int, rng: np.random.Generator, *, position: float = 
 def demonstrations(count: int = 5, *, seed: int = 0, vehicle: Vehicle | None = None,
                    weights=PILOT_WEIGHTS, goal=GOAL, tf: float = HORIZON,
                    reaction_delay: float = 0.1, hand_noise: float = 0.3,
-                   mocap_noise=MOCAP_NOISE, start_spread=(0.1, 0.1)) -> list[Demonstration]:
+                   mocap_noise=MOCAP_NOISE, start_spread=(0.1, 0.1),
+                   margin: float = 0.5) -> list[Demonstration]:
     """Simulated pilot demonstrations of the 2 m translation (section 5.3).
 
     Parameters
@@ -154,6 +180,8 @@ def demonstrations(count: int = 5, *, seed: int = 0, vehicle: Vehicle | None = N
         Recording noise of position (m) and yaw (rad).
     start_spread : (float, float)
         Standard deviations of the hover he starts from: position (m), yaw (rad).
+    margin : float
+        Seconds of hover recorded before and after the manoeuvre.
 
     Returns
     -------
@@ -167,9 +195,16 @@ def demonstrations(count: int = 5, *, seed: int = 0, vehicle: Vehicle | None = N
         intent = intended_flight(x0, weights, goal=goal, tf=tf)
         pilot = PilotModel(intent, rng, hand_noise=hand_noise)
         flight = simulate(vehicle, HierarchicalController(
-            OpenLoopAttitude(_setpoints(intent), tf, goal, feedback=pilot)), x0, tf,
+            OpenLoopAttitude(_setpoints(intent), tf, goal, feedback=pilot)), x0, tf + margin,
             outer_delay=reaction_delay)
         rec = flight.record(0.02, position_noise=mocap_noise[0], yaw_noise=mocap_noise[1],
                             seed=rng.integers(2 ** 32))[0]
-        out.append(Demonstration(rec, flight, intent))
+        # The hover before take-off: the vehicle rests at x0.
+        n_pre = int(round(margin / 0.02))
+        t_pre = -0.02 * np.arange(n_pre, 0, -1)
+        pre = np.tile(np.r_[x0[:3], x0[8]], (n_pre, 1))
+        pre[:, :3] += mocap_noise[0] * rng.standard_normal((n_pre, 3))
+        pre[:, 3] += mocap_noise[1] * rng.standard_normal(n_pre)
+        rec = Samples(np.r_[t_pre, rec.t], np.vstack([pre, rec.values]), rec.channels)
+        out.append(Demonstration(rec, flight, intent, tf))
     return out

@@ -207,13 +207,15 @@ def from_flat_outputs(t, position, yaw, *, params: QuadrotorParameters = NOMINAL
 
 
 def flat_trajectory(t, position, yaw, *, params: QuadrotorParameters = NOMINAL,
-                    degree: int = 7, noise="auto") -> Trajectory:
+                    degree: int = 7, noise="auto", window=None) -> Trajectory:
     """Like :func:`from_flat_outputs`, as a continuous :class:`~invoc.Trajectory`.
 
     Its ``state_at`` and ``input_at`` evaluate the flatness map of the
     smoothing splines at any time (``nu=1`` for the state is ``f(x, u)``,
     exact for a flat reconstruction); this is the observation the residual
-    method takes.
+    method takes.  ``window=(t0, tf)`` keeps the trajectory on that part of
+    the record (samples outside it still shape the splines, so the
+    reconstruction has no spline ends inside the window).
     """
     spl = FlatOutputSplines(t, position, yaw, degree=degree, noise=noise)
     from .model import dynamics
@@ -232,6 +234,13 @@ def flat_trajectory(t, position, yaw, *, params: QuadrotorParameters = NOMINAL,
         return spl.state_input(tq, params)[1]
 
     tt = spl.t
+    if window is not None:
+        a, b = (float(v) for v in window)
+        inside = tt[(tt > a + 1e-9) & (tt < b - 1e-9)]
+        if not (spl.t[0] <= a + 1e-9 and b - 1e-9 <= spl.t[-1] and b > a):
+            raise ValueError(f"window {window} must lie within the samples' span "
+                             f"[{spl.t[0]}, {spl.t[-1]}]")
+        tt = np.r_[a, inside, b]
     x, u = spl.state_input(tt, params)
     stats = SolverStats(method="flatness", success=True, status="ok", iterations=None,
                         wall_time=0.0, objective=None,
