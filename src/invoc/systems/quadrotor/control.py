@@ -25,8 +25,6 @@ set points; mixing to rotor speeds ``sigma = sqrt(W^{-1} u)`` (A.21).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
@@ -103,26 +101,35 @@ class PositionLQR:
                 np.broadcast_to(yaw, x.shape[:1]))
 
 
-@dataclass
 class PDPolicy:
     """The time-invariant PD outer loop of eq. (5.13) with gains ``K1..K9``.
 
     ``a_i = -K_i (q_i - q_goal,i) - K_{i+3} v_i`` (i = 1..3); the yaw law
     ``psi'' = -K8 (psi - psi_goal) - K9 psi'`` is realized by the inner
     loop's yaw regulation to ``psi_goal`` (``K7`` is unused in 5.13).
+
+    ``integral_gains`` (default on altitude only, as :class:`PositionLQR`)
+    is the thrust trim every flight controller carries: without it a vehicle
+    heavier than the model settles below the goal.  It is not part of the
+    learned policy; set it to zeros for the bare law of eq. 5.13.
     """
 
-    gains: np.ndarray
-    goal: np.ndarray
-    goal_yaw: float = 0.0
-
-    def __post_init__(self):
-        self.gains = np.asarray(self.gains, float).reshape(9)
-        self.goal = np.asarray(self.goal, float).reshape(3)
+    def __init__(self, gains, goal, goal_yaw: float = 0.0, *, integral_gains=(0.0, 0.0, 3.0)):
+        self.gains = np.asarray(gains, float).reshape(9)
+        self.goal = np.asarray(goal, float).reshape(3)
+        self.goal_yaw = float(goal_yaw)
+        self.integral_gains = np.asarray(integral_gains, float).reshape(3)
+        self._integral, self._last_t = None, None
 
     def __call__(self, t: float, x: np.ndarray):
         K = self.gains
-        a = -K[0:3] * (x[:, :3] - self.goal) - K[3:6] * x[:, 3:6]
+        err = x[:, :3] - self.goal
+        if self._last_t is None or t <= self._last_t or self._integral.shape != err.shape:
+            self._integral = np.zeros_like(err)
+        else:
+            self._integral = self._integral + (t - self._last_t) * err
+        self._last_t = t
+        a = -K[0:3] * err - K[3:6] * x[:, 3:6] - self.integral_gains * self._integral
         return a, np.broadcast_to(self.goal_yaw, x.shape[:1])
 
 
