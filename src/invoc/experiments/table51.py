@@ -45,14 +45,10 @@ def _settings(quick: bool, trials: int) -> dict:
 
 
 def _arrival_time(flight, goal, radius: float) -> float:
-    """First stored time after which the position stays within ``radius`` of ``goal``."""
+    """First stored time the position comes within ``radius`` of ``goal`` (NaN if never)."""
     d = np.linalg.norm(flight.x[0, :, :3] - goal, axis=1)
-    outside = np.flatnonzero(d > radius)
-    if outside.size == 0:
-        return float(flight.t[0])
-    if outside[-1] == d.size - 1:
-        return float("nan")
-    return float(flight.t[outside[-1] + 1])
+    inside = np.flatnonzero(d <= radius)
+    return float(flight.t[inside[0]]) if inside.size else float("nan")
 
 
 def _start_offsets(rng, count: int, radius: float) -> np.ndarray:
@@ -186,8 +182,13 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
     rows, flights_learned, flights_to = [], [], []
     nominal_learned = Q.simulate(Q.mismatched_vehicle(),
                                  Q.HierarchicalController(pol.policy), Q.hover_state(), tf)
-    T_learned = _arrival_time(nominal_learned, goal, 0.1)
-    T_to = ilc.final.T
+    # Flight time: when the nominal flight (no wind) first comes within 10% of
+    # the 2 m translation of the goal, for both methods alike.
+    radius = 0.1 * float(np.linalg.norm(goal))
+    T_learned = _arrival_time(nominal_learned, goal, radius)
+    nominal_to = TO.fly_schedule(ilc.final, Q.mismatched_vehicle(), x0p, model,
+                                 hold=tf - ilc.final.T)
+    T_to = _arrival_time(nominal_to, goal, radius)
     for b0 in range(0, n, batch):
         off = offsets[b0:b0 + batch]
         gusts = Q.Gusts.random(rng, tf, count=2, max_speed=2.0)
@@ -196,9 +197,8 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
         fo = TO.fly_schedule(ilc.final, veh, x0p, model, offsets=off)
         flights_learned.append(fl)
         flights_to.append(fo)
-        T_eval = T_learned if np.isfinite(T_learned) else tf
-        xl = fl.state_at(T_eval)[:, :3]
-        xo = fo.state_at(T_to)[:, :3]
+        xl = fl.state_at(T_learned if np.isfinite(T_learned) else tf)[:, :3]
+        xo = fo.state_at(T_to if np.isfinite(T_to) else ilc.final.T)[:, :3]
         for j in range(off.shape[0]):
             e0 = float(np.linalg.norm(off[j, :3]))
             rows.append({"method": "new", "start": b0 + j, "x0_error": e0,
@@ -263,9 +263,10 @@ def _markdown(mean, T_to, T_learned, refined_T, sto, sto_fit, sched, cfit, ilc, 
              f"| | flight time (s) | {T_to:.2f} | {T_learned:.2f} |", "",
              f"Time-optimal is {T_learned - T_to:.2f} s ({(T_learned - T_to) / T_learned:.0%} of "
              f"the learned flight) faster (published: about {pub['time_difference']} s, "
-             f"{pub['time_fraction']:.0%}).  The x_f error is the distance to the goal at each "
-             "method's flight time (time-optimal: the end of its ILC-adapted schedule; new: "
-             "when the nominal learned flight settles within 0.1 m of the goal).", "",
+             f"{pub['time_fraction']:.0%}; negative: slower).  Flight time: when the flight "
+             "from the nominal start, without wind, first comes within 0.2 m (10% of the "
+             "translation) of the goal; the x_f error is the distance to the goal at that "
+             "time of each method, over the perturbed starts with gusts.", "",
              "## Time-optimal baseline", "",
              f"- switching-time optimization (structures tried, least T kept): T = "
              f"{sto.T:.4f} s, pitch switches {np.round(sto.pitch_switches, 4).tolist()}, "
