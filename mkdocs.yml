@@ -65,6 +65,7 @@ plugins:
       scripts:
         - tools/gen_reference.py
         - tools/gen_gallery.py
+        - tools/gen_cli.py
   - literate-nav:
       nav_file: SUMMARY.md
   - mkdocstrings:
@@ -107,6 +108,7 @@ nav:
       - Riccati: solvers/riccati.md
       - DDP, iLQR, direct (discrete time): solvers/ddp.md
   - Observations and the command line: observations.md
+  - Command line reference: cli.md
   - Results:
       - Gallery: gallery.md
       - Chapter 2 reproduced: results/README.md

@@ -71,7 +71,8 @@ def public_names(module) -> list[str]:
 def test_strict_build_writes_every_section(site):
     for page in ["index.html", "getting-started/index.html", "tutorial/your-own-system/index.html",
                  "methods/residual/index.html", "solvers/collocation/index.html",
-                 "gallery/index.html", "misprints/index.html", "reference/invoc/index.html"]:
+                 "gallery/index.html", "misprints/index.html", "reference/invoc/index.html",
+                 "cli/index.html"]:
         assert (site / page).is_file(), f"{page} missing from the built site"
 
 
@@ -102,3 +103,15 @@ def test_gallery_shows_every_result(site):
         if path.name != "README.md" and path.suffix in (".png", ".svg", ".md", ".csv"):
             assert f"results/{path.name}" in html or f"results/{path.stem}/" in html, \
                 f"{path.name} is not in the gallery"
+
+
+def test_cli_page_lists_every_command_and_experiment(site, monkeypatch):
+    monkeypatch.syspath_prepend(str(SRC))
+    from invoc.cli import SUBCOMMANDS
+    from invoc.experiments import EXPERIMENTS
+
+    html = (site / "cli" / "index.html").read_text()
+    for name in SUBCOMMANDS:
+        assert f"usage: invoc {name}" in html, f"invoc {name} missing from the CLI page"
+    for name in EXPERIMENTS:
+        assert f"<code>{name}</code>" in html, f"experiment {name} missing from the CLI page"

@@ -73,7 +73,8 @@ def nav_pages() -> list[str]:
         elif isinstance(entry, dict):
             for value in entry.values():
                 yield from walk(value)
-    return list(walk(config["nav"]))
+    # Pages generated at build time (the command-line reference) hold no code.
+    return [p for p in walk(config["nav"]) if (DOCS / p).is_file()]
 
 
 def blocks(page: str) -> list[tuple[str, str]]:
