@@ -49,11 +49,6 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.superfences
   - pymdownx.inlinehilite
-  # Tables of docs/results/ are included into the gallery, not copied; a
-  # missing file fails the build.
-  - pymdownx.snippets:
-      base_path: ["."]
-      check_paths: true
 
 extra_javascript:
   - javascripts/mathjax.js
