@@ -34,3 +34,18 @@ def test_fig_c4_quick_approaches_the_switching_curve(tmp_path):
     # Resumable: a second run reads the stored unit back.
     again = run_experiment("fig-C.4", out=out, quick=True, progress=False)
     np.testing.assert_allclose(again["switch_constant"], df["switch_constant"], rtol=0)
+
+
+def test_quadrotor_discrete_quick(tmp_path):
+    # Two demonstrations: the residual method exact on exact data; the
+    # errors-in-variables estimate on noisy copies within four of its own
+    # standard errors and much closer than the residual method on them.
+    out = str(tmp_path)
+    df = run_experiment("quadrotor-discrete", out=out, quick=True, progress=False)
+    assert os.path.exists(os.path.join(out, "quadrotor-discrete.md"))
+    row = df.iloc[0]
+    assert row["status"] == "ok", row.get("reason")
+    assert row["residual_error"] < 1e-8
+    assert row["eiv_error"] < 4 * row["eiv_max_se_rel"]
+    assert 0.5 < row["eiv_goodness_of_fit"] < 1.5
+    assert row["eiv_error"] < 0.5 * row["residual_on_noisy_error"]
