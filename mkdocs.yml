@@ -70,6 +70,8 @@ plugins:
           paths: [src]
           options:
             docstring_style: numpy
+            # reST math and cross-reference roles of the docstrings, as Markdown
+            extensions: [tools/griffe_rst.py]
             docstring_section_style: table
             show_source: false
             show_root_heading: false

@@ -115,3 +115,15 @@ def test_cli_page_lists_every_command_and_experiment(site, monkeypatch):
         assert f"usage: invoc {name}" in html, f"invoc {name} missing from the CLI page"
     for name in EXPERIMENTS:
         assert f"<code>{name}</code>" in html, f"experiment {name} missing from the CLI page"
+
+
+def test_reference_shows_no_restructuredtext(site):
+    """reST math and roles in docstrings are rewritten (tools/griffe_rst.py), not shown verbatim."""
+    leftovers = []
+    for page in (site / "reference").rglob("index.html"):
+        html = page.read_text()
+        for marker in (".. math::", ":func:`", ":class:`", ":mod:`", ":math:`", ":meth:`"):
+            if marker in html:
+                leftovers.append(f"{page.relative_to(site)}: {marker}")
+    assert not leftovers, leftovers
+    assert '<div class="arithmatex">' in (site / "reference/invoc/forward/indirect/index.html").read_text()
