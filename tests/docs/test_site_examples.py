@@ -88,7 +88,8 @@ def test_nav_lists_the_site_sections():
     for page in ["getting-started.md", "tutorial/your-own-system.md", "methods/residual.md",
                  "methods/eiv.md", "methods/mombaur.md", "methods/abbeel-ng.md",
                  "methods/ratliff.md", "solvers/collocation.md", "solvers/indirect.md",
-                 "solvers/riccati.md", "gallery.md", "misprints.md"]:
+                 "solvers/riccati.md", "solvers/ddp.md", "methods/discrete.md",
+                 "applications/index.md", "gallery.md", "misprints.md"]:
         assert page in PAGES
 
 
