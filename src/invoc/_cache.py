@@ -35,8 +35,12 @@ class LRUCache:
     def group_of(key: Hashable) -> Hashable:
         return key[0] if isinstance(key, tuple) and key else key
 
-    def get(self, key: Hashable, build: Callable[[], Any]) -> Any:
-        """The entry for ``key``, built by ``build()`` if absent (then kept)."""
+    def get(self, key: Hashable, build: Callable[[], Any], size: int | None = None) -> Any:
+        """The entry for ``key``, built by ``build()`` if absent (then kept).
+
+        ``size`` bounds the key's group more tightly than the default (for
+        large entries such as NLPs with their IPOPT instances).
+        """
         group = self._groups.setdefault(self.group_of(key), OrderedDict())
         try:
             group.move_to_end(key)
@@ -45,7 +49,7 @@ class LRUCache:
             pass
         value = build()
         group[key] = value
-        while len(group) > self.size:
+        while len(group) > (self.size if size is None else min(int(size), self.size)):
             group.popitem(last=False)
         return value
 
@@ -59,5 +63,9 @@ class LRUCache:
         """Number of entries kept in ``group``."""
         return len(self._groups.get(group, ()))
 
-    def clear(self) -> None:
-        self._groups.clear()
+    def clear(self, group: Hashable | None = None) -> None:
+        """Drop every entry, or those of ``group``."""
+        if group is None:
+            self._groups.clear()
+        else:
+            self._groups.pop(group, None)

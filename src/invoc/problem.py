@@ -318,7 +318,7 @@ class OptimalControlProblem:
         """
         return self._symbol_table
 
-    def cache(self, key: Hashable, build: Callable[[], Any]) -> Any:
+    def cache(self, key: Hashable, build: Callable[[], Any], *, size: int | None = None) -> Any:
         """The object compiled for this problem under ``key``, built by ``build()`` once.
 
         One bounded store for everything a solver compiles for the problem
@@ -327,13 +327,19 @@ class OptimalControlProblem:
         convention the module, e.g. ``("collocation", mesh, options)``); each
         group keeps its :data:`CACHE_SIZE` most recently used entries, so
         keys that keep changing (a new length at every ``solve_bvp`` mesh, a
-        new mesh per refinement) cannot grow memory without bound.
+        new mesh per refinement) cannot grow memory without bound; ``size``
+        bounds a group of large entries more tightly.
         """
-        return self._compiled.get(key, build)
+        return self._compiled.get(key, build, size)
 
     def cache_count(self, group: Hashable) -> int:
         """Number of entries :meth:`cache` holds in ``group``."""
         return self._compiled.count(group)
+
+    def clear_cache(self, group: Hashable | None = None) -> None:
+        """Drop what :meth:`cache` holds (all of it, or one group): the next
+        solve builds afresh."""
+        self._compiled.clear(group)
 
     def mapped(self, name: str, n: int) -> ca.Function:
         """The Function ``name`` (``"f"``, ``"phi"``, ``"jacobians"``,

@@ -1,4 +1,4 @@
-"""The experiments of chapter 2, runnable and resumable.
+"""The experiments of chapters 2 and 5, runnable (chapter 2: resumable).
 
 Each experiment is a function ``(out, *, trials, systems, methods, jobs,
 seed, quick, progress) -> pandas.DataFrame`` (one row per unit) that writes
@@ -20,6 +20,7 @@ from .figures import (NOISE_METHODS, fig_2_5, fig_2_6, fig_2_7, fig_2_8, fig_2_9
                       noise_robustness, scaling)
 from .runner import backend as backend_context
 from .table21 import table_2_1
+from .table51 import table_5_1
 
 __all__ = ["EXPERIMENTS", "run_experiment", "COLORS", "METHODS", "SYSTEMS"]
 
@@ -31,6 +32,8 @@ class _Spec:
     trials: int          # default trials per system
     quick_trials: int
     methods: tuple = METHODS
+    systems: tuple = SYSTEMS
+    default_methods: tuple | None = None   # when not all of ``methods`` run by default
 
 
 EXPERIMENTS = {
@@ -50,6 +53,9 @@ EXPERIMENTS = {
     "noise-robustness": _Spec(noise_robustness, "parameter error against noise: "
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
+    "table-5.1": _Spec(table_5_1, "quadrotor: learning from demonstration against "
+                       "time-optimal control (Table 5.1, figs. 5.2-5.6)", 1, 1,
+                       ("residual", "eiv"), ("quadrotor",), ("residual",)),
     "table-C.1": _Spec(table_c_1, "LQR against DDP on a linear-quadratic problem "
                        "(eqs. C.42-C.45, Table C.1)", 1, 1, ("ddp",)),
     "fig-C.4": _Spec(fig_c_4, "DDP on the saturated double integrator for "
@@ -75,11 +81,11 @@ def run_experiment(name: str, *, out: str, trials: int | None = None, systems=No
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; choose from {sorted(EXPERIMENTS)}")
     spec = EXPERIMENTS[name]
-    systems = tuple(systems) if systems else SYSTEMS
-    methods = tuple(methods) if methods else spec.methods
+    systems = tuple(systems) if systems else spec.systems
+    methods = tuple(methods) if methods else (spec.default_methods or spec.methods)
     for s in systems:
-        if s not in SYSTEMS:
-            raise ValueError(f"unknown system {s!r}; choose from {SYSTEMS}")
+        if s not in spec.systems:
+            raise ValueError(f"unknown system {s!r} for {name}; choose from {spec.systems}")
     for m in methods:
         if m not in spec.methods:
             raise ValueError(f"unknown method {m!r} for {name}; choose from {spec.methods}")
