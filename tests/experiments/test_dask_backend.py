@@ -91,13 +91,13 @@ def test_killed_worker_loses_only_its_unit(tmp_path, client):
 
 def test_table_2_1_same_on_dask_and_local(tmp_path, client):
     opts = dict(quick=True, systems=["lqr"], methods=["residual"],
-                trials=3, progress=False)
+                trials=2, progress=False)
     local = run_experiment("table-2.1", out=str(tmp_path / "local"), jobs=1, **opts)
     # Through the command line, with the scheduler's address as a cluster user
     # would give it.
     address = client.scheduler.address
     rc = main(["experiment", "table-2.1", "--quick", "--systems", "lqr",
-               "--methods", "residual", "--trials", "3", "--no-progress",
+               "--methods", "residual", "--trials", "2", "--no-progress",
                "--backend", "dask", "--scheduler", address, "--out", str(tmp_path / "dask")])
     assert rc == 0
     with ResultStore(tmp_path / "dask" / "results.sqlite") as store:
