@@ -45,14 +45,10 @@ def _settings(quick: bool, trials: int) -> dict:
 
 
 def _arrival_time(flight, goal, radius: float) -> float:
-    """First stored time after which the position stays within ``radius`` of ``goal``."""
+    """First stored time the position comes within ``radius`` of ``goal`` (NaN if never)."""
     d = np.linalg.norm(flight.x[0, :, :3] - goal, axis=1)
-    outside = np.flatnonzero(d > radius)
-    if outside.size == 0:
-        return float(flight.t[0])
-    if outside[-1] == d.size - 1:
-        return float("nan")
-    return float(flight.t[outside[-1] + 1])
+    inside = np.flatnonzero(d <= radius)
+    return float(flight.t[inside[0]]) if inside.size else float("nan")
 
 
 def _start_offsets(rng, count: int, radius: float) -> np.ndarray:
@@ -105,11 +101,9 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
 
     # 2. Flatness and IOC ----------------------------------------------------
     t0 = time.perf_counter()
-    noise = (*(D.MOCAP_NOISE[0],) * 3, D.MOCAP_NOISE[1])
-    recon = [Q.flat_trajectory(d.record.t, d.record.values[:, :3], d.record.values[:, 3],
-                               noise=noise) for d in demos]
-    tq = demos[0].flight.t[10:-10]
-    rec_err = np.abs(recon[0].state_at(tq) - demos[0].flight.x[0, 10:-10]).max(axis=0)
+    recon = [d.reconstruct() for d in demos]
+    tq = demos[0].flight.t[demos[0].flight.t <= tf]
+    rec_err = np.abs(recon[0].state_at(tq) - demos[0].flight.x[0, :tq.size]).max(axis=0)
     res = fit(prob, recon, method="residual")
     timings["residual"] = time.perf_counter() - t0
     single = L.identifiability_report(prob, [d.intent for d in demos[:1]])
@@ -127,7 +121,7 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
         t0 = time.perf_counter()
         levels = [D.MOCAP_NOISE[0]] * 3 + [1.0] * 5 + [D.MOCAP_NOISE[1]] + [1.0] * 7
         try:
-            e = fit(prob, [demos[0].record], method="eiv", intervals=10, degree=4,
+            e = fit(prob, [demos[0].maneuver], method="eiv", intervals=10, degree=4,
                     noise_levels=levels, ipopt_options={"max_iter": 100},
                     raise_on_failure=False)
             eiv_info = {"run": True, "success": bool(e.success), "weights": e.weights.tolist(),
@@ -188,8 +182,13 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
     rows, flights_learned, flights_to = [], [], []
     nominal_learned = Q.simulate(Q.mismatched_vehicle(),
                                  Q.HierarchicalController(pol.policy), Q.hover_state(), tf)
-    T_learned = _arrival_time(nominal_learned, goal, 0.1)
-    T_to = ilc.final.T
+    # Flight time: when the nominal flight (no wind) first comes within 10% of
+    # the 2 m translation of the goal, for both methods alike.
+    radius = 0.1 * float(np.linalg.norm(goal))
+    T_learned = _arrival_time(nominal_learned, goal, radius)
+    nominal_to = TO.fly_schedule(ilc.final, Q.mismatched_vehicle(), x0p, model,
+                                 hold=tf - ilc.final.T)
+    T_to = _arrival_time(nominal_to, goal, radius)
     for b0 in range(0, n, batch):
         off = offsets[b0:b0 + batch]
         gusts = Q.Gusts.random(rng, tf, count=2, max_speed=2.0)
@@ -198,9 +197,8 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
         fo = TO.fly_schedule(ilc.final, veh, x0p, model, offsets=off)
         flights_learned.append(fl)
         flights_to.append(fo)
-        T_eval = T_learned if np.isfinite(T_learned) else tf
-        xl = fl.state_at(T_eval)[:, :3]
-        xo = fo.state_at(T_to)[:, :3]
+        xl = fl.state_at(T_learned if np.isfinite(T_learned) else tf)[:, :3]
+        xo = fo.state_at(T_to if np.isfinite(T_to) else ilc.final.T)[:, :3]
         for j in range(off.shape[0]):
             e0 = float(np.linalg.norm(off[j, :3]))
             rows.append({"method": "new", "start": b0 + j, "x0_error": e0,
@@ -265,9 +263,10 @@ def _markdown(mean, T_to, T_learned, refined_T, sto, sto_fit, sched, cfit, ilc, 
              f"| | flight time (s) | {T_to:.2f} | {T_learned:.2f} |", "",
              f"Time-optimal is {T_learned - T_to:.2f} s ({(T_learned - T_to) / T_learned:.0%} of "
              f"the learned flight) faster (published: about {pub['time_difference']} s, "
-             f"{pub['time_fraction']:.0%}).  The x_f error is the distance to the goal at each "
-             "method's flight time (time-optimal: the end of its ILC-adapted schedule; new: "
-             "when the nominal learned flight settles within 0.1 m of the goal).", "",
+             f"{pub['time_fraction']:.0%}; negative: slower).  Flight time: when the flight "
+             "from the nominal start, without wind, first comes within 0.2 m (10% of the "
+             "translation) of the goal; the x_f error is the distance to the goal at that "
+             "time of each method, over the perturbed starts with gusts.", "",
              "## Time-optimal baseline", "",
              f"- switching-time optimization (structures tried, least T kept): T = "
              f"{sto.T:.4f} s, pitch switches {np.round(sto.pitch_switches, 4).tolist()}, "
@@ -331,7 +330,7 @@ def _figures(out, artifacts, demos, recon, nominal_learned, flights_learned, fli
     ax3 = fig.add_subplot(1, 3, 1, projection="3d")
     axx, axa = fig.add_subplot(1, 3, 2), fig.add_subplot(1, 3, 3)
     for i, d in enumerate(demos):
-        r = d.record
+        r = d.maneuver
         ax3.plot(r.values[:, 0], r.values[:, 1], -r.values[:, 2], lw=1)
         axx.plot(r.t, r.values[:, 0], ".", ms=2, label=f"demo {i}" if i < 5 else None)
         axx.plot(r.t, r.values[:, 2], ".", ms=2, color="gray")
