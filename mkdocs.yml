@@ -104,7 +104,9 @@ nav:
       - Indirect: solvers/indirect.md
       - Riccati: solvers/riccati.md
       - DDP, iLQR, direct (discrete time): solvers/ddp.md
-  - Applications: applications/index.md
+  - Applications:
+      - applications/index.md
+      - Quadrotor: quadrotor.md
   - Observations and the command line: observations.md
   - Command line reference: cli.md
   - Results:
