@@ -49,11 +49,6 @@ markdown_extensions:
   - pymdownx.highlight
   - pymdownx.superfences
   - pymdownx.inlinehilite
-  # Tables of docs/results/ are included into the gallery, not copied; a
-  # missing file fails the build.
-  - pymdownx.snippets:
-      base_path: ["."]
-      check_paths: true
 
 extra_javascript:
   - javascripts/mathjax.js
@@ -65,6 +60,7 @@ plugins:
       scripts:
         - tools/gen_reference.py
         - tools/gen_gallery.py
+        - tools/gen_cli.py
   - literate-nav:
       nav_file: SUMMARY.md
   - mkdocstrings:
@@ -74,6 +70,8 @@ plugins:
           paths: [src]
           options:
             docstring_style: numpy
+            # reST math and cross-reference roles of the docstrings, as Markdown
+            extensions: [tools/griffe_rst.py]
             docstring_section_style: table
             show_source: false
             show_root_heading: false
@@ -106,7 +104,11 @@ nav:
       - Indirect: solvers/indirect.md
       - Riccati: solvers/riccati.md
       - DDP, iLQR, direct (discrete time): solvers/ddp.md
+  - Applications:
+      - applications/index.md
+      - Quadrotor: quadrotor.md
   - Observations and the command line: observations.md
+  - Command line reference: cli.md
   - Results:
       - Gallery: gallery.md
       - Chapter 2 reproduced: results/README.md
