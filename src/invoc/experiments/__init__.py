@@ -1,4 +1,4 @@
-"""The experiments of chapter 2, runnable and resumable.
+"""The experiments of chapters 2, 3 and 5, runnable (chapter 2: resumable).
 
 Each experiment is a function ``(out, *, trials, systems, methods, jobs,
 seed, quick, progress) -> pandas.DataFrame`` (one row per unit) that writes
@@ -9,71 +9,97 @@ Run them from the command line: ``invoc experiment --list``.
 
 from __future__ import annotations
 
-import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import pandas as pd
 
 from .common import COLORS, METHODS, SYSTEMS
-from .figures import NOISE_METHODS
+from .discrete import fig_c_4, quadrotor_discrete, table_c_1
+from .figures import (NOISE_METHODS, fig_2_5, fig_2_6, fig_2_7, fig_2_8, fig_2_9,
+                      noise_robustness, scaling)
+from .rod import fig_3_4, table_3_1, table_3_2
+from .runner import backend as backend_context
+from .table21 import table_2_1
+from .table51 import table_5_1
 
 __all__ = ["EXPERIMENTS", "run_experiment", "COLORS", "METHODS", "SYSTEMS"]
 
 
 @dataclass(frozen=True)
 class _Spec:
-    target: str          # "module:function"
+    run: Callable        # (out, *, trials, systems, methods, jobs, seed, quick, progress)
     description: str
     trials: int          # default trials per system
     quick_trials: int
     methods: tuple = METHODS
+    systems: tuple = SYSTEMS
+    default_methods: tuple | None = None   # when not all of ``methods`` run by default
 
 
 EXPERIMENTS = {
-    "table-2.1": _Spec("table21:table_2_1", "perfect observations, known basis, all methods "
+    "table-2.1": _Spec(table_2_1, "perfect observations, known basis, all methods "
                        "(Table 2.1)", 50, 2),
-    "fig-2.5": _Spec("figures:fig_2_5", "walk-through: three LQR trajectories and each "
+    "fig-2.5": _Spec(fig_2_5, "walk-through: three LQR trajectories and each "
                      "method's learned weights and predictions", 1, 1),
-    "fig-2.6": _Spec("figures:fig_2_6", "convergence histories of the iterative methods "
+    "fig-2.6": _Spec(fig_2_6, "convergence histories of the iterative methods "
                      "(runs or reuses table-2.1's trials)", 50, 2),
-    "fig-2.7": _Spec("figures:fig_2_7", "cost perturbed by a Fourier basis (eq. 2.39), "
+    "fig-2.7": _Spec(fig_2_7, "cost perturbed by a Fourier basis (eq. 2.39), "
                      "magnitude swept", 1, 1),
-    "fig-2.8": _Spec("figures:fig_2_8", "inaccurate dynamics (A + A_p, speed 1 + eps, "
+    "fig-2.8": _Spec(fig_2_8, "inaccurate dynamics (A + A_p, speed 1 + eps, "
                      "length 1 + eps), swept", 1, 1),
-    "fig-2.9": _Spec("figures:fig_2_9", "sampled then noisy observations rebuilt by smoothing "
+    "fig-2.9": _Spec(fig_2_9, "sampled then noisy observations rebuilt by smoothing "
                      "splines", 1, 1),
-    "scaling": _Spec("figures:scaling", "fit time against the number of observations", 1, 1),
-    "noise-robustness": _Spec("figures:noise_robustness", "parameter error against noise: "
+    "scaling": _Spec(scaling, "fit time against the number of observations", 1, 1),
+    "noise-robustness": _Spec(noise_robustness, "parameter error against noise: "
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
-    "table-3.1": _Spec("rod:table_3_1", "Kirchhoff rod, perfect observations, all four methods "
-                       "(Table 3.1)", 50, 1, ("mombaur", "abbeel", "ratliff", "residual")),
-    "table-3.2": _Spec("rod:table_3_2", "lab-like steel cable: Tables 3.2 and 3.3, gravity / "
+    "table-5.1": _Spec(table_5_1, "quadrotor: learning from demonstration against "
+                       "time-optimal control (Table 5.1, figs. 5.2-5.6)", 1, 1,
+                       ("residual", "eiv"), ("quadrotor",), ("residual",)),
+    "table-C.1": _Spec(table_c_1, "LQR against DDP on a linear-quadratic problem "
+                       "(eqs. C.42-C.45, Table C.1)", 1, 1, ("ddp",)),
+    "fig-C.4": _Spec(fig_c_4, "DDP on the saturated double integrator for "
+                     "decreasing R (eqs. C.46-C.62, fig. C.4)", 1, 1, ("ddp",)),
+    "quadrotor-discrete": _Spec(quadrotor_discrete, "discrete residual and "
+                                "errors-in-variables IOC on the 13-state discrete quadrotor",
+                                5, 1, ("residual", "eiv")),
+    "table-3.1": _Spec(table_3_1, "Kirchhoff rod, perfect observations, all four methods "
+                       "(Table 3.1)", 50, 1, ("mombaur", "abbeel", "ratliff", "residual"),
+                       ("rod",)),
+    "table-3.2": _Spec(table_3_2, "lab-like steel cable: Tables 3.2 and 3.3, gravity / "
                        "noise / sparsity ablation, precision against markers", 3, 1,
-                       ("mombaur", "abbeel", "ratliff", "residual", "eiv")),
-    "fig-3.4": _Spec("rod:fig_3_4", "3-D plot: markers, reconstructed and predicted cable",
-                     1, 1, ("residual", "eiv")),
+                       ("mombaur", "abbeel", "ratliff", "residual", "eiv"), ("rod",)),
+    "fig-3.4": _Spec(fig_3_4, "3-D plot: markers, reconstructed and predicted cable",
+                     1, 1, ("residual", "eiv"), ("rod",)),
 }
 
 
 def run_experiment(name: str, *, out: str, trials: int | None = None, systems=None,
                    methods=None, jobs: int = 1, seed: int = 0, quick: bool = False,
-                   progress: bool = True) -> pd.DataFrame:
-    """Run (or resume) experiment ``name``; see :data:`EXPERIMENTS`."""
+                   progress: bool = True, backend: str = "local",
+                   scheduler: str | None = None, client=None) -> pd.DataFrame:
+    """Run (or resume) experiment ``name``; see :data:`EXPERIMENTS`.
+
+    ``backend="dask"`` runs the units on a Dask cluster: the scheduler at
+    ``scheduler`` (an address such as ``tcp://10.0.0.5:8786``), an existing
+    ``client``, or else a loopback ``LocalCluster`` of ``jobs`` worker
+    processes.  The table is the same as with the local backend; the store
+    ``out/results.sqlite`` is written by this process only.
+    """
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; choose from {sorted(EXPERIMENTS)}")
     spec = EXPERIMENTS[name]
-    systems = tuple(systems) if systems else SYSTEMS
-    methods = tuple(methods) if methods else spec.methods
+    systems = tuple(systems) if systems else spec.systems
+    methods = tuple(methods) if methods else (spec.default_methods or spec.methods)
     for s in systems:
-        if s not in SYSTEMS:
-            raise ValueError(f"unknown system {s!r}; choose from {SYSTEMS}")
+        if s not in spec.systems:
+            raise ValueError(f"unknown system {s!r} for {name}; choose from {spec.systems}")
     for m in methods:
         if m not in spec.methods:
             raise ValueError(f"unknown method {m!r} for {name}; choose from {spec.methods}")
     if trials is None:
         trials = spec.quick_trials if quick else spec.trials
-    module, func = spec.target.split(":")
-    fn = getattr(importlib.import_module(f".{module}", __name__), func)
-    return fn(out, trials=trials, systems=systems, methods=methods, jobs=jobs, seed=seed,
-              quick=quick, progress=progress)
+    with backend_context(backend, scheduler=scheduler, jobs=jobs, client=client):
+        return spec.run(out, trials=trials, systems=systems, methods=methods, jobs=jobs,
+                        seed=seed, quick=quick, progress=progress)

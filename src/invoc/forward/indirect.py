@@ -7,8 +7,8 @@ problem (1.1) with an unconstrained input satisfies
 
     \\dot x = f, \\qquad \\dot p = -H_x, \\qquad H_u = 0,
 
-with ``x(t0) = x0`` and either ``p(tf) = 0`` (free endpoint) or
-``x(tf) = xf`` (fixed endpoint).  Where the strengthened Legendre condition
+with ``x(t0) = x0`` and, per component, ``p_i(tf) = 0`` (free) or
+``x_i(tf) = xf_i`` (fixed), and ``H(tf) = 0`` when the final time is free.  Where the strengthened Legendre condition
 ``H_uu > 0`` holds, ``H_u(t, x, u, p) = 0`` defines ``u = u(t, x, p)``
 implicitly (implicit function theorem), and the extremals are the solutions
 of the ODE in ``y = (x, p)`` alone:
@@ -42,6 +42,10 @@ two together).  The total derivative through
 which gives ``solve_bvp`` an exact Jacobian of ``F`` and the returned input
 interpolant its slopes.
 
+A free final time is ``solve_bvp``'s unknown parameter ``T``: the BVP is
+solved in ``s = (t - t0) / (T - t0) in [0, 1]`` with ``dy/ds = (T - t0) F``,
+and ``H(tf) = 0`` is the extra boundary condition that determines ``T``.
+
 References
 ----------
 A. E. Bryson, Y.-C. Ho, *Applied Optimal Control*, Hemisphere, 1975,
@@ -62,8 +66,11 @@ import numpy as np
 from scipy.integrate import solve_bvp, solve_ivp
 from scipy.interpolate import CubicHermiteSpline, PPoly
 
+from .._validate import (SOLVE_IVP_RESERVED, check_horizon, check_int, check_options,
+                         renamed_option)
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
+from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -79,9 +86,6 @@ NEWTON_MAX_ITER = 50
 
 #: ``solve_bvp`` options set by :func:`solve_indirect` itself.
 _RESERVED_BVP = ("fun", "bc", "x", "y", "p", "S", "fun_jac", "bc_jac", "tol", "max_nodes")
-#: ``solve_ivp`` options set by :func:`integrate_extremal` itself.
-_RESERVED_IVP = ("fun", "t_span", "y0", "t_eval", "dense_output", "vectorized", "args",
-                 "events")
 #: Defaults of the extremal integration: tight enough that the integration
 #: error is far below the tolerances of the forward solvers it is compared with.
 DEFAULT_EXTREMAL_IVP = {"method": "DOP853", "rtol": 1e-12, "atol": 1e-12}
@@ -130,7 +134,7 @@ def _newton_function(problem: "OptimalControlProblem", jacobian: bool, N: int) -
     plain Function for N = 1), cached on the problem.
     """
     def build():
-        s = problem._symbols
+        s = problem.symbols
         t, x, u, p, c = s["t"], s["x"], s["u"], s["p"], s["c"]
         H = ca.dot(c, s["phi"]) + ca.dot(p, s["f"])
         Hu = ca.gradient(H, u)
@@ -147,28 +151,17 @@ def _newton_function(problem: "OptimalControlProblem", jacobian: bool, N: int) -
     return _cached_function(problem, "newton_jac" if jacobian else "newton", build, N)
 
 
-#: Mapped Functions kept per problem: solve_bvp asks for a new length at
-#: every mesh, and an IOC loop runs many solves; the oldest are dropped.
-_MAPPED_CACHE_SIZE = 32
-
-
 def _cached_function(problem: "OptimalControlProblem", name: str, build, N: int) -> ca.Function:
-    """The Function ``build()`` (built once per problem), mapped over N samples."""
-    cache = problem.__dict__.setdefault("_indirect_cache", {})
-    base = cache.get((name, 1))
-    if base is None:
-        base = cache[(name, 1)] = build()
+    """The Function ``build()`` (built once per problem), mapped over N samples.
+
+    Both live in the problem's bounded cache: solve_bvp asks for a new length
+    at every mesh, and an IOC loop runs many solves; the least recently used
+    lengths are dropped.
+    """
+    base = problem.cache(("indirect", name), build)
     if N == 1:
         return base
-    key = (name, int(N))
-    fn = cache.pop(key, None)  # re-inserted below: most recently used last
-    if fn is None:
-        fn = base.map(int(N))
-        mapped = [k for k in cache if k[1] != 1]
-        if len(mapped) >= _MAPPED_CACHE_SIZE:
-            cache.pop(mapped[0], None)
-    cache[key] = fn
-    return fn
+    return problem.cache(("indirect-mapped", name, int(N)), lambda: base.map(int(N)))
 
 
 def eliminate_input(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarray,
@@ -250,7 +243,7 @@ def eliminate_input(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarr
 def _hut_function(problem: "OptimalControlProblem", N: int) -> ca.Function:
     """``(t, x, u, p, c) -> dH_u/dt`` (partial in t), mapped over N samples, cached."""
     def build():
-        s = problem._symbols
+        s = problem.symbols
         H = ca.dot(s["c"], s["phi"]) + ca.dot(s["p"], s["f"])
         Hut = ca.jacobian(ca.gradient(H, s["u"]), s["t"])
         return ca.Function("Hut", [s["t"], s["x"], s["u"], s["p"], s["c"]], [Hut])
@@ -274,32 +267,33 @@ def input_rate(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarray,
     return -np.linalg.solve(q["Huu"], rhs[:, :, None])[:, :, 0]
 
 
-def _check_horizon(problem, traj: Trajectory, arg: str) -> None:
-    span = problem.tf - problem.t0
-    if abs(traj.t0 - problem.t0) > 1e-9 * span or abs(traj.tf - problem.tf) > 1e-9 * span:
-        raise ValueError(f"{arg} spans [{traj.t0}, {traj.tf}], but the problem's horizon "
-                         f"is [{problem.t0}, {problem.tf}]")
-
-
-def _check_options(options, reserved, arg: str) -> dict:
-    if options is None:
-        return {}
-    if not isinstance(options, dict):
-        raise ValueError(f"{arg} must be a dict, got {type(options).__name__}")
-    clash = sorted(set(options) & set(reserved))
-    if clash:
-        raise ValueError(f"{arg} may not set {clash}: they are set by invoc "
-                         "(use the function's own arguments where there is one)")
-    return dict(options)
+def _ft_function(problem: "OptimalControlProblem", N: int) -> ca.Function:
+    """``(t, x, u, p, c) -> [dF/dt; dH/dt]``, the partials in ``t`` at fixed
+    ``(x, p)`` through ``u = u(t, x, p)`` (``du/dt = -H_uu^{-1} H_ut``), and
+    ``[H_x; f]`` (the gradient of ``H`` in ``(x, p)`` at ``H_u = 0``).
+    Mapped over N samples, cached."""
+    def build():
+        s = problem.symbols
+        t, x, u, p, c = s["t"], s["x"], s["u"], s["p"], s["c"]
+        H = ca.dot(c, s["phi"]) + ca.dot(p, s["f"])
+        Hu = ca.gradient(H, u)
+        F = ca.vertcat(s["f"], -ca.gradient(H, x))
+        dudt = -ca.solve(ca.jacobian(Hu, u), ca.jacobian(Hu, t))
+        Ft = ca.jacobian(F, t) + ca.mtimes(ca.jacobian(F, u), dudt)
+        Ht = ca.jacobian(H, t)          # H_u = 0: u's change does not enter
+        return ca.Function("Ft", [t, x, u, p, c],
+                           [ca.vertcat(Ft, Ht, ca.gradient(H, x), s["f"], H)])
+    return _cached_function(problem, "Ft", build, N)
 
 
 # ----------------------------------------------------------------------------------
 # The boundary value problem
 # ----------------------------------------------------------------------------------
 def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
-                   seed: Trajectory | None = None, tol: float = 1e-10,
+                   warm_start: Trajectory | None = None, tol: float = 1e-10,
                    max_nodes: int = 100_000, solve_bvp_kwargs: dict | None = None,
-                   raise_on_failure: bool = True) -> Trajectory:
+                   raise_on_failure: bool = True,
+                   seed: Trajectory | None = None) -> Trajectory:
     """Solve the forward problem by Pontryagin's boundary value problem.
 
     Parameters
@@ -311,9 +305,10 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     x0 : array_like, shape (n,)
         Initial state.
     xf : array_like, shape (n,), optional
-        Final state: required for ``problem.terminal == "fixed"``, None for
-        ``"free"`` (then ``p(tf) = 0``).
-    seed : Trajectory, optional
+        Final state: required when some component is fixed (entries of free
+        components are ignored), None for ``terminal == "free"``.  Free
+        components get ``p_i(tf) = 0``.
+    warm_start : Trajectory, optional
         Initial guess with a costate, normally the collocation solution
         (``solve_forward(..., method="indirect")`` passes it).  Its sample
         times are the initial BVP mesh, its input the starting point of the
@@ -346,19 +341,20 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         per mesh interval), ``stats.iterations`` ``solve_bvp``'s ``niter``,
         ``stats.extra`` with ``nodes``, ``max_rms_residual`` (of the scaled
         problem), ``bc_residual`` (max abs, unscaled), ``min_eig_Huu``,
-        ``bvp_status`` and the scales ``d``.
+        ``bvp_status`` and the scales ``d``; for a free final time
+        also ``tf`` and ``hamiltonian_tf`` (``H`` at the end).
 
     Raises
     ------
     ValueError
-        Bad input, input bounds, a seed without costate.
+        Bad input, input bounds, a warm start without costate.
     ForwardSolveError
         ``solve_bvp`` did not converge (``status`` its message,
         ``iterations`` its ``niter``), or ``H_u = 0`` could not be solved
         for ``u`` with ``H_uu > 0`` along an iterate.  With
         ``raise_on_failure=False`` the trajectory is returned instead; when
         the failure is in the input elimination there is no iterate and the
-        seed is returned, resampled, with ``stats.success == False``.
+        warm start is returned, resampled, with ``stats.success == False``.
 
     Notes
     -----
@@ -390,22 +386,27 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     tol = float(tol)
     if not (np.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a positive number, got {tol}")
-    if isinstance(max_nodes, bool) or not isinstance(max_nodes, (int, np.integer)) \
-            or max_nodes < 2:
-        raise ValueError(f"max_nodes must be an integer >= 2, got {max_nodes!r}")
-    bvp_opts = _check_options(solve_bvp_kwargs, _RESERVED_BVP, "solve_bvp_kwargs")
+    max_nodes = check_int(max_nodes, "max_nodes", 2)
+    bvp_opts = check_options(solve_bvp_kwargs, _RESERVED_BVP, "solve_bvp_kwargs")
+    seed = renamed_option("seed", seed, "warm_start", warm_start, None, "solve_indirect")
     if seed is None:
-        from . import solve_forward
-        seed = solve_forward(problem, c, x0, xf, method="collocation")
+        seed = solve_collocation(problem, c, x0, xf, mesh=Mesh.make(),
+                                 ipopt_options=dict(DEFAULT_IPOPT_OPTIONS), warm_start=None,
+                                 raise_on_failure=True)
     if not isinstance(seed, Trajectory):
-        raise ValueError(f"seed must be a Trajectory, got {type(seed).__name__}")
-    seed.check_problem(problem, "seed")
+        raise ValueError(f"warm_start must be a Trajectory, got {type(seed).__name__}")
+    seed.check_problem(problem, "warm_start")
     if seed.costate is None:
-        raise ValueError("seed must carry a costate (e.g. a collocation solution)")
-    _check_horizon(problem, seed, "seed")
+        raise ValueError("warm_start must carry a costate (e.g. a collocation solution)")
+    check_horizon(problem, seed, "warm_start")
 
     n = problem.n_states
-    mesh = np.clip(seed.t, problem.t0, problem.tf)
+    t0 = problem.t0
+    free_tf = problem.free_final_time
+    T_seed = seed.tf if free_tf else problem.tf
+    mesh = np.clip(seed.t, t0, T_seed)
+    if free_tf:
+        mesh = (mesh - t0) / (T_seed - t0)     # s in [0, 1]
     y_seed = np.vstack([seed.x.T, seed.costate.T])
     # solve_bvp measures residuals relative to 1 + |f|.  A costate of size
     # 100 (the elastica with a large initial costate) and a constant
@@ -432,32 +433,99 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         last.update(t=t.copy(), ys=ys.copy(), el=el)
         return el
 
-    def fun(t, ys):
-        return evaluate(t, ys, False).F.T / d[:, None]
-
-    def fun_jac(t, ys):
-        return evaluate(t, ys, True).A.transpose(1, 2, 0) * d_ratio
-
+    fixed = problem.terminal_fixed
     I, Z = np.eye(n), np.zeros((n, n))
     dx = d[:n]
     # Boundary conditions in the scaled variables, each row divided by the
-    # scale of the variable it constrains.
-    if xf is None:
-        def bc(ya, yb):
-            return np.concatenate([ya[:n] - x0 / dx, yb[n:]])
-        bc_jacs = (np.block([[I, Z], [Z, Z]]), np.block([[Z, Z], [Z, I]]))
-    else:
-        def bc(ya, yb):
-            return np.concatenate([ya[:n] - x0 / dx, yb[:n] - xf / dx])
-        bc_jacs = (np.block([[I, Z], [Z, Z]]), np.block([[Z, Z], [I, Z]]))
+    # scale of the variable it constrains: x(t0) = x0, then per component
+    # x_i(tf) = xf_i (fixed) or p_i(tf) = 0 (free).
+    xf_scaled = np.where(fixed, np.nan_to_num(xf if xf is not None else np.zeros(n)), 0.0) / dx
+    end_rows = np.where(fixed[:, None], np.hstack([I, Z]), np.hstack([Z, I]))
+    bc_jacs = (np.block([[I, Z], [Z, Z]]), np.vstack([np.zeros((n, 2 * n)), end_rows]))
 
-    def bc_jac(ya, yb):
-        return bc_jacs
+    def bc_end(yb):
+        return np.where(fixed, yb[:n] - xf_scaled, yb[n:])
+
+    if not free_tf:
+        def fun(t, ys):
+            return evaluate(t, ys, False).F.T / d[:, None]
+
+        def fun_jac(t, ys):
+            return evaluate(t, ys, True).A.transpose(1, 2, 0) * d_ratio
+
+        def bc(ya, yb):
+            return np.concatenate([ya[:n] - x0 / dx, bc_end(yb)])
+
+        def bc_jac(ya, yb):
+            return bc_jacs
+        params = None
+    else:
+        # y(s) on [0, 1], t = t0 + (T - t0) s; the unknown parameter is T.
+        # The H(tf) = 0 row is relative to the cost rate's size at the seed.
+        h_scale = 1.0 + abs(float(seed.stats.objective) / (T_seed - t0)) \
+            if seed.stats is not None and seed.stats.objective is not None else 1.0
+
+        def times(s_, T):
+            return t0 + (T[0] - t0) * s_
+
+        def fun(s_, ys, T):
+            return (T[0] - t0) * evaluate(times(s_, T), ys, False).F.T / d[:, None]
+
+        def fun_jac(s_, ys, T):
+            t = times(s_, T)
+            el = evaluate(t, ys, True)
+            A = (T[0] - t0) * el.A.transpose(1, 2, 0) * d_ratio
+            y = ys * d[:, None]
+            ft = _ft(t, y, el.u)
+            # d/dT [(T - t0) F(t0 + (T - t0) s, y)] = F + (T - t0) s dF/dt
+            dT = (el.F + (T[0] - t0) * s_[:, None] * ft[:, :2 * n]).T / d[:, None]
+            return A, dT[:, None, :]
+
+        def _ft(t, y, u):
+            N = t.shape[0]
+            out = _ft_function(problem, N).call(
+                [t[None, :], y[:n], u.T, y[n:], np.repeat(c[:, None], N, axis=1)])[0]
+            return np.asarray(out).T
+
+        def end_values(yb, T):
+            tb = np.array([T[0]])
+            el = evaluate_end(tb, yb)
+            y = (yb * d)[:, None]
+            return el, _ft(tb, y, el.u)[0]
+
+        end_cache = {}
+
+        def evaluate_end(tb, yb):
+            key = (float(tb[0]), yb.tobytes())
+            if key not in end_cache:
+                end_cache.clear()
+                guess = end_cache_u.get("u", seed.input_at(np.array([seed.tf])))
+                y = yb * d
+                el = eliminate_input(problem, c, tb, y[None, :n], y[None, n:], guess)
+                end_cache_u["u"] = el.u
+                end_cache[key] = el
+            return end_cache[key]
+        end_cache_u = {}
+
+        def bc(ya, yb, T):
+            _, ft = end_values(yb, T)
+            H = ft[-1]
+            return np.concatenate([ya[:n] - x0 / dx, bc_end(yb), [H / h_scale]])
+
+        def bc_jac(ya, yb, T):
+            _, ft = end_values(yb, T)
+            Ht, Hx, f = ft[2 * n], ft[2 * n + 1: 3 * n + 1], ft[3 * n + 1: 4 * n + 1]
+            ja = np.vstack([bc_jacs[0], np.zeros((1, 2 * n))])
+            jb = np.vstack([bc_jacs[1], np.concatenate([Hx, f]) * d / h_scale])
+            jp = np.zeros((2 * n + 1, 1))
+            jp[-1, 0] = Ht / h_scale
+            return ja, jb, jp
+        params = np.array([T_seed])
 
     start = time.perf_counter()
     try:
-        sol = solve_bvp(fun, bc, mesh, y_seed / d[:, None], fun_jac=fun_jac, bc_jac=bc_jac,
-                        tol=tol, max_nodes=int(max_nodes), **bvp_opts)
+        sol = solve_bvp(fun, bc, mesh, y_seed / d[:, None], p=params, fun_jac=fun_jac,
+                        bc_jac=bc_jac, tol=tol, max_nodes=int(max_nodes), **bvp_opts)
     except InputEliminationError as exc:
         wall = time.perf_counter() - start
         status = f"input elimination failed: {exc}"
@@ -473,8 +541,14 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
 
     status = str(sol.message)
     success = bool(sol.success)
+    T_sol = float(sol.p[0]) if free_tf else None
+    if free_tf and not (problem.tf_bounds[0] <= T_sol <= problem.tf_bounds[1]):
+        success = False
+        status = (f"{status}; the final time {T_sol:.6g} left tf_bounds="
+                  f"{problem.tf_bounds} (the free-time condition H(tf) = 0 has no root "
+                  "inside them near the seed)")
     try:
-        traj, min_eig = _bvp_trajectory(problem, c, sol, d, seed)
+        traj, min_eig = _bvp_trajectory(problem, c, sol, d, seed, T_sol)
     except InputEliminationError as exc:
         # Only reachable when solve_bvp stopped on a failure, at an iterate
         # where H_u = 0 has no admissible solution.
@@ -482,15 +556,19 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         status = f"{status}; the final iterate admits no input: {exc}"
         success = False
     if traj is not None:
-        bc_res = np.concatenate([traj.x0 - x0,
-                                 traj.costate[-1] if xf is None else traj.xf - xf])
+        end = np.where(fixed, traj.xf - np.nan_to_num(xf if xf is not None else 0.0),
+                       traj.costate[-1])
+        bc_res = np.concatenate([traj.x0 - x0, end])
+        extra = {"nodes": int(sol.x.shape[0]),
+                 "max_rms_residual": float(np.max(sol.rms_residuals)),
+                 "bc_residual": float(np.max(np.abs(bc_res))), "min_eig_Huu": min_eig,
+                 "bvp_status": int(sol.status), "tol": tol, "scales": d}
+        if free_tf:
+            H_end = float(problem.hamiltonian(traj.tf, traj.xf, traj.u[-1], traj.costate[-1], c))
+            extra.update(tf=T_sol, hamiltonian_tf=H_end)
         traj.stats = SolverStats(
             method="indirect", success=success, status=status, iterations=int(sol.niter),
-            wall_time=wall, objective=traj.cost(problem, c),
-            extra={"nodes": int(sol.x.shape[0]),
-                   "max_rms_residual": float(np.max(sol.rms_residuals)),
-                   "bc_residual": float(np.max(np.abs(bc_res))), "min_eig_Huu": min_eig,
-                   "bvp_status": int(sol.status), "tol": tol, "scales": d})
+            wall_time=wall, objective=traj.cost(problem, c), extra=extra)
     if not success:
         if raise_on_failure:
             raise ForwardSolveError(
@@ -506,10 +584,23 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     return traj
 
 
-def _bvp_trajectory(problem, c, sol, d: np.ndarray, seed: Trajectory):
-    """The Trajectory of a (scaled) ``solve_bvp`` result, and the smallest eigenvalue of H_uu."""
+def _bvp_trajectory(problem, c, sol, d: np.ndarray, seed: Trajectory,
+                    T: float | None = None):
+    """The Trajectory of a (scaled) ``solve_bvp`` result, and the smallest eigenvalue of H_uu.
+
+    With a free final time ``T`` the result's mesh is in ``s in [0, 1]`` and
+    is mapped to ``t = t0 + (T - t0) s``.
+    """
     n = problem.n_states
-    t = sol.x
+    coef = sol.sol.c * d[None, None, :]
+    if T is None:
+        t = sol.x
+    else:
+        scale = T - problem.t0
+        t = problem.t0 + scale * sol.x
+        # (s - s_i)^j = ((t - t_i) / scale)^j: rescale by power, highest first.
+        powers = np.arange(coef.shape[0] - 1, -1, -1)
+        coef = coef / scale ** powers[:, None, None]
     y = sol.y * d[:, None]
     x, p = y[:n].T, y[n:].T
     el = eliminate_input(problem, c, t, x, p, seed.input_at(np.clip(t, seed.t0, seed.tf)))
@@ -518,11 +609,10 @@ def _bvp_trajectory(problem, c, sol, d: np.ndarray, seed: Trajectory):
     # sol.sol is a PPoly with coefficients (4, intervals, 2n) and axis=1;
     # re-wrap with time first so that interp(t, nu) -> (len(t), dim), and undo
     # the scaling (the coefficients are linear in y).
-    coef = sol.sol.c * d[None, None, :]
     x_pp = PPoly(coef[:, :, :n], t, extrapolate=True)
     p_pp = PPoly(coef[:, :, n:], t, extrapolate=True)
     u_pp = CubicHermiteSpline(t, u, dudt, axis=0)
-    traj = Trajectory._from_interpolants(t, x, u, p, x_pp, u_pp, p_pp, quad_points=4,
+    traj = Trajectory.from_interpolants(t, x, u, p, x_pp, u_pp, p_pp, quad_points=4,
                                          breaks=t)
     return traj, float(np.min(el.min_eig_Huu))
 
@@ -616,7 +706,7 @@ def integrate_extremal(problem: "OptimalControlProblem", weights, x0, p0, *,
         raise ValueError(f"u_guess must be a finite array of length n_inputs={m}, "
                          f"got shape {u_guess.shape}")
     opts = dict(DEFAULT_EXTREMAL_IVP)
-    opts.update(_check_options(solve_ivp_kwargs, _RESERVED_IVP, "solve_ivp_kwargs"))
+    opts.update(check_options(solve_ivp_kwargs, SOLVE_IVP_RESERVED, "solve_ivp_kwargs"))
 
     last_u = u_guess.copy()
     # Inputs met along the integration: the starting points of the vectorized
@@ -654,7 +744,7 @@ def integrate_extremal(problem: "OptimalControlProblem", weights, x0, p0, *,
     u = el.u
     dudt = input_rate(problem, c, t_eval, x, u, p)
     xdot, pdot = el.F[:, :n], el.F[:, n:]
-    traj = Trajectory._from_interpolants(
+    traj = Trajectory.from_interpolants(
         t_eval, x, u, p, CubicHermiteSpline(t_eval, x, xdot, axis=0),
         CubicHermiteSpline(t_eval, u, dudt, axis=0),
         CubicHermiteSpline(t_eval, p, pdot, axis=0), quad_points=4, breaks=t_eval)

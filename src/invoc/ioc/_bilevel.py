@@ -18,10 +18,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..errors import ForwardSolveError
+from ..forward import OPTIONS as FORWARD_OPTIONS
+from ..forward import check_forward_options as _check_solver_options
+from ..forward import default_method as default_forward_method
 from ..forward import solve_forward
 from ..metrics import normalize_weights
+from .._validate import check_horizon as _check_horizon
+from .._validate import check_int, check_options
 from ..trajectory import Trajectory
-from . import check_observations
+from .result import IOCResult
+from ._observations import check_observations
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -58,27 +64,27 @@ class ForwardFailure:
     status: str
 
 
-def check_forward_options(forward_options: dict | None) -> dict:
-    """Validate the ``forward_options=`` pass-through of a bi-level method."""
-    if forward_options is None:
-        return {}
-    if not isinstance(forward_options, dict):
-        raise ValueError(f"forward_options must be a dict of solve_forward arguments, got "
-                         f"{type(forward_options).__name__}")
-    for key in _RESERVED:
-        if key in forward_options:
-            raise ValueError(f"forward_options may not set {key!r}: the IOC method sets it "
-                             "(boundary conditions come from each observation)")
-    return dict(forward_options)
+def check_forward_options(forward_options: dict | None, problem=None) -> dict:
+    """Validate the ``forward_options=`` pass-through of a bi-level method.
+
+    ValueError for the keys the method sets itself, TypeError (from
+    :func:`invoc.forward.check_forward_options`) for a keyword the chosen
+    forward method does not take, before any solve runs.
+    """
+    opts = check_options(forward_options, _RESERVED, "forward_options",
+                         why="the IOC method sets them (boundary conditions come from each "
+                         "observation)")
+    options = dict(opts)
+    method = options.pop("method", None) or (
+        "collocation" if problem is None else default_forward_method(problem))
+    _check_solver_options(method, options)
+    return opts
 
 
 def check_horizon(problem: "OptimalControlProblem", observations: list[Trajectory]) -> None:
     """Each observation must span the problem's horizon ``[t0, tf]``."""
-    span = problem.tf - problem.t0
     for i, obs in enumerate(observations):
-        if abs(obs.t0 - problem.t0) > 1e-9 * span or abs(obs.tf - problem.tf) > 1e-9 * span:
-            raise ValueError(f"observation {i} spans [{obs.t0}, {obs.tf}] but the problem's "
-                             f"horizon is [{problem.t0}, {problem.tf}]")
+        _check_horizon(problem, obs, f"observation {i}")
 
 
 class ForwardSolves:
@@ -116,11 +122,15 @@ class ForwardSolves:
                  forward_options: dict, warm_start: str = "observation",
                  problems: list | None = None):
         if warm_start not in WARM_STARTS:
-            raise ValueError(f"warm_start must be one of {WARM_STARTS}, got {warm_start!r}")
+            raise ValueError(f"forward_warm_start must be one of {WARM_STARTS}, got "
+                             f"{warm_start!r}")
         self.problem = problem
         self.observations = observations
         self.forward_options = forward_options
-        self.warm_mode = warm_start
+        # A method that needs no initial guess (riccati) gets none, and is not
+        # retried from another.
+        method = forward_options.get("method") or default_forward_method(problem)
+        self.warm_mode = warm_start if "warm_start" in FORWARD_OPTIONS[method] else "none"
         self.problems = problems if problems is not None else [problem] * len(observations)
         self._last: list[Trajectory | None] = [None] * len(observations)
         self.n_solves = 0
@@ -145,9 +155,10 @@ class ForwardSolves:
         xf = obs.xf if self.problem.terminal == "fixed" else None
         self.n_solves += 1
         start = time.perf_counter()
+        guess = {} if self.warm_mode == "none" else {"warm_start": warm}
         try:
-            traj = solve_forward(self.problems[i], weights, obs.x0, xf, warm_start=warm,
-                                 raise_on_failure=True, **self.forward_options)
+            traj = solve_forward(self.problems[i], weights, obs.x0, xf, raise_on_failure=True,
+                                 **guess, **self.forward_options)
         except ForwardSolveError as exc:
             self.solve_time += time.perf_counter() - start
             self.failures.append(ForwardFailure(iteration, i, np.array(weights, float),
@@ -201,7 +212,7 @@ def prepare(problem: "OptimalControlProblem", observations, forward_options) -> 
     """Validate the common inputs; return the observations as a list and the options."""
     obs = check_observations(problem, observations)
     check_horizon(problem, obs)
-    return obs, check_forward_options(forward_options)
+    return obs, check_forward_options(forward_options, problem)
 
 
 def as_rng(seed) -> np.random.Generator:
@@ -210,9 +221,7 @@ def as_rng(seed) -> np.random.Generator:
         return seed
     if seed is None:
         return np.random.default_rng(0)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(f"seed must be an int or a numpy Generator, got {seed!r}")
-    return np.random.default_rng(int(seed))
+    return np.random.default_rng(check_int(seed, "seed (an int or a numpy Generator)"))
 
 
 def initial_guess(problem: "OptimalControlProblem", initial, seed, *,
@@ -234,19 +243,49 @@ def initial_guess(problem: "OptimalControlProblem", initial, seed, *,
     return as_rng(seed).uniform(0.1, 1.0, problem.n_basis)
 
 
-def finish_weights(c: np.ndarray, normalization: str) -> tuple[np.ndarray, str]:
+def finish_weights(c: np.ndarray, normalization: str, index: int = 0,
+                   value: float = 1.0) -> tuple[np.ndarray, str]:
     """Scale the learned weights to the requested normalization.
 
     Returns the weights and the normalization actually applied: ``"first"``
-    falls back to ``"unit"`` when the first weight is zero (possible for the
-    nonnegative max-margin and MMP weights); the caller reports it.
+    (``c[index] = value``) falls back to ``"unit"`` when that weight is zero
+    (possible for the nonnegative max-margin and MMP weights); the caller
+    reports it.
     """
     if normalization == "first":
         try:
-            return normalize_weights(c, "first"), "first"
+            return value * normalize_weights(c, "first", index), "first"
         except ValueError:
             return normalize_weights(c, "unit"), "unit"
     return normalize_weights(c, normalization), normalization
+
+
+def bilevel_result(method: str, problem: "OptimalControlProblem", raw_weights: np.ndarray,
+                   solves: ForwardSolves, start: float, *, success: bool, message: str,
+                   residual: float, residual_measure: str, history: list[dict],
+                   progress: str, n_iterations: int, normalization: str,
+                   normalization_index: int = 0, normalization_value: float = 1.0,
+                   options: dict, extra: dict) -> IOCResult:
+    """The IOCResult of a bi-level method, built the same way for all three.
+
+    The weights are scaled to the normalization; every history entry gets
+    ``"progress"``, the value of its ``progress`` key (the method's progress
+    measure); the forward-solve counts, failures and solve time come from
+    ``solves``.
+    """
+    weights, applied = finish_weights(raw_weights, normalization, normalization_index,
+                                      normalization_value)
+    for entry in history:
+        entry["progress"] = entry.get(progress)
+    return IOCResult(
+        weights=weights, method=method, success=bool(success), message=message,
+        normalization=applied, residual=residual, residual_measure=residual_measure,
+        n_forward_solves=solves.n_solves, n_failed_forward_solves=solves.n_failed,
+        n_iterations=int(n_iterations), history=history,
+        elapsed=time.perf_counter() - start, basis_names=tuple(problem.basis_names),
+        options=options,
+        extra={**extra, "failures": solves.failure_records(),
+               "forward_solve_time": solves.solve_time, "progress_measure": progress})
 
 
 def check_normalization(normalization: str) -> str:
@@ -255,18 +294,3 @@ def check_normalization(normalization: str) -> str:
     return normalization
 
 
-def check_positive(value, arg: str, allow_zero: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{arg} must be a number, got {value!r}") from None
-    if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise ValueError(f"{arg} must be {'nonnegative' if allow_zero else 'positive'} "
-                         f"and finite, got {value!r}")
-    return v
-
-
-def check_count(value, arg: str, minimum: int = 1) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{arg} must be an integer >= {minimum}, got {value!r}")
-    return int(value)

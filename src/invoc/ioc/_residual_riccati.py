@@ -4,7 +4,7 @@ Eq. (2.34)-(2.36): with ``z = [c; p]`` and ``v = pdot``, the residual
 ``F(t) z + G v`` with ``F = [Abar, Bbar]``, ``G = Cbar = [I; 0]`` and the
 dynamics ``zdot = A z + B v``, ``A = 0``, ``B = [0; I]`` form the generalized
 LQR problem of appendix B, solved by integrating its Riccati differential
-equation (:func:`invoc.forward.lqr.solve_riccati_fgh`) for each observation
+equation (:func:`invoc.riccati.solve_riccati_fgh`) for each observation
 on its own (the block structure of eqs. 2.52-2.55: the observations share
 only ``c``, so their Riccati equations decouple and the pooled value is the
 sum of theirs).
@@ -23,7 +23,9 @@ cost-to-go of (2.36) cannot impose exactly.  The same problem is then solved
 in reversed time ``s = t_0 + t_f - t`` (``F(s) = F(t_0 + t_f - s)``,
 ``G -> -G`` because ``dp/ds = -dp/dt``): its value function is the cost
 *to come* to ``z(t_f)``, and ``H_i`` is its ``c, c`` block, ``p(t_f) = 0``
-leaving nothing to eliminate.
+leaving nothing to eliminate.  When only some components have
+``p_i(t_f) = 0`` (a per-component terminal condition), the others are
+eliminated from that value by the same Schur complement.
 
 The costate for given weights follows the closed loop ``v = K z``: with
 ``p = M c``, ``M`` solves the linear matrix ODE ``M' = K_c + K_p M`` from
@@ -45,6 +47,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.interpolate import make_interp_spline
 
+from ..riccati import solve_riccati_fgh
 from ._residual_blocks import BlockEvaluator
 from .normalize import factor_of
 
@@ -103,8 +106,9 @@ def reduce_riccati(evaluator: BlockEvaluator, obs, transversality: bool,
     ----------
     evaluator : BlockEvaluator
     obs : Trajectory
-    transversality : bool
-        Impose ``p(t_f) = 0`` (reversed-time solve).
+    transversality : bool or ndarray of bool, shape (n,)
+        Impose ``p(t_f) = 0`` (reversed-time solve), or ``p_i(t_f) = 0``
+        where the mask is True.
     hamiltonian_weight : float or None
         Weight of the free-final-time row ``H = phi^T c + f^T p``; None: no row.
     solve_ivp_kwargs : dict or None
@@ -119,14 +123,13 @@ def reduce_riccati(evaluator: BlockEvaluator, obs, transversality: bool,
     numpy.linalg.LinAlgError
         ``P_pp(t_0)`` is singular (the costate is not determined).
     """
-    from ..forward.lqr import solve_riccati_fgh
-
     n, m, k = evaluator.n, evaluator.m, evaluator.k
     nz = k + n
     t0, tf = obs.t0, obs.tf
     rows = n + m + (1 if hamiltonian_weight is not None else 0)
     eta = 0.0 if hamiltonian_weight is None else float(hamiltonian_weight)
-    reverse = bool(transversality)
+    mask = np.broadcast_to(np.asarray(transversality, bool), (n,))
+    reverse = bool(mask.any())
     xi, ui = obs.state_at, obs.input_at
     Fbuf = np.zeros((rows, nz))
 
@@ -152,15 +155,18 @@ def reduce_riccati(evaluator: BlockEvaluator, obs, transversality: bool,
     start = time.perf_counter()
     sol = solve_riccati_fgh((t0, tf), A, B, F, G, solve_ivp_kwargs=opts)
     P0 = sol.P(t0)
-    Pcc, Pcp, Ppp = P0[:k, :k], P0[:k, k:], P0[k:, k:]
-    if reverse:
+    # The costate components to eliminate: all of them at t0 (forward), or
+    # at tf (reversed) those without p_i(tf) = 0.
+    q = np.flatnonzero(~mask) if reverse else np.arange(n)
+    Pcc, Pcp, Ppp = P0[:k, :k], P0[:k, k + q], P0[np.ix_(k + q, k + q)]
+    M0 = np.zeros((n, k))
+    if q.size == 0:
         H = Pcc.copy()
-        M0 = np.zeros((n, k))
     else:
         Lp = np.linalg.cholesky(0.5 * (Ppp + Ppp.T))
         W = np.linalg.solve(Lp, Pcp.T)                   # Lp^{-1} P_pc
         H = Pcc - W.T @ W
-        M0 = -np.linalg.solve(Lp.T, W)                   # -P_pp^{-1} P_pc
+        M0[q] = -np.linalg.solve(Lp.T, W)                # -P_pp^{-1} P_pc
     H = 0.5 * (H + H.T)
     stats = {"method": sol.method, "nfev": sol.nfev, "n_steps": sol.n_steps,
              "riccati_time": sol.wall_time, "reversed": reverse}

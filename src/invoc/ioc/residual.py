@@ -34,7 +34,7 @@ Two solvers compute ``H_i``:
 ``"riccati"``
     The dissertation's route: the generalized LQR problem (2.36) in
     ``z = [c; p]``, by integrating its Riccati differential equation
-    (appendix B; :func:`invoc.forward.lqr.solve_riccati_fgh`), then a Schur
+    (appendix B; :func:`invoc.riccati.solve_riccati_fgh`), then a Schur
     complement over ``p(t_0)`` (:mod:`invoc.ioc._residual_riccati`).
 
 Boundary conditions and final time add to the residual what the
@@ -58,8 +58,9 @@ import numpy as np
 
 from ..errors import ForwardSolveError, IdentifiabilityWarning, IOCSolveError
 from ..trajectory import Trajectory
-from . import check_observations
+from ._observations import check_observations
 from .._blas import single_blas_thread
+from .._validate import check_index, check_int, same_time
 from ._residual_blocks import BlockEvaluator
 from .normalize import NORMALIZATIONS, describe_direction, normalize_reduced_form
 from .result import IOCResult
@@ -152,6 +153,68 @@ def _reduce_chunk(evaluator, observations, indices, settings):
     return out, time.process_time() - cpu, time.perf_counter() - wall
 
 
+#: Most observations per task on a Dask cluster: a chunk's data and its
+#: reductions are what one worker holds at a time (about 0.3 MB of samples
+#: and interpolants per 1000-sample unicycle observation).
+CLUSTER_CHUNK = 25
+
+_REMOTE_EVALUATORS: dict = {}
+
+
+def _remote_evaluator(blob: bytes) -> BlockEvaluator:
+    # One evaluator per serialized problem and worker thread: deserializing
+    # and building its mapped Functions costs milliseconds, and its buffers
+    # must not be shared between threads.
+    import hashlib
+    import pickle
+    import threading
+    key = (hashlib.sha1(blob).hexdigest(), threading.get_ident())
+    ev = _REMOTE_EVALUATORS.get(key)
+    if ev is None:
+        if len(_REMOTE_EVALUATORS) > 16:
+            _REMOTE_EVALUATORS.clear()
+        ev = _REMOTE_EVALUATORS[key] = pickle.loads(blob)
+    return ev
+
+
+def _reduce_chunk_remote(blob, observations, indices, settings):
+    return _reduce_chunk(_remote_evaluator(blob), observations, indices, settings)
+
+
+def _reduce_on_cluster(client, evaluator, obs_list, settings):
+    """The per-observation reductions as tasks of a Dask cluster, in chunks.
+
+    Each chunk of observations is submitted once with its data (a chunk
+    lost with its worker is rerun elsewhere by the scheduler), at most two
+    chunks per worker are in flight, and only the reductions come back.
+    """
+    import pickle
+
+    from .._dask import check_client, map_bounded, n_workers
+    check_client(client)
+    workers = n_workers(client)
+    M = len(obs_list)
+    size = max(1, min(CLUSTER_CHUNK, -(-M // (4 * workers))))
+    starts = range(0, M, size)
+    blob = pickle.dumps(evaluator)
+    transversality = settings["transversality"]
+
+    def pieces():
+        for a in starts:
+            b = min(a + size, M)
+            # Only this chunk's entries of the per-observation settings.
+            local = {**settings, "transversality": {i: transversality[i] for i in range(a, b)}}
+            yield blob, obs_list[a:b], range(a, b), local
+
+    parts: list = [None] * len(starts)
+    cpu = wall = 0.0
+    for j, (reductions, c, w) in map_bounded(client, _reduce_chunk_remote, pieces(),
+                                             window=2 * workers, name="invoc-residual"):
+        parts[j] = reductions
+        cpu, wall = cpu + c, wall + w
+    return [r for part in parts for r in part], cpu, wall, workers
+
+
 # ---------------------------------------------------------------------------
 # Validation
 # ---------------------------------------------------------------------------
@@ -160,29 +223,40 @@ def _evaluator(problem) -> BlockEvaluator:
     # Compiled once per problem (building the mapped CasADi Function costs a
     # few milliseconds, as much as a whole reduction), like the collocation
     # solver's cached NLP.
-    cache = problem.__dict__.setdefault("_residual_cache", {})
-    ev = cache.get("blocks")
-    if ev is None:
-        ev = cache["blocks"] = BlockEvaluator(problem)
-    return ev
+    return problem.cache(("residual", "blocks"), lambda: BlockEvaluator(problem))
 
 
-def _check_int(value, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
+def _end_mask(problem) -> np.ndarray | bool:
+    """Where ``p_i(tf) = 0`` holds at an observation's end: the free terminal
+    components, as True/False when all agree and a mask (n,) when they differ."""
+    free = problem.terminal_free
+    if free.all() or not free.any():
+        return bool(free.all())
+    return free.copy()
 
 
-def _transversality(problem, obs_list, transversality) -> list[bool]:
+def _reaches_end(problem, obs) -> bool:
+    """Whether an observation ends where the problem's horizon does (a free
+    final time ends at every observation's own end)."""
+    if problem.free_final_time:
+        return True
+    return same_time(obs.tf, problem.tf, problem.tf - problem.t0)
+
+
+def _transversality(problem, obs_list, transversality) -> list:
+    """Per observation: True/False, or a mask (n,) of components with ``p_i(tf) = 0``."""
     M = len(obs_list)
     if transversality is None:
         # Default from the problem; an observation that stops before the
         # horizon's end (cut short) gets none, since p = 0 holds only at tf.
-        span = problem.tf - problem.t0
-        return [problem.terminal == "free" and abs(o.tf - problem.tf) <= 1e-9 * span
-                for o in obs_list]
+        end = _end_mask(problem)
+        return [end if _reaches_end(problem, o) else False for o in obs_list]
+    # True means the problem's free terminal components (every component
+    # when none is free, the meaning it had before per-component terminals).
+    on = _end_mask(problem)
+    on = True if on is False else on
     if isinstance(transversality, (bool, np.bool_)):
-        return [bool(transversality)] * M
+        return [on if transversality else False] * M
     if isinstance(transversality, Sequence) and not isinstance(transversality, str):
         if len(transversality) != M:
             raise ValueError(f"transversality has {len(transversality)} entries for {M} "
@@ -191,7 +265,7 @@ def _transversality(problem, obs_list, transversality) -> list[bool]:
         for i, v in enumerate(transversality):
             if not isinstance(v, (bool, np.bool_)):
                 raise ValueError(f"transversality[{i}] must be a bool, got {v!r}")
-            out.append(bool(v))
+            out.append(on if v else False)
         return out
     raise ValueError("transversality must be None, a bool, or one bool per observation, "
                      f"got {transversality!r}")
@@ -212,11 +286,11 @@ def _check_samples(obs_list) -> None:
 # ---------------------------------------------------------------------------
 
 def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str = "direct",
-                  transversality=None, final_time: str = "fixed",
+                  transversality=None, final_time: str | None = None,
                   hamiltonian_weight: float = 1.0, degree: int = DEFAULT_DEGREE,
                   quadrature_points: int | None = None, mesh=None, n_jobs: int | None = 1,
                   costates: bool = True, refinements: int = 1,
-                  solve_ivp_kwargs: dict | None = None):
+                  solve_ivp_kwargs: dict | None = None, client=None):
     """Each observation's reduced form ``H_i`` (and costate map), without normalizing.
 
     The first half of :func:`fit_residual`, exposed for callers who pool
@@ -235,14 +309,17 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
     _check_samples(obs_list)
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    if final_time is None:
+        final_time = "free" if problem.free_final_time else "fixed"
     if final_time not in _FINAL_TIMES:
-        raise ValueError(f"final_time must be one of {_FINAL_TIMES}, got {final_time!r}")
-    degree = _check_int(degree, "degree", 1)
-    refinements = _check_int(refinements, "refinements", 0)
-    points = max(degree, 2) if quadrature_points is None else _check_int(
+        raise ValueError(f"final_time must be one of {_FINAL_TIMES} or None, got "
+                         f"{final_time!r}")
+    degree = check_int(degree, "degree", 1)
+    refinements = check_int(refinements, "refinements", 0)
+    points = max(degree, 2) if quadrature_points is None else check_int(
         quadrature_points, "quadrature_points", 1)
     if mesh is not None and not (isinstance(mesh, str) and mesh in ("samples", "breaks")):
-        mesh = _check_int(mesh, "mesh", 1)
+        mesh = check_int(mesh, "mesh", 1)
     eta = float(hamiltonian_weight)
     if not (np.isfinite(eta) and eta > 0):
         raise ValueError(f"hamiltonian_weight must be finite and positive, got "
@@ -262,6 +339,15 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
     }
     M = len(obs_list)
     workers = 1
+    if client is not None:
+        if n_jobs is not None and n_jobs != 1:
+            raise ValueError("give n_jobs (local processes) or client (a Dask cluster), "
+                             f"not both; got n_jobs={n_jobs!r}")
+        reductions, cpu, wall, workers = _reduce_on_cluster(client, evaluator, obs_list,
+                                                            settings)
+        settings["workers"] = workers
+        settings["cpu_time"], settings["busy_time"] = cpu, wall
+        return reductions, settings
     if n_jobs is not None and n_jobs != 1 and M > 1:
         from joblib import effective_n_jobs
         workers = min(effective_n_jobs(n_jobs), M)
@@ -287,11 +373,11 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
 def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str = "direct",
                  normalization: str = "first", normalization_index: int = 0,
                  normalization_value: float = 1.0, transversality=None,
-                 final_time: str = "fixed", hamiltonian_weight: float = 1.0,
+                 final_time: str | None = None, hamiltonian_weight: float = 1.0,
                  degree: int = DEFAULT_DEGREE, quadrature_points: int | None = None,
                  mesh=None, n_jobs: int | None = 1, costates: bool = True,
                  refinements: int = 1, identifiability_rtol: float = IDENTIFIABILITY_RTOL,
-                 solve_ivp_kwargs: dict | None = None) -> IOCResult:
+                 solve_ivp_kwargs: dict | None = None, client=None) -> IOCResult:
     """Learn cost weights by minimizing the residual of the necessary conditions.
 
     Called as ``invoc.fit(problem, observations, method="residual", ...)``.
@@ -310,21 +396,25 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         ``"first"`` (default): ``weights[normalization_index] ==
         normalization_value``.  ``"unit"``: unit Euclidean norm (smallest
         eigenvector of ``H``).  ``"nonnegative"``: ``weights >= 0`` with
-        ``sum(weights) == 1`` (a QP on ``H``).  ``"fixed"`` is accepted for
+        ``sum(weights) == 1`` (a QP on ``H``).  ``"fixed"`` (deprecated) is accepted for
         ``"first"``.
     normalization_index : int
         Default 0.
     normalization_value : float
         Default 1.
     transversality : None, bool or sequence of bool
-        Impose ``p(t_f) = 0`` at an observation's end.  Default (None): for a
-        free terminal state (``problem.terminal == "free"``) on every
-        observation that reaches ``problem.tf``; never for a fixed terminal
+        Impose ``p_i(t_f) = 0`` at an observation's end for the free
+        components of ``problem.terminal`` (for every component when none
+        is free).  Default (None): on every observation that reaches the
+        horizon's end (``problem.tf``, or, for a free final time, its own
+        end), for the free components only; never for a fixed terminal
         state.  Pass False (or one bool per observation) for observations
         that are cut short or whose end is not free.
-    final_time : {"fixed", "free"}
+    final_time : {"fixed", "free"} or None
         ``"free"`` adds ``H = c^T phi + p^T f = 0`` at every time, weighted by
-        ``hamiltonian_weight`` (time-invariant problems only).
+        ``hamiltonian_weight`` (time-invariant problems only).  Default
+        (None): ``"free"`` when the problem's final time is free
+        (``tf="free"``), else ``"fixed"``.
     hamiltonian_weight : float
         Weight of that residual row relative to the others (default 1).
     degree : int
@@ -332,8 +422,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         :data:`DEFAULT_DEGREE`).
     quadrature_points : int, optional
         Gauss-Legendre points per mesh interval (default ``max(degree, 2)``;
-        one more point changed the weights by less than 1e-12 on the
-        chapter-2 problems, at 25% more time).
+        measured: ``docs/measured-choices.md``).
     mesh : None, "samples", "breaks" or int
         Costate mesh of the direct solver: the observation's sample times
         (default), its interpolants' break points, or that many equal
@@ -341,8 +430,16 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     n_jobs : int or None
         Worker processes for the per-observation reductions (joblib
         semantics: -1 all cores).  Default 1 (in process).
+    client : distributed.Client, optional
+        Run the per-observation reductions on this Dask cluster instead (in
+        chunks of at most :data:`CLUSTER_CHUNK` observations, each chunk's
+        data sent to one worker once; a chunk whose worker dies is rerun
+        elsewhere).  Only the ``k x k`` reductions (and, with
+        ``costates=True``, the costate maps) come back; the weights are the
+        same as in process.  Not with ``n_jobs``.  See ``docs/scale.md``.
     costates : bool
-        Return the recovered costates (default True).
+        Return the recovered costates (default True; on a cluster, pass
+        False unless you need them: each is a ``(3 N, n, k)`` array).
     refinements : int
         Correction steps of the direct solver's costate by the corrected
         semi-normal equations (default 1; 0 is ~25% faster, 2 gains the
@@ -403,15 +500,13 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     """
     start = time.perf_counter()
     if normalization == "fixed":
+        warnings.warn("fit_residual: normalization='fixed' is deprecated, use 'first'",
+                      DeprecationWarning, stacklevel=3)
         normalization = "first"
     if normalization not in NORMALIZATIONS:
         raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
     k = problem.n_basis
-    if (isinstance(normalization_index, bool)
-            or not isinstance(normalization_index, (int, np.integer))
-            or not 0 <= normalization_index < k):
-        raise ValueError(f"normalization_index must be an integer in [0, {k}), got "
-                         f"{normalization_index!r}")
+    normalization_index = check_index(normalization_index, "normalization_index", k)
     try:
         value = float(normalization_value)
     except (TypeError, ValueError):
@@ -427,7 +522,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         problem, observations, solver=solver, transversality=transversality,
         final_time=final_time, hamiltonian_weight=hamiltonian_weight, degree=degree,
         quadrature_points=quadrature_points, mesh=mesh, n_jobs=n_jobs, costates=costates,
-        refinements=refinements, solve_ivp_kwargs=solve_ivp_kwargs)
+        refinements=refinements, solve_ivp_kwargs=solve_ivp_kwargs, client=client)
     reduction_time = time.perf_counter() - start
     obs_list = check_observations(problem, observations)
     Ri = np.stack([r.R for r in reductions])                      # (M, k, k)
@@ -477,9 +572,9 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
             p = np.asarray(interp(obs.t))
             breaks = np.asarray(getattr(red, "breaks", obs.breaks), float)
             breaks = np.union1d(breaks, obs.breaks)
-            costate_trajs.append(Trajectory._from_interpolants(
-                obs.t, obs.x, obs.u, p, obs._xi, obs._ui, interp,
-                quad_points=max(obs._quad_points, settings["points"]), breaks=breaks))
+            costate_trajs.append(Trajectory.from_interpolants(
+                obs.t, obs.x, obs.u, p, obs.state_interpolant, obs.input_interpolant, interp,
+                quad_points=max(obs.quad_points, settings["points"]), breaks=breaks))
 
     extra: dict[str, Any] = {
         "H": H, "H_per_observation": Hi, "R": R, "reduced_eigenvalues": norm.reduced_eigenvalues,
@@ -493,15 +588,17 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         "solver": solver, "normalization": normalization,
         "normalization_index": int(normalization_index),
         "normalization_value": float(normalization_value), "transversality": transversality,
-        "final_time": final_time, "hamiltonian_weight": float(hamiltonian_weight),
+        "final_time": settings["final_time"], "hamiltonian_weight": float(hamiltonian_weight),
         "degree": settings["degree"], "quadrature_points": settings["points"],
         "mesh": settings["mesh"], "n_jobs": n_jobs, "costates": bool(costates),
+        "backend": "local" if client is None else "dask",
         "refinements": settings["refinements"],
         "identifiability_rtol": rtol, "solve_ivp_kwargs": solve_ivp_kwargs,
     }
     return IOCResult(
         weights=c, method="residual", success=True, message=message,
-        normalization=normalization, residual=residual, residual_per_observation=per_obs,
+        normalization=normalization, residual=residual, residual_measure="residual",
+        residual_per_observation=per_obs,
         costates=costate_trajs, eigenvalues=norm.eigenvalues, condition=norm.condition,
         unidentified=list(norm.unidentified), n_forward_solves=0,
         n_failed_forward_solves=0, n_iterations=0, history=[],

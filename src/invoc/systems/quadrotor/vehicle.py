@@ -25,14 +25,14 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .model import NOMINAL, QuadrotorParameters, _components, mixing_matrix, rotation
+from .model import NOMINAL, QuadrotorParameters, dynamics_components, mixing_matrix, rotation
 
 __all__ = ["Gusts", "Vehicle", "nominal_vehicle", "mismatched_vehicle", "MISMATCH"]
 
 #: The mismatch of :func:`mismatched_vehicle`: relative parameter errors,
 #: rotor time constant (s) and body drag coefficients (N s / m).
-MISMATCH = {"mass": 1.06, "inertia": (1.12, 1.10, 1.08), "k_thrust": 0.97,
-            "rotor_time_constant": 0.03, "drag": (0.12, 0.12, 0.20)}
+MISMATCH = {"mass": 1.04, "inertia": (1.12, 1.10, 1.08), "k_thrust": 0.98,
+            "rotor_time_constant": 0.02, "drag": (0.10, 0.10, 0.15)}
 
 
 @dataclass(frozen=True)
@@ -170,7 +170,7 @@ def symbolic_derivatives(params: QuadrotorParameters, tau: float, drag):
     def deriv(x, sigma, cmd, wind):
         sg = sigma if tau > 0 else cmd
         u = ca.mtimes(W, sg ** 2)
-        xd = ca.vertcat(*_components(x, u, params, ca))
+        xd = ca.vertcat(*dynamics_components(x, u, params, ca))
         R = ca.vertcat(*[ca.horzcat(*row) for row in rotation(x[6], x[7], x[8], ca)])
         body = ca.mtimes(R.T, x[3:6] - wind) * D
         xd[3:6] -= ca.mtimes(R, body) / params.mass
