@@ -81,9 +81,14 @@ def draw_rod_trial(seed: int, index: int):
 
 def _prediction_errors(c, observations):
     from ..systems.rod._prior import feature_error, predict, trajectory_error
+    from ..errors import ForwardSolveError
     fe, te, unstable = [], [], 0
     for o in observations:
-        pred, stable = predict(c, o)
+        try:
+            pred, stable = predict(c, o)
+        except (ValueError, ForwardSolveError):
+            # No prediction: a learned stiffness <= 0, or no shape at the placement.
+            return float("nan"), float("nan"), unstable
         unstable += int(not stable)
         fe.append(feature_error(pred, o))
         te.append(trajectory_error(pred, o))
@@ -123,10 +128,11 @@ def _method_table(df, methods, published, metrics, title):
              "|" + " --- |" * (1 + len(methods))]
     for metric in metrics:
         cells = []
-        for j, m in enumerate(methods):
+        for m in methods:
             g = pd.to_numeric(ok[ok["method"] == m][metric], errors="coerce")
             pub = published.get(metric)
-            pub_s = f" ({_fmt(pub[j], metric)})" if pub is not None and j < len(pub) else ""
+            pub_s = (f" ({_fmt(pub[ROD_METHODS.index(m)], metric)})"
+                     if pub is not None and m in ROD_METHODS else "")
             failed = int((df[df["method"] == m]["status"] != "ok").sum())
             fail_s = f", {failed} failed" if failed and metric == metrics[0] else ""
             cells.append((f"{_fmt(g.mean(), metric)} / {_fmt(g.median(), metric)}"
@@ -327,6 +333,7 @@ def fig_3_4(out: str, *, trials: int = 1, systems=None, methods=None, jobs: int 
     import matplotlib.pyplot as plt
 
     import invoc
+    from ..errors import ForwardSolveError
     from ..systems import rod
     from ..systems.rod._prior import predict
     os.makedirs(out, exist_ok=True)
@@ -337,8 +344,12 @@ def fig_3_4(out: str, *, trials: int = 1, systems=None, methods=None, jobs: int 
     for m in ("residual", "eiv"):
         data = recon if m == "residual" else trial.markers
         r = invoc.fit(rod.problem(), data, method=m, normalization_index=1)
-        preds[m] = predict(r.weights, recon)[0]
-        rows.append({"method": m, "c1": r.weights[0], "c3": r.weights[2], "status": "ok"})
+        try:
+            preds[m] = predict(r.weights, recon)[0]
+            status = "ok"
+        except (ValueError, ForwardSolveError) as exc:   # e.g. a negative stiffness
+            status = f"no prediction: {exc}"
+        rows.append({"method": m, "c1": r.weights[0], "c3": r.weights[2], "status": status})
     fig = plt.figure(figsize=(6, 5))
     ax = fig.add_subplot(projection="3d")
     mk = trial.markers
