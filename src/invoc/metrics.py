@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .problem import OptimalControlProblem
 
 __all__ = ["parameter_error", "feature_error", "trajectory_error", "predict", "evaluate",
-           "normalize_weights", "TrajectoryErrorEvaluator"]
+           "normalize_weights", "TrajectoryErrorEvaluator", "on_observed_time"]
 
 _NORMALIZATIONS = ("unit", "first")
 
@@ -292,8 +292,37 @@ def feature_error(problem: "OptimalControlProblem", predicted: Trajectory,
 
 
 def _boundary(problem: "OptimalControlProblem", observation: Trajectory):
-    xf = observation.xf if problem.terminal == "fixed" else None
+    xf = observation.xf if problem.terminal_fixed.any() else None
     return observation.x0, xf
+
+
+def on_observed_time(predicted: Trajectory, observed: Trajectory) -> Trajectory:
+    """``predicted`` on ``observed``'s horizon, in normalized time.
+
+    With a free final time a prediction ends when its own optimum says, not
+    when the observation did; comparing them at equal fractions of their
+    horizons (``t -> t0 + (t - t0) T_pred / T_obs``) matches start with
+    start and arrival with arrival, and a wrong duration still shows in the
+    velocities.  A prediction already on the observed horizon is returned
+    as it is.
+    """
+    span = observed.tf - observed.t0
+    if abs(predicted.t0 - observed.t0) <= 1e-9 * span and \
+            abs(predicted.tf - observed.tf) <= 1e-9 * span:
+        return predicted
+    a, b = predicted.t0, observed.t0
+    r = (predicted.tf - a) / span
+
+    def wrap(fn):
+        return lambda tq, nu=0: fn(a + (np.asarray(tq, float) - b) * r, nu) * r ** nu
+    breaks = b + (predicted.breaks - a) / r
+    t = b + (predicted.t - a) / r
+    t[-1] = observed.tf
+    breaks[-1] = observed.tf
+    return Trajectory._from_interpolants(
+        t, predicted.x, predicted.u, predicted.costate, wrap(predicted._xi),
+        wrap(predicted._ui), None if predicted._pi is None else wrap(predicted._pi),
+        stats=predicted.stats, quad_points=predicted._quad_points, breaks=breaks)
 
 
 def predict(problem: "OptimalControlProblem", weights, observation: Trajectory, *,
@@ -305,8 +334,8 @@ def predict(problem: "OptimalControlProblem", weights, observation: Trajectory, 
     problem : OptimalControlProblem
     weights : array_like, shape (k,)
     observation : Trajectory
-        Supplies ``x0 = observation.x0`` and, when ``problem.terminal ==
-        "fixed"``, ``xf = observation.xf``.
+        Supplies ``x0 = observation.x0`` and, where ``problem.terminal``
+        fixes components, ``xf = observation.xf``.
     forward_options : dict, optional
         Keyword arguments of :func:`invoc.solve_forward` (``method``,
         ``intervals``, ``degree``, ``ipopt_options``...).  The observation is
@@ -375,6 +404,13 @@ def evaluate(problem: "OptimalControlProblem", weights, observations,
             failed += 1
             feats.append(np.nan)
             trajs.append(np.nan)
+            continue
+        if problem.free_final_time:
+            # Each trajectory's features over its own horizon; the states
+            # compared in normalized time (on_observed_time).
+            d = pred.feature_vector(problem) - obs.feature_vector(problem)
+            feats.append(float(d @ d))
+            trajs.append(trajectory_error(on_observed_time(pred, obs), obs))
             continue
         feats.append(feature_error(problem, pred, obs))
         trajs.append(trajectory_error(pred, obs))

@@ -18,6 +18,7 @@ SUBCOMMANDS = {
     "experiment": ".experiment",
     "fit": ".fit",
     "predict": ".predict",
+    "walking": ".walking",
 }
 
 

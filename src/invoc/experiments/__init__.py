@@ -46,6 +46,9 @@ EXPERIMENTS = {
     "noise-robustness": _Spec("figures:noise_robustness", "parameter error against noise: "
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
+    "table-4.1": _Spec("table41:table_4_1", "walking paths of synthetic subjects, per-trajectory "
+                       "and pooled fits, all methods (Table 4.1, figs. 4.2 / 4.3)", 3, 1,
+                       ("mombaur", "abbeel", "ratliff", "residual", "eiv")),
 }
 
 

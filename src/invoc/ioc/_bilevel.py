@@ -73,12 +73,15 @@ def check_forward_options(forward_options: dict | None) -> dict:
 
 
 def check_horizon(problem: "OptimalControlProblem", observations: list[Trajectory]) -> None:
-    """Each observation must span the problem's horizon ``[t0, tf]``."""
-    span = problem.tf - problem.t0
+    """Each observation must span the problem's horizon ``[t0, tf]`` (for a free
+    final time: start at ``t0`` and end inside ``tf_bounds``)."""
     for i, obs in enumerate(observations):
-        if abs(obs.t0 - problem.t0) > 1e-9 * span or abs(obs.tf - problem.tf) > 1e-9 * span:
-            raise ValueError(f"observation {i} spans [{obs.t0}, {obs.tf}] but the problem's "
-                             f"horizon is [{problem.t0}, {problem.tf}]")
+        problem.horizon_of(obs, f"observation {i}")
+
+
+def boundary_of(problem: "OptimalControlProblem", obs: Trajectory):
+    """The final state to impose for an observation: its own, where fixed."""
+    return obs.xf if problem.terminal_fixed.any() else None
 
 
 class ForwardSolves:
@@ -88,8 +91,8 @@ class ForwardSolves:
     ----------
     problem : OptimalControlProblem
     observations : list of Trajectory
-        Each supplies its boundary conditions: ``x0 = obs.x0`` and, when
-        ``problem.terminal == "fixed"``, ``xf = obs.xf``.
+        Each supplies its boundary conditions: ``x0 = obs.x0`` and, where
+        ``problem.terminal`` fixes components, ``xf = obs.xf``.
     forward_options : dict
         Keyword arguments of :func:`invoc.solve_forward` (validated by
         :func:`check_forward_options`).
@@ -142,7 +145,7 @@ class ForwardSolves:
     def _attempt(self, weights: np.ndarray, i: int, iteration: int,
                  warm: Trajectory | None) -> Trajectory | None:
         obs = self.observations[i]
-        xf = obs.xf if self.problem.terminal == "fixed" else None
+        xf = boundary_of(self.problem, obs)
         self.n_solves += 1
         start = time.perf_counter()
         try:

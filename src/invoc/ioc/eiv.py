@@ -149,7 +149,7 @@ class _Block:
     """The collocation variables of one observation and their constraints."""
 
     def __init__(self, problem, grid: LGRGrid, data: _Data, sigma: np.ndarray, c, *,
-                 transversality: bool, free_final_time: bool, optimality: bool,
+                 transversality, free_final_time: bool, optimality: bool,
                  input_reg: float):
         n, m, Nc = problem.n_states, problem.n_inputs, grid.Nc
         self.grid, self.data = grid, data
@@ -165,10 +165,15 @@ class _Block:
             pdot, Hu = out[1], out[2]
             g.append(ca.vec(ca.mtimes(self.P, grid.D) - pdot))
             g.append(ca.vec(Hu))
-            if transversality:
-                g.append(self.P[:, -1])
+            ends = np.flatnonzero(np.broadcast_to(np.asarray(transversality, bool), (n,)))
+            if ends.size:        # p_i(tf) = 0 for the components with a free end
+                g.append(self.P[ends.tolist(), -1])
             if free_final_time:
-                g.append(ca.vec(problem._mapped("hamiltonian", Nc)(T, Xc, self.U, Pc, c)))
+                # H(tf) = 0, the free-time condition.  Along the trajectory H
+                # is then constant up to the discretization (time-invariant
+                # problems): imposing H = 0 at every point as well would
+                # over-determine the discrete system.
+                g.append(problem.hamiltonian(T[-1], Xc[:, -1], self.U[:, -1], Pc[:, -1], c))
         self.g = ca.vertcat(*g)
         Ex, Eu = grid.interpolation_matrices(data.t)
         model = ca.vertcat(ca.mtimes(self.X, Ex.T), ca.mtimes(self.U, Eu.T))   # (n+m, S)
@@ -216,7 +221,7 @@ def _solve(nlp, x0, lbx, ubx, ng, ipopt_options, what):
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
             degree: int = 6, normalization_index: int = 0, normalization_value: float = 1.0,
             nonnegative: bool = False, transversality: bool | None = None,
-            final_time: str = "fixed", initial_weights=None,
+            final_time: str | None = None, initial_weights=None,
             input_regularization: float = 1e-8, ipopt_options: dict | None = None,
             raise_on_failure: bool = True) -> IOCResult:
     """Errors-in-variables IOC on samples of some or all channels.
@@ -247,10 +252,16 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     nonnegative : bool
         Constrain ``c >= 0``.
     transversality : bool, optional
-        Impose ``p(tf) = 0``; default when ``problem.terminal == "free"``.
-    final_time : {"fixed", "free"}
-        ``"free"`` imposes ``H = 0`` along each trajectory (time-invariant
-        problems), as the residual method's option of the same name.
+        Impose ``p_i(tf) = 0`` on the free components of
+        ``problem.terminal`` (on every component when none is free); default
+        when some component is free.
+    final_time : {"fixed", "free"} or None
+        ``"free"`` imposes ``H(tf) = 0`` on each trajectory (for a
+        time-invariant problem ``H`` is then zero along all of it, as the
+        residual method's option of the same name imposes).
+        Default (None): ``"free"`` for a problem with ``tf="free"``.  Then
+        each observation's horizon ends at its last sample (the time the
+        walker, say, reached the goal), which must lie in ``tf_bounds``.
     initial_weights : array_like (k,), optional
         Start from these weights instead of the residual method's.
     input_regularization : float
@@ -292,19 +303,37 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     normalization_index = int(normalization_index)
     if not np.isfinite(normalization_value) or normalization_value == 0:
         raise ValueError(f"normalization_value must be finite and nonzero, got {normalization_value}")
+    if final_time is None:
+        final_time = "free" if problem.free_final_time else "fixed"
     if final_time not in ("fixed", "free"):
-        raise ValueError(f"final_time must be 'fixed' or 'free', got {final_time!r}")
+        raise ValueError(f"final_time must be 'fixed', 'free' or None, got {final_time!r}")
     free_final_time = final_time == "free"
+    free_end = problem.terminal_free
     if transversality is None:
-        transversality = problem.terminal == "free"
+        transversality = bool(free_end.any())
+    # Where p_i(tf) = 0: the free components (every one when none is free).
+    end_mask = (free_end if free_end.any() else np.ones(n, bool)) if transversality \
+        else np.zeros(n, bool)
     data = [_as_data(problem, obs, i) for i, obs in enumerate(obs_list)]
+    ends = []
     for i, d in enumerate(data):
         if len(d.t) < 8:
             raise ValueError(f"observation {i} has {len(d.t)} samples; at least 8 are needed")
+        if problem.free_final_time:
+            # Each observation ends where its samples end.
+            lo, hi = problem.tf_bounds
+            span = hi - problem.t0
+            if d.t[0] < problem.t0 - 1e-9 * span or not lo <= d.t[-1] <= hi:
+                raise ValueError(f"observation {i} spans [{d.t[0]}, {d.t[-1]}]: with a free "
+                                 f"final time it must start at or after t0={problem.t0} and "
+                                 f"end (its final time) in tf_bounds={problem.tf_bounds}")
+            ends.append(float(d.t[-1]))
+            continue
         span = problem.tf - problem.t0
         if d.t[0] < problem.t0 - 1e-9 * span or d.t[-1] > problem.tf + 1e-9 * span:
             raise ValueError(f"observation {i} has samples outside the horizon "
                              f"[{problem.t0}, {problem.tf}]")
+        ends.append(problem.tf)
     sigma = _noise_levels(problem, data, noise_levels)
     # A solve that has not converged in 200 iterations is going astray (it
     # converges in 5-40 from a good start); the next start is a better use of
@@ -312,9 +341,9 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     opts = dict(DEFAULT_IPOPT_OPTIONS, max_iter=200)
     opts.update(ipopt_options or {})
     grids = []
-    for d in data:
+    for d, tf in zip(data, ends):
         Ni = intervals if intervals is not None else int(np.clip(-(-len(d.t) // 4), 10, 200))
-        grids.append(LGRGrid(problem.t0, problem.tf, Mesh.make(Ni, degree)))
+        grids.append(LGRGrid(problem.t0, tf, Mesh.make(Ni, degree)))
 
     # (1) dynamics-constrained fit of each observation: completes the channels.
     # It runs on a coarse mesh (about one interval per 12 samples): with the
@@ -322,7 +351,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     # and give the residual method a wiggly start.
     fits, n_values, init_failures = [], 0, []
     for i, (grid, d) in enumerate(zip(grids, data)):
-        coarse = LGRGrid(problem.t0, problem.tf,
+        coarse = LGRGrid(problem.t0, grid.t_nodes[-1],
                          Mesh.make(int(np.clip(len(d.t) // 12, 4, 50)), grid.d))
         blk = _Block(problem, coarse, d, sigma, None, transversality=False,
                      free_final_time=False, optimality=False, input_reg=input_regularization)
@@ -359,7 +388,8 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                 res = fit_residual(problem, trajs, normalization="first",
                                    normalization_index=normalization_index,
                                    normalization_value=normalization_value,
-                                   transversality=transversality, final_time=final_time)
+                                   transversality=bool(end_mask.any()),
+                                   final_time=final_time)
             if not np.all(np.isfinite(res.weights)):
                 raise IOCSolveError("non-finite starting weights")
             starts.append(("residual", np.asarray(res.weights, float),
@@ -373,7 +403,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     # (3) the full errors-in-variables problem, built once, solved from each
     # start in turn until one converges.
     c = ca.MX.sym("c", k)
-    blocks = [_Block(problem, g, d, sigma, c, transversality=transversality,
+    blocks = [_Block(problem, g, d, sigma, c, transversality=end_mask,
                      free_final_time=free_final_time, optimality=True, input_reg=0.0)
               for g, d in zip(grids, data)]
     J = sum(b.sq for b in blocks) / n_values
@@ -435,7 +465,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         fixed += [j for j in range(k) if j != normalization_index and weights[j] <= 1e-9]
     unc = weight_covariance(w, ca.vertcat(*[b.resid for b in blocks]), g_all, wopt, fixed, k)
     diag = _identifiability(problem, trajectories, normalization_index, normalization_value,
-                            transversality, final_time)
+                            bool(end_mask.any()), final_time)
     names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
     measured = sorted({int(ch) for d in data for ch in d.channels})
     return IOCResult(

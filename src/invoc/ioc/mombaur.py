@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.optimize import minimize
 
-from ..metrics import TrajectoryErrorEvaluator
+from ..metrics import TrajectoryErrorEvaluator, on_observed_time, trajectory_error
 from ._bilevel import (ForwardSolves, check_count, check_normalization, check_positive,
                        finish_weights, initial_guess, prepare)
 from .result import IOCResult
@@ -146,7 +146,12 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
     theta0 = np.log(c0[others] / c_fixed)
 
     solves = ForwardSolves(problem, obs, fwd, warm_start=warm_start)
-    errors = [TrajectoryErrorEvaluator(o) for o in obs]
+    if problem.free_final_time:
+        # Predictions end at their own optimal final time: compare in
+        # normalized time (see _bilevel.on_observed_time).
+        errors = [(lambda p, o=o: trajectory_error(on_observed_time(p, o), o)) for o in obs]
+    else:
+        errors = [TrajectoryErrorEvaluator(o) for o in obs]
     evaluations: list[dict] = []
     state = {"iteration": 0}
 

@@ -78,7 +78,8 @@ def loss_augmented_problem(problem: OptimalControlProblem, observation: Trajecto
     ----------
     problem : OptimalControlProblem
     observation : Trajectory
-        Spanning ``[problem.t0, problem.tf]``.
+        Spanning ``[problem.t0, problem.tf]`` (for a free final time, ending
+        inside ``tf_bounds``).
     sigma : float
         Width of the loss: ``ell(t, x) = 1 - exp(-||x - x*(t)||^2 / sigma^2)``.
     samples : int
@@ -88,11 +89,15 @@ def loss_augmented_problem(problem: OptimalControlProblem, observation: Trajecto
     Returns
     -------
     OptimalControlProblem
-        Same dynamics, horizon, terminal condition and input bounds; basis
+        Same dynamics, horizon (fixed or free), terminal condition and input bounds; basis
         ``[phi(t, x, u); ell(t, x)]`` (``k + 1`` functions).
     """
-    tg = np.linspace(problem.t0, problem.tf, int(samples))
-    xs = observation.state_at(tg)                               # (S, n)
+    # With a free final time the loss is defined up to the largest final
+    # time; beyond the observation's end it measures the distance from the
+    # observation's final state.
+    end = problem.tf if problem.tf is not None else max(problem.tf_bounds[1], observation.tf)
+    tg = np.linspace(problem.t0, end, int(samples))
+    xs = observation.state_at(np.clip(tg, observation.t0, observation.tf))   # (S, n)
     # interpolant() wants the values flattened with the output index fastest,
     # which is the row-major order of (S, n).
     spline = ca.interpolant(f"xobs_{id(observation)}", "bspline", [tg], xs.ravel())
@@ -106,7 +111,8 @@ def loss_augmented_problem(problem: OptimalControlProblem, observation: Trajecto
 
     return OptimalControlProblem(
         dynamics=lambda t, x, u: f(t, x, u), basis=basis,
-        n_states=problem.n_states, n_inputs=problem.n_inputs, tf=problem.tf,
+        n_states=problem.n_states, n_inputs=problem.n_inputs,
+        tf="free" if problem.tf is None else problem.tf, tf_bounds=problem.tf_bounds,
         t0=problem.t0, terminal=problem.terminal,
         input_bounds=(lb, ub) if problem.has_input_bounds else None,
         state_names=problem.state_names, input_names=problem.input_names,

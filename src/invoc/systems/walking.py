@@ -54,15 +54,18 @@ an inverse optimal control approach", Autonomous Robots 28(3), 2010.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from ..problem import OptimalControlProblem
+from ..trajectory import Trajectory
 
 __all__ = ["walking", "heading_error", "to_goal_frame", "from_goal_frame", "GOAL_RADIUS",
            "STATE_NAMES", "INPUT_NAMES", "BASIS_NAMES", "MOMBAUR_WEIGHTS", "WALK_TERMINAL",
-           "wrap_angle"]
+           "wrap_angle", "Walk", "subject_weights", "gate_goals", "synthetic_walks",
+           "observe_walk", "walk_guess", "walk_from_samples", "SAMPLE_RATE", "POSITION_NOISE", "HEADING_NOISE", "SUBJECT_SPREAD"]
 
 #: Radius ``rho`` (m) of the distance factor of the heading feature.
 GOAL_RADIUS = 0.3
@@ -194,3 +197,206 @@ def from_goal_frame(states, goal) -> np.ndarray:
     if s.shape[1] >= 3:
         out[:, 2] = s[:, 2] + gth
     return out[0] if flat else out
+
+
+# ---------------------------------------------------------------------------
+# Synthetic subjects
+# ---------------------------------------------------------------------------
+
+#: Motion-capture sampling rate (Hz) and noise of the synthetic observations:
+#: 1 cm on positions, 0.01 rad (0.6 degrees) on the heading.
+SAMPLE_RATE = 100.0
+POSITION_NOISE = 0.01
+HEADING_NOISE = 0.01
+#: Per-subject spread of the weights around :data:`MOMBAUR_WEIGHTS`: each
+#: weight but the time weight is multiplied by ``exp(N(0, SUBJECT_SPREAD^2))``
+#: (about +-20%, the subject-to-subject variation Mombaur et al. report).
+SUBJECT_SPREAD = 0.2
+
+
+@dataclass
+class Walk:
+    """One synthetic goal-directed walk.
+
+    Attributes
+    ----------
+    goal : ndarray, shape (3,)
+        The gate's position and orientation in the world frame.
+    trajectory : Trajectory
+        The optimal walk in the goal frame (``t: (N,)``, ``x: (N, 6)``).
+    weights : ndarray, shape (5,)
+        The subject's weights.
+    """
+
+    goal: np.ndarray
+    trajectory: Trajectory
+    weights: np.ndarray
+
+    @property
+    def start(self) -> np.ndarray:
+        """The initial state in the goal frame."""
+        return self.trajectory.x0
+
+    def world_path(self, t=None) -> np.ndarray:
+        """``(x, y, theta)`` in the world frame at times ``t`` (default the samples)."""
+        x = self.trajectory.x if t is None else self.trajectory.state_at(t)
+        return from_goal_frame(x[:, :3], self.goal)
+
+
+def subject_weights(rng: np.random.Generator, spread: float = SUBJECT_SPREAD) -> np.ndarray:
+    """A subject's weights: :data:`MOMBAUR_WEIGHTS` with log-normal spread, time weight 1."""
+    c = MOMBAUR_WEIGHTS * np.exp(spread * rng.standard_normal(5))
+    c[0] = 1.0
+    return c
+
+
+def gate_goals(count: int = 8, rng: np.random.Generator | None = None) -> np.ndarray:
+    """Gates ``(count, 3)`` in the world frame, for walks from rest at the origin facing +x.
+
+    Like the setup of fig. 4.1: the start is fixed, the gates lie 3 to 5.5 m
+    ahead at bearings within +-50 degrees, with orientations within +-60
+    degrees of the bearing.  Without ``rng``, a fixed fan of gates.
+    """
+    if rng is None:
+        bearing = np.linspace(-0.85, 0.85, count)
+        dist = 3.0 + 2.5 * (0.5 + 0.5 * np.sin(np.arange(count) * 2.1))
+        turn = 0.9 * np.sin(np.arange(count) * 1.7 + 0.5)
+    else:
+        bearing = rng.uniform(-0.85, 0.85, count)
+        dist = rng.uniform(3.0, 5.5, count)
+        turn = rng.uniform(-1.05, 1.05, count)
+    return np.column_stack([dist * np.cos(bearing), dist * np.sin(bearing), bearing + turn])
+
+
+def synthetic_walks(weights, goals, *, problem: OptimalControlProblem | None = None,
+                    method: str = "collocation", **forward_options) -> list[Walk]:
+    """Optimal walks from rest at the world origin (heading +x) to each gate.
+
+    Parameters
+    ----------
+    weights : array_like, shape (5,)
+    goals : array_like, shape (M, 3)
+        Gates in the world frame.
+    problem : OptimalControlProblem, optional
+        Default :func:`walking`.
+    method : str
+        Forward method (``"indirect"`` for Pontryagin-exact walks).
+    **forward_options
+        Further :func:`invoc.solve_forward` arguments.
+    """
+    from ..forward import solve_forward
+    problem = walking() if problem is None else problem
+    c = problem.check_weights(weights)
+    out = []
+    for goal in np.atleast_2d(np.asarray(goals, float)):
+        x0 = to_goal_frame(np.zeros(6), goal)
+        opts = dict(forward_options)
+        opts.setdefault("warm_start", walk_guess(x0))
+        traj = solve_forward(problem, c, x0, xf=np.zeros(6), method=method, **opts)
+        out.append(Walk(np.array(goal, float), traj, c.copy()))
+    return out
+
+
+def walk_guess(x0, speed: float = 1.3, samples: int = 50) -> Trajectory:
+    """A straight walk from ``x0`` to the goal (the origin of the goal frame) at ``speed``.
+
+    The initial guess of the forward solves: positions along the line,
+    heading turning uniformly from ``x0``'s to the goal's, forward speed
+    constant, inputs zero; its duration ``distance / speed`` (at least
+    0.5 s) is the guess of the free final time.
+    """
+    x0 = np.asarray(x0, float)
+    dist = float(np.hypot(x0[0], x0[1]))
+    T = max(dist / speed, 0.5)
+    s = np.linspace(0.0, 1.0, samples)[:, None]
+    x = np.zeros((samples, 6))
+    x[:, :2] = (1.0 - s) * x0[None, :2]
+    x[:, 2] = (1.0 - s[:, 0]) * x0[2]
+    x[:, 3] = dist / T
+    x[:, 5] = -x0[2] / T
+    return Trajectory(s[:, 0] * T, x, np.zeros((samples, 3)))
+
+
+def observe_walk(walk: Walk | Trajectory, rng: np.random.Generator, *,
+                 rate: float = SAMPLE_RATE, position_noise: float = POSITION_NOISE,
+                 heading_noise: float = HEADING_NOISE):
+    """Motion-capture-like samples of positions and heading, in the goal frame.
+
+    The samples are equally spaced on ``[0, tf]`` at the rate nearest to
+    ``rate`` that puts one at the end (the gate crossing, where the walk is
+    over); Gaussian noise of ``position_noise`` (m) on ``x, y`` and
+    ``heading_noise`` (rad) on ``theta``.  Velocities and accelerations are
+    not observed.
+
+    Returns
+    -------
+    invoc.Samples
+        Channels ``["x1", "x2", "x3"]``.
+    """
+    from ..observe import Samples
+    traj = walk.trajectory if isinstance(walk, Walk) else walk
+    N = int(round((traj.tf - traj.t0) * rate)) + 1
+    t = np.linspace(traj.t0, traj.tf, N)
+    y = traj.state_at(t)[:, :3].copy()
+    y[:, :2] += position_noise * rng.standard_normal((N, 2))
+    y[:, 2] += heading_noise * rng.standard_normal(N)
+    return Samples(t, y, ["x1", "x2", "x3"])
+
+
+def walk_from_samples(t, xy, theta=None, *, lam=None) -> Trajectory:
+    """A complete walking trajectory (6 states, 3 inputs) from sampled positions.
+
+    Positions (and the heading, when measured) are smoothed by cubic
+    smoothing splines (:func:`scipy.interpolate.make_smoothing_spline`,
+    penalty by generalized cross-validation unless ``lam`` is given), and
+    the unmeasured channels follow from the dynamics (4.1): with ``R(theta)``
+    the body frame, ``(v1, v2) = R(theta)^T (xdot, ydot)``, ``omega =
+    thetadot`` and ``u = (v1dot, v2dot, omegadot)``, which needs second
+    derivatives only.  Without a measured heading the walker is taken to
+    face the direction of travel (``theta`` from the smoothed velocity,
+    unwrapped; ``v2 = 0``), the usual assumption for pedestrian tracks.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+    xy : array_like, shape (N, 2)
+    theta : array_like, shape (N,), optional
+    lam : float or (float, float, float), optional
+        Smoothing penalties for x, y (and theta).
+
+    Returns
+    -------
+    Trajectory
+        On the sample times.
+    """
+    from scipy.interpolate import make_smoothing_spline
+
+    from .._validate import check_times, check_values
+    t = check_times(t, "t", min_samples=5)
+    xy = check_values(xy, t.shape[0], "xy")
+    if xy.shape[1] != 2:
+        raise ValueError(f"xy must have 2 columns (x, y), got {xy.shape[1]}")
+    lams = (lam, lam, lam) if lam is None or np.isscalar(lam) else tuple(lam)
+    sx = make_smoothing_spline(t, xy[:, 0], lam=lams[0])
+    sy = make_smoothing_spline(t, xy[:, 1], lam=lams[1])
+    xd, yd = sx.derivative(1)(t), sy.derivative(1)(t)
+    xdd, ydd = sx.derivative(2)(t), sy.derivative(2)(t)
+    if theta is None:
+        th = np.unwrap(np.arctan2(yd, xd))
+        speed2 = np.maximum(xd ** 2 + yd ** 2, 1e-12)
+        om = (xd * ydd - yd * xdd) / speed2
+        # omega' by differentiating the smoothed omega (a spline through it).
+        som = make_smoothing_spline(t, om, lam=lams[2])
+        om, omd = som(t), som.derivative(1)(t)
+    else:
+        theta = check_values(theta, t.shape[0], "theta")[:, 0]
+        sth = make_smoothing_spline(t, np.unwrap(theta), lam=lams[2])
+        th, om, omd = sth(t), sth.derivative(1)(t), sth.derivative(2)(t)
+    c, s = np.cos(th), np.sin(th)
+    v1 = xd * c + yd * s
+    v2 = -xd * s + yd * c
+    u1 = xdd * c + ydd * s + om * v2
+    u2 = -xdd * s + ydd * c - om * v1
+    x = np.column_stack([sx(t), sy(t), th, v1, v2, om])
+    u = np.column_stack([u1, u2, omd])
+    return Trajectory(t, x, u)
