@@ -1,4 +1,4 @@
-"""The experiments of chapter 2, runnable and resumable.
+"""The experiments of chapters 2 and 5, runnable (chapter 2: resumable).
 
 Each experiment is a function ``(out, *, trials, systems, methods, jobs,
 seed, quick, progress) -> pandas.DataFrame`` (one row per unit) that writes
@@ -27,6 +27,8 @@ class _Spec:
     trials: int          # default trials per system
     quick_trials: int
     methods: tuple = METHODS
+    systems: tuple = SYSTEMS
+    default_methods: tuple | None = None   # when not all of ``methods`` run by default
 
 
 EXPERIMENTS = {
@@ -47,23 +49,42 @@ EXPERIMENTS = {
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
     "table-4.1": _Spec("table41:table_4_1", "walking paths of synthetic subjects, per-trajectory "
-                       "and pooled fits, all methods (Table 4.1, figs. 4.2 / 4.3)", 3, 1,
-                       ("mombaur", "abbeel", "ratliff", "residual", "eiv")),
+                       "and pooled fits (Table 4.1, figs. 4.2 / 4.3)", 3, 1,
+                       ("mombaur", "abbeel", "ratliff", "residual", "eiv"), ("walking",),
+                       ("mombaur", "abbeel", "ratliff", "residual")),
+    "table-5.1": _Spec("table51:table_5_1", "quadrotor: learning from demonstration against "
+                       "time-optimal control (Table 5.1, figs. 5.2-5.6)", 1, 1,
+                       ("residual", "eiv"), ("quadrotor",), ("residual",)),
+    "table-C.1": _Spec("discrete:table_c_1", "LQR against DDP on a linear-quadratic problem "
+                       "(eqs. C.42-C.45, Table C.1)", 1, 1, ("ddp",)),
+    "fig-C.4": _Spec("discrete:fig_c_4", "DDP on the saturated double integrator for "
+                     "decreasing R (eqs. C.46-C.62, fig. C.4)", 1, 1, ("ddp",)),
+    "quadrotor-discrete": _Spec("discrete:quadrotor_discrete", "discrete residual and "
+                                "errors-in-variables IOC on the 13-state discrete quadrotor",
+                                5, 1, ("residual", "eiv")),
 }
 
 
 def run_experiment(name: str, *, out: str, trials: int | None = None, systems=None,
                    methods=None, jobs: int = 1, seed: int = 0, quick: bool = False,
-                   progress: bool = True) -> pd.DataFrame:
-    """Run (or resume) experiment ``name``; see :data:`EXPERIMENTS`."""
+                   progress: bool = True, backend: str = "local",
+                   scheduler: str | None = None, client=None) -> pd.DataFrame:
+    """Run (or resume) experiment ``name``; see :data:`EXPERIMENTS`.
+
+    ``backend="dask"`` runs the units on a Dask cluster: the scheduler at
+    ``scheduler`` (an address such as ``tcp://10.0.0.5:8786``), an existing
+    ``client``, or else a loopback ``LocalCluster`` of ``jobs`` worker
+    processes.  The table is the same as with the local backend; the store
+    ``out/results.sqlite`` is written by this process only.
+    """
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; choose from {sorted(EXPERIMENTS)}")
     spec = EXPERIMENTS[name]
-    systems = tuple(systems) if systems else SYSTEMS
-    methods = tuple(methods) if methods else spec.methods
+    systems = tuple(systems) if systems else spec.systems
+    methods = tuple(methods) if methods else (spec.default_methods or spec.methods)
     for s in systems:
-        if s not in SYSTEMS:
-            raise ValueError(f"unknown system {s!r}; choose from {SYSTEMS}")
+        if s not in spec.systems:
+            raise ValueError(f"unknown system {s!r} for {name}; choose from {spec.systems}")
     for m in methods:
         if m not in spec.methods:
             raise ValueError(f"unknown method {m!r} for {name}; choose from {spec.methods}")
@@ -71,5 +92,7 @@ def run_experiment(name: str, *, out: str, trials: int | None = None, systems=No
         trials = spec.quick_trials if quick else spec.trials
     module, func = spec.target.split(":")
     fn = getattr(importlib.import_module(f".{module}", __name__), func)
-    return fn(out, trials=trials, systems=systems, methods=methods, jobs=jobs, seed=seed,
-              quick=quick, progress=progress)
+    from .runner import backend as _backend
+    with _backend(backend, scheduler=scheduler, jobs=jobs, client=client):
+        return fn(out, trials=trials, systems=systems, methods=methods, jobs=jobs, seed=seed,
+                  quick=quick, progress=progress)
