@@ -30,6 +30,9 @@ def add_parser(sub):
     q.add_argument("tracks", help="ETH/UCY track file")
     q.add_argument("--observe", type=int, default=8, help="observed samples (default 8)")
     q.add_argument("--predict", type=int, default=12, help="predicted samples (default 12)")
+    q.add_argument("--pace", choices=("observed", "model"), default="observed",
+                   help="time the predicted path at the last observed speed (default) or at "
+                   "the model's own optimal pace")
     q.add_argument("--out", required=True, help="metrics file to write (JSON)")
     q.add_argument("--plot", default=None, help="figure of example windows (PNG)")
     _frame_args(q)
@@ -105,7 +108,7 @@ def _predict(args) -> int:
                          f"{args.predict}")
     tracks = _read([args.tracks], args)
     rep = predict_tracks(weights, tracks, observe=args.observe, predict=args.predict,
-                         examples=6 if args.plot else 0)
+                         pace=args.pace, examples=6 if args.plot else 0)
     if rep.n_windows == 0:
         raise ValueError(f"{args.tracks}: no track has {args.observe + args.predict} samples")
     if rep.failed:

@@ -15,11 +15,13 @@ velocities: ``p_v(tf) = 0``).
 ``observe + predict`` samples, estimates the walker's state at the last
 observed sample from the observed ones, gives the model the goal (position
 and heading at the window's last sample) and solves the free-time forward
-problem; the predicted positions at the remaining sample times are compared
-with the track, together with two baselines: constant velocity (the last
-observed velocity) and straight to the goal at the last observed speed.  A
-walker who reaches the goal before the window ends stays there (model and
-straight-to-goal alike).
+problem; the walker follows the predicted path at the last observed speed
+(or, with ``pace="model"``, at the model's own optimal pace), and its
+positions at the remaining sample times are compared with the track,
+together with two baselines: constant velocity (the last observed velocity)
+and straight to the goal at the last observed speed.  A walker who reaches
+the goal before the window ends stays there (model and straight-to-goal
+alike).
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ from ..errors import ForwardSolveError, IdentifiabilityWarning
 from ..observe.pedestrians import PedestrianTrack
 from ..trajectory import Trajectory
 from .walking import (from_goal_frame, to_goal_frame, walk_from_samples, walk_guess,
-                      walking)
+                      walking, wrap_angle)
 
 __all__ = ["PEDESTRIAN_TF_BOUNDS", "MIN_SPEED", "MIN_PATH", "track_goal", "track_observation",
            "synthetic_tracks", "pedestrian_problem",
@@ -147,6 +149,14 @@ def _observed_state(t: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return traj.x[-1].copy()
 
 
+def _along(path: np.ndarray, speed: float, times: np.ndarray) -> np.ndarray:
+    """Points of a polyline ``(P, 2)`` reached at ``speed`` after ``times``; then its end."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    d = np.minimum(speed * times, s[-1])
+    return np.column_stack([np.interp(d, s, path[:, 0]), np.interp(d, s, path[:, 1])])
+
+
 def _walk_to(p: np.ndarray, goal: np.ndarray, speed: float, times: np.ndarray) -> np.ndarray:
     d = goal - p
     dist = float(np.hypot(*d))
@@ -156,8 +166,11 @@ def _walk_to(p: np.ndarray, goal: np.ndarray, speed: float, times: np.ndarray) -
     return p[None] + step[:, None] * (d / dist)[None]
 
 
+PACES = ("observed", "model")
+
+
 def predict_tracks(weights, tracks: Sequence[PedestrianTrack], *, observe: int = 8,
-                   predict: int = 12, max_windows: int | None = None,
+                   predict: int = 12, pace: str = "observed", max_windows: int | None = None,
                    examples: int = 0) -> PredictionReport:
     """Goal-conditioned prediction of every window of every track.
 
@@ -167,6 +180,13 @@ def predict_tracks(weights, tracks: Sequence[PedestrianTrack], *, observe: int =
     tracks : sequence of PedestrianTrack
     observe, predict : int
         Samples given to the model and samples predicted.
+    pace : {"observed", "model"}
+        How the predicted path is timed.  ``"observed"`` (default): the
+        walker follows the model's path at the last observed speed, the
+        pace straight-to-goal assumes too, so the two differ only in the
+        path.  ``"model"``: at the model's own optimal pace (its free final
+        time), which one cost learned from a whole scene sets for every
+        walker alike.
     max_windows : int, optional
         Stop after this many windows (for quick checks); default all.
     examples : int
@@ -182,6 +202,8 @@ def predict_tracks(weights, tracks: Sequence[PedestrianTrack], *, observe: int =
     from ..forward import solve_forward
     if observe < 3 or predict < 1:
         raise ValueError(f"observe must be >= 3 and predict >= 1, got {observe}, {predict}")
+    if pace not in PACES:
+        raise ValueError(f"pace must be one of {PACES}, got {pace!r}")
     problem = pedestrian_problem()
     c = problem.check_weights(weights)
     rep = PredictionReport()
@@ -202,6 +224,9 @@ def predict_tracks(weights, tracks: Sequence[PedestrianTrack], *, observe: int =
             stg = _walk_to(obs_xy[-1], goal[:2], speed, tau)
             state = _observed_state(t[:observe], obs_xy)
             x0 = to_goal_frame(state, goal)
+            # The heading relative to the goal's, in (-pi, pi]: a walker already
+            # facing the gate does not turn a full circle to face it again.
+            x0[2] = wrap_angle(x0[2])
             if np.hypot(x0[0], x0[1]) < 0.3:
                 # Already at the goal: the walker stays.
                 model = np.repeat(goal[None, :2], predict, axis=0)
@@ -212,9 +237,14 @@ def predict_tracks(weights, tracks: Sequence[PedestrianTrack], *, observe: int =
                 except ForwardSolveError:
                     rep.failed += 1
                     continue
-                inside = np.minimum(tau, pred.tf)
-                model = from_goal_frame(pred.state_at(inside)[:, :3], goal)[:, :2]
-                model[tau > pred.tf] = goal[:2]
+                if pace == "model":
+                    inside = np.minimum(tau, pred.tf)
+                    model = from_goal_frame(pred.state_at(inside)[:, :3], goal)[:, :2]
+                    model[tau > pred.tf] = goal[:2]
+                else:
+                    model = _along(from_goal_frame(
+                        pred.state_at(np.linspace(0.0, pred.tf, 400))[:, :3], goal)[:, :2],
+                        speed, tau)
             rep.n_windows += 1
             used = True
             for name, path in (("model", model), ("constant_velocity", cv),
