@@ -26,14 +26,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ._validate import check_options, same_time
 from .errors import ForwardSolveError
 from .trajectory import Trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
     from .problem import OptimalControlProblem
 
-__all__ = ["parameter_error", "feature_error", "trajectory_error", "predict", "evaluate",
-           "normalize_weights", "TrajectoryErrorEvaluator", "on_observed_time"]
+__all__ = ["parameter_error", "parameter_errors", "feature_error", "trajectory_error", "predict",
+           "evaluate", "normalize_weights", "TrajectoryErrorEvaluator", "on_observed_time"]
 
 _NORMALIZATIONS = ("unit", "first")
 
@@ -122,7 +123,7 @@ def _points_per_piece(traj: Trajectory) -> int:
 
 def _check_same_horizon(a: Trajectory, b: Trajectory, arg_a: str, arg_b: str) -> None:
     span = max(a.tf - a.t0, b.tf - b.t0)
-    if abs(a.t0 - b.t0) > 1e-9 * span or abs(a.tf - b.tf) > 1e-9 * span:
+    if not (same_time(a.t0, b.t0, span) and same_time(a.tf, b.tf, span)):
         raise ValueError(f"{arg_a} spans [{a.t0}, {a.tf}] but {arg_b} spans "
                          f"[{b.t0}, {b.tf}]; they must cover the same horizon")
 
@@ -251,6 +252,11 @@ class TrajectoryErrorEvaluator:
             return trajectory_error(predicted, obs)
         return self._fast(predicted, *hit)
 
+    def paths(self) -> list[str]:
+        """For each prediction mesh seen so far, the computation it uses:
+        ``"projection"`` (the fast split) or ``"direct"``."""
+        return ["direct" if isinstance(v, str) else "projection" for v in self._cache.values()]
+
     def _energy(self) -> float:
         """``integral ||[x_obs; u_obs]||^2 dt``."""
         obs = self.observed
@@ -319,7 +325,7 @@ def on_observed_time(predicted: Trajectory, observed: Trajectory) -> Trajectory:
     t = b + (predicted.t - a) / r
     t[-1] = observed.tf
     breaks[-1] = observed.tf
-    return Trajectory._from_interpolants(
+    return Trajectory.from_interpolants(
         t, predicted.x, predicted.u, predicted.costate, wrap(predicted._xi),
         wrap(predicted._ui), None if predicted._pi is None else wrap(predicted._pi),
         stats=predicted.stats, quad_points=predicted._quad_points, breaks=breaks)
@@ -355,14 +361,16 @@ def predict(problem: "OptimalControlProblem", weights, observation: Trajectory, 
     if not isinstance(observation, Trajectory):
         raise ValueError(f"observation must be a Trajectory, got {type(observation).__name__}")
     observation.check_problem(problem, "observation")
-    opts = dict(forward_options or {})
-    for bad in ("x0", "xf", "raise_on_failure"):
-        if bad in opts:
-            raise ValueError(f"forward_options may not set {bad!r}: it comes from the "
-                             "observation")
-    opts.setdefault("warm_start", observation)
+    from .forward import OPTIONS, check_forward_options, default_method
+
+    opts = check_options(forward_options, ("x0", "xf", "raise_on_failure"), "forward_options",
+                         why="they come from the observation")
+    method = opts.pop("method", None) or default_method(problem)
+    check_forward_options(method, opts)
+    if "warm_start" in OPTIONS[method]:
+        opts.setdefault("warm_start", observation)
     x0, xf = _boundary(problem, observation)
-    return solve_forward(problem, weights, x0, xf, **opts)
+    return solve_forward(problem, weights, x0, xf, method=method, **opts)
 
 
 def evaluate(problem: "OptimalControlProblem", weights, observations,
@@ -420,10 +428,17 @@ def evaluate(problem: "OptimalControlProblem", weights, observations,
         "n_failed_predictions": failed,
     }
     if true_weights is not None:
-        ct = problem.check_weights(true_weights, "true_weights")
-        out["parameter_error"] = parameter_error(c, ct, "unit")
-        try:
-            out["parameter_error_first"] = parameter_error(c, ct, "first")
-        except ValueError:
-            out["parameter_error_first"] = float("nan")
+        out.update(parameter_errors(c, problem.check_weights(true_weights, "true_weights")))
+    return out
+
+
+def parameter_errors(weights, true_weights) -> dict[str, float]:
+    """Both parameter errors of Table 2.1: ``parameter_error`` (unit norm) and
+    ``parameter_error_first`` (first weight 1; ``nan`` when either first
+    weight is zero)."""
+    out = {"parameter_error": parameter_error(weights, true_weights, "unit")}
+    try:
+        out["parameter_error_first"] = parameter_error(weights, true_weights, "first")
+    except ValueError:
+        out["parameter_error_first"] = float("nan")
     return out

@@ -7,9 +7,9 @@ points.  The cost is integrated by the Radau quadrature, exact for
 polynomials of degree ``2d - 2``.  The resulting NLP is solved by IPOPT
 through CasADi with exact second derivatives.
 
-The NLP is built once per problem, mesh and IPOPT options and cached on the
-problem, with the weights as NLP *parameters* and the boundary conditions as
-variable bounds: a new solve with new weights or boundary conditions rebuilds
+The NLP is built once per problem, mesh and IPOPT options and kept in the
+problem's bounded :meth:`~invoc.OptimalControlProblem.cache`, with the weights
+as NLP *parameters* and the boundary conditions as variable bounds: a new solve with new weights or boundary conditions rebuilds
 nothing, which is what the bi-level IOC methods need.
 
 The costate is recovered from the multipliers ``lambda_ij`` of the defect
@@ -50,6 +50,7 @@ from scipy.interpolate import PPoly
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
 from .._blas import apply_solver_threads
+from .._validate import check_int
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -105,19 +106,14 @@ class Mesh:
         Mesh
         """
         if isinstance(intervals, (int, np.integer)) and not isinstance(intervals, bool):
-            if intervals < 1:
-                raise ValueError(f"intervals must be >= 1, got {intervals}")
-            fr = np.linspace(0.0, 1.0, int(intervals) + 1)
+            fr = np.linspace(0.0, 1.0, check_int(intervals, "intervals", 1) + 1)
         else:
             fr = np.asarray(intervals, dtype=float)
             if (fr.ndim != 1 or fr.shape[0] < 2 or fr[0] != 0.0 or fr[-1] != 1.0
                     or np.any(np.diff(fr) <= 0)):
                 raise ValueError("intervals must be an int or increasing fractions from 0 to 1")
-        if (isinstance(degree, bool) or not isinstance(degree, (int, np.integer))
-                or not 1 <= degree <= 9):
-            # CasADi tabulates Radau points up to degree 9.
-            raise ValueError(f"degree must be an integer from 1 to 9, got {degree!r}")
-        return cls(tuple(float(v) for v in fr), int(degree))
+        # CasADi tabulates Radau points up to degree 9.
+        return cls(tuple(float(v) for v in fr), check_int(degree, "degree", 1, 9))
 
     @property
     def n_intervals(self) -> int:
@@ -183,6 +179,30 @@ class LGRGrid:
         self.D = ca.DM.triplet(rows.ravel().tolist(), cols.ravel().tolist(),
                                ca.DM(vals.ravel()), self.Nc + 1, self.Nc)
         self.quad_w = (h[:, None] * w[None, :]).ravel()
+
+    def dynamics_defects(self, problem: "OptimalControlProblem", X, U, T=None, duration=None):
+        """The collocation constraints ``X D / duration - f(T, X_c, U)``, ``(n, Nc)``.
+
+        ``X (n, Nc + 1)`` and ``U (m, Nc)`` are CasADi symbols of the node
+        values; ``T (1, Nc)`` the collocation times (default the grid's) and
+        ``duration`` the horizon length when the grid is laid out on
+        ``[0, 1]`` (a free final time).  The forward transcription and the
+        errors-in-variables method impose the dynamics with these same rows.
+        """
+        Nc = self.Nc
+        T = ca.DM(self.t_colloc).T if T is None else T
+        slope = ca.mtimes(X, self.D)
+        if duration is not None:
+            slope = slope / duration
+        return slope - problem.mapped("f", Nc)(T, X[:, 1:], U)
+
+    def unpack(self, w: np.ndarray, n: int, m: int):
+        """``(X (Nc+1, n), U (Nc, m), rest)`` from a variable vector that starts
+        with ``[vec(X); vec(U)]`` (CasADi's ``vec`` is column-major)."""
+        Nc = self.Nc
+        X = w[: n * (Nc + 1)].reshape(Nc + 1, n)
+        U = w[n * (Nc + 1): n * (Nc + 1) + m * Nc].reshape(Nc, m)
+        return X, U, w[n * (Nc + 1) + m * Nc:]
 
     def interpolation_matrices(self, t) -> tuple[ca.DM, ca.DM]:
         """Sparse ``(S, Nc+1)`` and ``(S, Nc)`` matrices giving the state-like and
@@ -262,31 +282,33 @@ class _Transcription:
             Tf = ca.MX.sym("T")
             variables.append(Tf)
             T = t0 + (Tf - t0) * ca.DM(grid.t_colloc).T
-            defect = ca.mtimes(X, grid.D) / (Tf - t0)
+            defect = grid.dynamics_defects(problem, X, U, T, Tf - t0)
             scale = Tf - t0
         else:
             T = ca.DM(grid.t_colloc).T
-            defect = ca.mtimes(X, grid.D)
+            defect = grid.dynamics_defects(problem, X, U, T)
             scale = 1.0
-        F = problem._mapped("f", Nc)(T, X[:, 1:], U)
-        Phi = problem._mapped("phi", Nc)(T, X[:, 1:], U)
-        defect = defect - F
+        Phi = problem.mapped("phi", Nc)(T, X[:, 1:], U)
         J = scale * ca.mtimes(ca.mtimes(c.T, Phi), ca.DM(grid.quad_w))
         nlp = {"x": ca.vertcat(*variables), "p": c, "f": J, "g": ca.vec(defect)}
         opts = {"expand": True, "print_time": False, "ipopt": dict(ipopt_options)}
         apply_solver_threads()
-        self.solver = ca.nlpsol("lgr", "ipopt", nlp, opts)
+        try:
+            self.solver = ca.nlpsol("lgr", "ipopt", nlp, opts)
+        except RuntimeError as exc:
+            if "IPOPT option" not in str(exc):
+                raise
+            # CasADi checks the option names when it builds the solver.
+            raise ValueError(f"ipopt_options: {str(exc).splitlines()[-1].split(': ', 1)[-1]}"
+                             ) from None
         self.nx = n * (Nc + 1) + m * Nc + (1 if self.free_tf else 0)
         self.ng = n * Nc
         self.build_time = time.perf_counter() - start
 
     def unpack(self, w: np.ndarray):
         """``(X (Nc+1, n), U (Nc, m), tf)`` from the NLP variables."""
-        n, m, Nc = self.n, self.m, self.Nc
-        X = w[: n * (Nc + 1)].reshape(Nc + 1, n)  # CasADi vec() is column-major
-        U = w[n * (Nc + 1): n * (Nc + 1) + m * Nc].reshape(Nc, m)
-        tf = float(w[-1]) if self.free_tf else None
-        return X, U, tf
+        X, U, rest = self.grid.unpack(w, self.n, self.m)
+        return X, U, float(rest[-1]) if self.free_tf else None
 
     def bounds(self, problem, x0, xf):
         n, m, Nc = self.n, self.m, self.Nc
@@ -342,34 +364,45 @@ class _Transcription:
         return self.grid.piecewise(values_at, kind)
 
 
-def _cache_key(mesh: Mesh, ipopt_options: dict):
-    return ("collocation", mesh, tuple(sorted((k, repr(v)) for k, v in ipopt_options.items())))
+@dataclass(frozen=True)
+class CollocationWarmStart:
+    """The primal-dual point of a collocation solve, to restart IPOPT from.
+
+    Kept in the returned trajectory's ``stats.warm_start``; a later solve on the
+    same transcription (same problem, mesh and IPOPT options) given that
+    trajectory as ``warm_start`` starts from these values and multipliers.
+    """
+
+    transcription: "_Transcription"
+    primal: np.ndarray
+    bound_multipliers: np.ndarray
+    constraint_multipliers: np.ndarray
 
 
-def get_transcription(problem, mesh: Mesh, ipopt_options: dict) -> _Transcription:
-    cache = problem.__dict__.setdefault("_forward_cache", {})
-    key = _cache_key(mesh, ipopt_options)
-    tr = cache.get(key)
-    if tr is None:
-        tr = cache[key] = _Transcription(problem, mesh, ipopt_options)
-        tr.fresh = True
-    else:
-        tr.fresh = False
-    return tr
+def get_transcription(problem, mesh: Mesh, ipopt_options: dict) -> tuple["_Transcription", bool]:
+    """The cached NLP of ``problem`` on ``mesh`` and whether it was built by this call."""
+    key = ("collocation", mesh, tuple(sorted((k, repr(v)) for k, v in ipopt_options.items())))
+    built = []
+
+    def build():
+        built.append(True)
+        return _Transcription(problem, mesh, ipopt_options)
+    return problem.cache(key, build), bool(built)
 
 
 def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0: np.ndarray,
                       xf: np.ndarray | None, *, mesh: Mesh, ipopt_options: dict,
                       warm_start: Trajectory | None, raise_on_failure: bool) -> Trajectory:
     """Solve the forward problem by LGR collocation; see :func:`invoc.solve_forward`."""
-    tr = get_transcription(problem, mesh, ipopt_options)
+    tr, fresh = get_transcription(problem, mesh, ipopt_options)
     lbx, ubx = tr.bounds(problem, x0, xf)
     args = {"x0": tr.guess(problem, x0, xf, warm_start), "p": weights,
             "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
-    raw = getattr(warm_start, "_collocation_raw", None)
-    if raw is not None and raw[0] is tr:
+    raw = None if warm_start is None or warm_start.stats is None else warm_start.stats.warm_start
+    if isinstance(raw, CollocationWarmStart) and raw.transcription is tr:
         # Same transcription: start from the previous primal-dual point.
-        args["x0"], args["lam_x0"], args["lam_g0"] = raw[1], raw[2], raw[3]
+        args["x0"], args["lam_x0"] = raw.primal, raw.bound_multipliers
+        args["lam_g0"] = raw.constraint_multipliers
     start = time.perf_counter()
     sol = tr.solver(**args)
     wall = time.perf_counter() - start
@@ -396,11 +429,11 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
         iterations=int(st.get("iter_count", -1)), wall_time=wall,
         objective=float(sol["f"]),
         extra={"mesh_intervals": tr.Ni, "degree": tr.d, "n_variables": tr.nx,
-               "build_time": tr.build_time if tr.fresh else 0.0, "cached": not tr.fresh,
-               "warm_started": warm_start is not None, "free_final_time": tr.free_tf})
-    traj = Trajectory._from_interpolants(t, X, u_nodes, p_nodes, x_pp, u_pp, p_pp,
-                                         stats=stats, quad_points=tr.d + 1, breaks=grid.edges)
-    traj._collocation_raw = (tr, w, np.asarray(sol["lam_x"]).ravel(), lam_g)
+               "build_time": tr.build_time if fresh else 0.0, "cached": not fresh,
+               "warm_started": warm_start is not None, "free_final_time": tr.free_tf},
+        warm_start=CollocationWarmStart(tr, w, np.asarray(sol["lam_x"]).ravel(), lam_g))
+    traj = Trajectory.from_interpolants(t, X, u_nodes, p_nodes, x_pp, u_pp, p_pp,
+                                        stats=stats, quad_points=tr.d + 1, breaks=grid.edges)
     if not success and raise_on_failure:
         raise ForwardSolveError(
             f"collocation did not converge: IPOPT status {status!r} after "

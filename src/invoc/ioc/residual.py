@@ -34,7 +34,7 @@ Two solvers compute ``H_i``:
 ``"riccati"``
     The dissertation's route: the generalized LQR problem (2.36) in
     ``z = [c; p]``, by integrating its Riccati differential equation
-    (appendix B; :func:`invoc.forward.lqr.solve_riccati_fgh`), then a Schur
+    (appendix B; :func:`invoc.riccati.solve_riccati_fgh`), then a Schur
     complement over ``p(t_0)`` (:mod:`invoc.ioc._residual_riccati`).
 
 Boundary conditions and final time add to the residual what the
@@ -58,8 +58,9 @@ import numpy as np
 
 from ..errors import ForwardSolveError, IdentifiabilityWarning, IOCSolveError
 from ..trajectory import Trajectory
-from . import check_observations
+from ._observations import check_observations
 from .._blas import single_blas_thread
+from .._validate import check_index, check_int, same_time
 from ._residual_blocks import BlockEvaluator
 from .normalize import NORMALIZATIONS, describe_direction, normalize_reduced_form
 from .result import IOCResult
@@ -222,17 +223,7 @@ def _evaluator(problem) -> BlockEvaluator:
     # Compiled once per problem (building the mapped CasADi Function costs a
     # few milliseconds, as much as a whole reduction), like the collocation
     # solver's cached NLP.
-    cache = problem.__dict__.setdefault("_residual_cache", {})
-    ev = cache.get("blocks")
-    if ev is None:
-        ev = cache["blocks"] = BlockEvaluator(problem)
-    return ev
-
-
-def _check_int(value, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
+    return problem.cache(("residual", "blocks"), lambda: BlockEvaluator(problem))
 
 
 def _end_mask(problem) -> np.ndarray | bool:
@@ -249,7 +240,7 @@ def _reaches_end(problem, obs) -> bool:
     final time ends at every observation's own end)."""
     if problem.free_final_time:
         return True
-    return abs(obs.tf - problem.tf) <= 1e-9 * (problem.tf - problem.t0)
+    return same_time(obs.tf, problem.tf, problem.tf - problem.t0)
 
 
 def _transversality(problem, obs_list, transversality) -> list:
@@ -323,12 +314,12 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
     if final_time not in _FINAL_TIMES:
         raise ValueError(f"final_time must be one of {_FINAL_TIMES} or None, got "
                          f"{final_time!r}")
-    degree = _check_int(degree, "degree", 1)
-    refinements = _check_int(refinements, "refinements", 0)
-    points = max(degree, 2) if quadrature_points is None else _check_int(
+    degree = check_int(degree, "degree", 1)
+    refinements = check_int(refinements, "refinements", 0)
+    points = max(degree, 2) if quadrature_points is None else check_int(
         quadrature_points, "quadrature_points", 1)
     if mesh is not None and not (isinstance(mesh, str) and mesh in ("samples", "breaks")):
-        mesh = _check_int(mesh, "mesh", 1)
+        mesh = check_int(mesh, "mesh", 1)
     eta = float(hamiltonian_weight)
     if not (np.isfinite(eta) and eta > 0):
         raise ValueError(f"hamiltonian_weight must be finite and positive, got "
@@ -405,7 +396,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         ``"first"`` (default): ``weights[normalization_index] ==
         normalization_value``.  ``"unit"``: unit Euclidean norm (smallest
         eigenvector of ``H``).  ``"nonnegative"``: ``weights >= 0`` with
-        ``sum(weights) == 1`` (a QP on ``H``).  ``"fixed"`` is accepted for
+        ``sum(weights) == 1`` (a QP on ``H``).  ``"fixed"`` (deprecated) is accepted for
         ``"first"``.
     normalization_index : int
         Default 0.
@@ -431,8 +422,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         :data:`DEFAULT_DEGREE`).
     quadrature_points : int, optional
         Gauss-Legendre points per mesh interval (default ``max(degree, 2)``;
-        one more point changed the weights by less than 1e-12 on the
-        chapter-2 problems, at 25% more time).
+        measured: ``docs/measured-choices.md``).
     mesh : None, "samples", "breaks" or int
         Costate mesh of the direct solver: the observation's sample times
         (default), its interpolants' break points, or that many equal
@@ -510,15 +500,13 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     """
     start = time.perf_counter()
     if normalization == "fixed":
+        warnings.warn("fit_residual: normalization='fixed' is deprecated, use 'first'",
+                      DeprecationWarning, stacklevel=3)
         normalization = "first"
     if normalization not in NORMALIZATIONS:
         raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
     k = problem.n_basis
-    if (isinstance(normalization_index, bool)
-            or not isinstance(normalization_index, (int, np.integer))
-            or not 0 <= normalization_index < k):
-        raise ValueError(f"normalization_index must be an integer in [0, {k}), got "
-                         f"{normalization_index!r}")
+    normalization_index = check_index(normalization_index, "normalization_index", k)
     try:
         value = float(normalization_value)
     except (TypeError, ValueError):
@@ -584,9 +572,9 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
             p = np.asarray(interp(obs.t))
             breaks = np.asarray(getattr(red, "breaks", obs.breaks), float)
             breaks = np.union1d(breaks, obs.breaks)
-            costate_trajs.append(Trajectory._from_interpolants(
-                obs.t, obs.x, obs.u, p, obs._xi, obs._ui, interp,
-                quad_points=max(obs._quad_points, settings["points"]), breaks=breaks))
+            costate_trajs.append(Trajectory.from_interpolants(
+                obs.t, obs.x, obs.u, p, obs.state_interpolant, obs.input_interpolant, interp,
+                quad_points=max(obs.quad_points, settings["points"]), breaks=breaks))
 
     extra: dict[str, Any] = {
         "H": H, "H_per_observation": Hi, "R": R, "reduced_eigenvalues": norm.reduced_eigenvalues,
@@ -609,7 +597,8 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     }
     return IOCResult(
         weights=c, method="residual", success=True, message=message,
-        normalization=normalization, residual=residual, residual_per_observation=per_obs,
+        normalization=normalization, residual=residual, residual_measure="residual",
+        residual_per_observation=per_obs,
         costates=costate_trajs, eigenvalues=norm.eigenvalues, condition=norm.condition,
         unidentified=list(norm.unidentified), n_forward_solves=0,
         n_failed_forward_solves=0, n_iterations=0, history=[],

@@ -118,7 +118,7 @@ def euler_rate_matrix(phi, theta, lib=np):
             [0.0 * phi, sf / ct, cf / ct]]
 
 
-def _components(x, u, params: QuadrotorParameters, lib):
+def dynamics_components(x, u, params: QuadrotorParameters, lib):
     """The 12 right-hand sides of eq. (A.6) from indexable ``x``, ``u``."""
     m, g = params.mass, params.gravity
     J1, J2, J3 = params.inertia
@@ -142,7 +142,7 @@ def dynamics(x, u, params: QuadrotorParameters = NOMINAL) -> np.ndarray:
     u = np.asarray(u, float)
     xs = np.moveaxis(x, -1, 0)
     us = np.moveaxis(u, -1, 0)
-    out = _components(xs, us, params, np)
+    out = dynamics_components(xs, us, params, np)
     return np.stack([np.broadcast_to(o, xs.shape[1:]) for o in out], axis=-1)
 
 
@@ -201,7 +201,7 @@ def problem(goal=(2.0, 0.0, 0.0), goal_yaw: float = 0.0, *, tf: float = 3.0,
     mg = params.hover_thrust
 
     def f(t, x, u):
-        return _components(x, u, params, ca)
+        return dynamics_components(x, u, params, ca)
 
     def phi(t, x, u):
         return ([(x[0] - goal[0]) ** 2, (x[1] - goal[1]) ** 2, (x[2] - goal[2]) ** 2]
