@@ -149,11 +149,13 @@ def _noise_levels(problem, data: list[_Data], noise_levels) -> np.ndarray:
 class _Block:
     """The collocation variables of one observation and their constraints."""
 
-    def __init__(self, problem, grid: LGRGrid, data: _Data, sigma: np.ndarray, c, *,
+    def __init__(self, problem, grid: LGRGrid, data: _Data, c, *,
                  transversality: bool, free_final_time: bool, optimality: bool,
                  input_reg: float):
         n, m, Nc = problem.n_states, problem.n_inputs, grid.Nc
-        self.grid, self.data = grid, data
+        # Only the structure of `data` (sample times, channels) enters: the
+        # values are parameters, so a cached block holds no data of its own.
+        self.grid = grid
         self.X = ca.MX.sym("X", n, Nc + 1)
         self.U = ca.MX.sym("U", m, Nc)
         self.P = ca.MX.sym("P", n, Nc + 1) if optimality else None
@@ -382,7 +384,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                        int(np.clip(len(d.t) // 12, 4, 50)), grid.d)
 
         def build_fit(coarse=coarse, d=d):
-            blk = _Block(problem, coarse, d, sigma, None, transversality=False,
+            blk = _Block(problem, coarse, d, None, transversality=False,
                          free_final_time=False, optimality=False,
                          input_reg=input_regularization)
             nlp = {"x": ca.vertcat(*blk.vars), "p": ca.vertcat(*blk.params),
@@ -441,7 +443,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     # turn until one converges.
     def build_full():
         c = ca.MX.sym("c", k)
-        blocks = [_Block(problem, g, d, sigma, c, transversality=transversality,
+        blocks = [_Block(problem, g, d, c, transversality=transversality,
                          free_final_time=free_final_time, optimality=True, input_reg=0.0)
                   for g, d in zip(grids, data)]
         J = sum(b.sq for b in blocks) / sum(b.n_values for b in blocks)
