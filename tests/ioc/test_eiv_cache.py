@@ -33,7 +33,7 @@ def test_repeated_fit_reuses_the_solver_and_matches_a_fresh_build(exact):
     second = fit(problem, b, method="eiv")          # new values, same times and channels
     assert second.extra["solver_cached"] and second.extra["initialization_solvers_cached"] == 1
     assert np.abs(second.weights - first.weights).max() > 1e-6   # it did see the new data
-    problem.__dict__.pop("_eiv_solvers")
+    problem.clear_cache("eiv")
     fresh = fit(problem, b, method="eiv")
     assert not fresh.extra["solver_cached"]
     np.testing.assert_allclose(second.weights, fresh.weights, rtol=0, atol=1e-12)

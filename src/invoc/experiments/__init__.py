@@ -9,20 +9,26 @@ Run them from the command line: ``invoc experiment --list``.
 
 from __future__ import annotations
 
-import importlib
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import pandas as pd
 
 from .common import COLORS, METHODS, SYSTEMS
-from .figures import NOISE_METHODS
+from .discrete import fig_c_4, quadrotor_discrete, table_c_1
+from .figures import (NOISE_METHODS, fig_2_5, fig_2_6, fig_2_7, fig_2_8, fig_2_9,
+                      noise_robustness, scaling)
+from .runner import backend as backend_context
+from .table21 import table_2_1
+from .table41 import table_4_1
+from .table51 import table_5_1
 
 __all__ = ["EXPERIMENTS", "run_experiment", "COLORS", "METHODS", "SYSTEMS"]
 
 
 @dataclass(frozen=True)
 class _Spec:
-    target: str          # "module:function"
+    run: Callable        # (out, *, trials, systems, methods, jobs, seed, quick, progress)
     description: str
     trials: int          # default trials per system
     quick_trials: int
@@ -32,30 +38,34 @@ class _Spec:
 
 
 EXPERIMENTS = {
-    "table-2.1": _Spec("table21:table_2_1", "perfect observations, known basis, all methods "
+    "table-2.1": _Spec(table_2_1, "perfect observations, known basis, all methods "
                        "(Table 2.1)", 50, 2),
-    "fig-2.5": _Spec("figures:fig_2_5", "walk-through: three LQR trajectories and each "
+    "fig-2.5": _Spec(fig_2_5, "walk-through: three LQR trajectories and each "
                      "method's learned weights and predictions", 1, 1),
-    "fig-2.6": _Spec("figures:fig_2_6", "convergence histories of the iterative methods "
+    "fig-2.6": _Spec(fig_2_6, "convergence histories of the iterative methods "
                      "(runs or reuses table-2.1's trials)", 50, 2),
-    "fig-2.7": _Spec("figures:fig_2_7", "cost perturbed by a Fourier basis (eq. 2.39), "
+    "fig-2.7": _Spec(fig_2_7, "cost perturbed by a Fourier basis (eq. 2.39), "
                      "magnitude swept", 1, 1),
-    "fig-2.8": _Spec("figures:fig_2_8", "inaccurate dynamics (A + A_p, speed 1 + eps, "
+    "fig-2.8": _Spec(fig_2_8, "inaccurate dynamics (A + A_p, speed 1 + eps, "
                      "length 1 + eps), swept", 1, 1),
-    "fig-2.9": _Spec("figures:fig_2_9", "sampled then noisy observations rebuilt by smoothing "
+    "fig-2.9": _Spec(fig_2_9, "sampled then noisy observations rebuilt by smoothing "
                      "splines", 1, 1),
-    "scaling": _Spec("figures:scaling", "fit time against the number of observations", 1, 1),
-    "noise-robustness": _Spec("figures:noise_robustness", "parameter error against noise: "
+    "scaling": _Spec(scaling, "fit time against the number of observations", 1, 1),
+    "noise-robustness": _Spec(noise_robustness, "parameter error against noise: "
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
-    "table-5.1": _Spec("table51:table_5_1", "quadrotor: learning from demonstration against "
+    "table-4.1": _Spec(table_4_1, "walking paths of synthetic subjects, per-trajectory "
+                       "and pooled fits (Table 4.1, figs. 4.2 / 4.3)", 3, 1,
+                       ("mombaur", "abbeel", "ratliff", "residual", "eiv"), ("walking",),
+                       ("mombaur", "abbeel", "ratliff", "residual")),
+    "table-5.1": _Spec(table_5_1, "quadrotor: learning from demonstration against "
                        "time-optimal control (Table 5.1, figs. 5.2-5.6)", 1, 1,
                        ("residual", "eiv"), ("quadrotor",), ("residual",)),
-    "table-C.1": _Spec("discrete:table_c_1", "LQR against DDP on a linear-quadratic problem "
+    "table-C.1": _Spec(table_c_1, "LQR against DDP on a linear-quadratic problem "
                        "(eqs. C.42-C.45, Table C.1)", 1, 1, ("ddp",)),
-    "fig-C.4": _Spec("discrete:fig_c_4", "DDP on the saturated double integrator for "
+    "fig-C.4": _Spec(fig_c_4, "DDP on the saturated double integrator for "
                      "decreasing R (eqs. C.46-C.62, fig. C.4)", 1, 1, ("ddp",)),
-    "quadrotor-discrete": _Spec("discrete:quadrotor_discrete", "discrete residual and "
+    "quadrotor-discrete": _Spec(quadrotor_discrete, "discrete residual and "
                                 "errors-in-variables IOC on the 13-state discrete quadrotor",
                                 5, 1, ("residual", "eiv")),
 }
@@ -86,9 +96,6 @@ def run_experiment(name: str, *, out: str, trials: int | None = None, systems=No
             raise ValueError(f"unknown method {m!r} for {name}; choose from {spec.methods}")
     if trials is None:
         trials = spec.quick_trials if quick else spec.trials
-    module, func = spec.target.split(":")
-    fn = getattr(importlib.import_module(f".{module}", __name__), func)
-    from .runner import backend as _backend
-    with _backend(backend, scheduler=scheduler, jobs=jobs, client=client):
-        return fn(out, trials=trials, systems=systems, methods=methods, jobs=jobs, seed=seed,
-                  quick=quick, progress=progress)
+    with backend_context(backend, scheduler=scheduler, jobs=jobs, client=client):
+        return spec.run(out, trials=trials, systems=systems, methods=methods, jobs=jobs,
+                        seed=seed, quick=quick, progress=progress)

@@ -6,11 +6,17 @@ module each), and one result type, :class:`IOCResult`.
 
 from __future__ import annotations
 
-import importlib
-from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from ..trajectory import Trajectory
+from ..discrete import DiscreteOptimalControlProblem
+from ._observations import check_observations
+from .abbeel import fit_abbeel
+from .discrete_eiv import fit_discrete_eiv
+from .discrete_residual import fit_discrete_residual
+from .eiv import fit_eiv
+from .mombaur import fit_mombaur
+from .ratliff import fit_ratliff
+from .residual import fit_residual
 from .result import IOCResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -18,52 +24,21 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["fit", "IOCResult", "METHODS", "check_observations"]
 
-#: method name -> "module:function"; each function takes
-#: ``(problem, observations, **options)`` and returns an IOCResult.
+#: method name -> function; each takes ``(problem, observations, **options)``
+#: and returns an IOCResult.
 METHODS = {
-    "residual": "invoc.ioc.residual:fit_residual",
-    "mombaur": "invoc.ioc.mombaur:fit_mombaur",
-    "abbeel": "invoc.ioc.abbeel:fit_abbeel",
-    "ratliff": "invoc.ioc.ratliff:fit_ratliff",
-    "eiv": "invoc.ioc.eiv:fit_eiv",
+    "residual": fit_residual,
+    "mombaur": fit_mombaur,
+    "abbeel": fit_abbeel,
+    "ratliff": fit_ratliff,
+    "eiv": fit_eiv,
 }
 
 #: The methods for a :class:`~invoc.discrete.DiscreteOptimalControlProblem`.
 DISCRETE_METHODS = {
-    "residual": "invoc.ioc.discrete_residual:fit_discrete_residual",
-    "eiv": "invoc.ioc.discrete_eiv:fit_discrete_eiv",
+    "residual": fit_discrete_residual,
+    "eiv": fit_discrete_eiv,
 }
-
-
-def check_observations(problem: "OptimalControlProblem", observations) -> list[Trajectory]:
-    """Return ``observations`` as a non-empty list of trajectories matching ``problem``.
-
-    Raises ValueError naming the offending observation's index.
-    """
-    if isinstance(observations, Trajectory) or hasattr(observations, "missing_channels"):
-        observations = [observations]
-    if not isinstance(observations, Sequence) or isinstance(observations, (str, bytes)):
-        raise ValueError("observations must be a Trajectory or a list of Trajectory")
-    if len(observations) == 0:
-        raise ValueError("observations is empty")
-    out = []
-    for i, obs in enumerate(observations):
-        if hasattr(obs, "missing_channels"):    # raw Samples: say what is missing
-            missing = obs.missing_channels(problem)
-            what = (f"lacks channels {', '.join(missing)}" if missing else
-                    "is raw samples, not a continuous trajectory")
-            raise ValueError(
-                f"observation {i} {what}: this method needs complete, continuous "
-                "trajectories of every state and input; use method='eiv' for partial or "
-                "noisy samples, or build a Trajectory with invoc.observe.from_samples")
-        if not isinstance(obs, Trajectory):
-            raise ValueError(f"observation {i} is a {type(obs).__name__}, not a Trajectory")
-        try:
-            obs.check_problem(problem, f"observation {i}")
-        except ValueError:
-            raise
-        out.append(obs)
-    return out
 
 
 def fit(problem: "OptimalControlProblem", observations, method: str = "residual",
@@ -78,24 +53,44 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
         Observed trajectories; each may have its own boundary conditions and
         time grid.
     method : str
-        One of :data:`METHODS`: ``"residual"`` (the dissertation's method,
-        no forward solves), ``"mombaur"``, ``"abbeel"``, ``"ratliff"``.
+        One of :data:`METHODS`:
+
+        ``"residual"`` (default)
+            The dissertation's residual method: the weights from the
+            residual of the optimality conditions along the observations,
+            no forward solves
+            (:func:`invoc.ioc.residual.fit_residual`).
+        ``"eiv"``
+            Errors-in-variables: states, inputs, costates and weights
+            estimated together from noisy or partial samples
+            (:func:`invoc.ioc.eiv.fit_eiv`).
+        ``"mombaur"``
+            Bi-level (section 2.1.1): Nelder-Mead on the weights of the
+            summed trajectory error of forward solves
+            (:func:`invoc.ioc.mombaur.fit_mombaur`).
+        ``"abbeel"``
+            Bi-level (section 2.1.2): max-margin matching of the feature
+            vector
+            (:func:`invoc.ioc.abbeel.fit_abbeel`).
+        ``"ratliff"``
+            Bi-level (section 2.1.3): maximum margin planning by
+            subgradient descent
+            (:func:`invoc.ioc.ratliff.fit_ratliff`).
+
         For a discrete-time problem: ``"residual"``
-        (:mod:`invoc.ioc.discrete_residual`) or ``"eiv"``
-        (:mod:`invoc.ioc.discrete_eiv`).
+        (:func:`invoc.ioc.discrete_residual.fit_discrete_residual`) or
+        ``"eiv"`` (:func:`invoc.ioc.discrete_eiv.fit_discrete_eiv`).
     **options
-        The chosen method's options, documented in its module
-        (:mod:`invoc.ioc.residual`, ...).  An unknown option raises TypeError.
+        The chosen method's options, documented with its function; the names
+        shared by all methods are in ``docs/vocabulary.md``.  An unknown
+        option raises TypeError.
 
     Returns
     -------
     IOCResult
     """
-    from ..discrete import DiscreteOptimalControlProblem
     table = DISCRETE_METHODS if isinstance(problem, DiscreteOptimalControlProblem) else METHODS
     if method not in table:
         kind = " for a discrete-time problem" if table is DISCRETE_METHODS else ""
         raise ValueError(f"method must be one of {sorted(table)}{kind}, got {method!r}")
-    module, func = table[method].split(":")
-    fn = getattr(importlib.import_module(module), func)
-    return fn(problem, observations, **options)
+    return table[method](problem, observations, **options)

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .model import NOMINAL, QuadrotorParameters, _components, mixing_matrix, rotation
+from .model import NOMINAL, QuadrotorParameters, dynamics_components, mixing_matrix, rotation
 
 __all__ = ["Gusts", "Vehicle", "nominal_vehicle", "mismatched_vehicle", "MISMATCH"]
 
@@ -170,7 +170,7 @@ def symbolic_derivatives(params: QuadrotorParameters, tau: float, drag):
     def deriv(x, sigma, cmd, wind):
         sg = sigma if tau > 0 else cmd
         u = ca.mtimes(W, sg ** 2)
-        xd = ca.vertcat(*_components(x, u, params, ca))
+        xd = ca.vertcat(*dynamics_components(x, u, params, ca))
         R = ca.vertcat(*[ca.horzcat(*row) for row in rotation(x[6], x[7], x[8], ca)])
         body = ca.mtimes(R.T, x[3:6] - wind) * D
         xd[3:6] -= ca.mtimes(R, body) / params.mass
