@@ -17,6 +17,16 @@ trajectory error
 
 ``pred`` is the forward solution with the learned weights from the
 observation's own boundary conditions (:func:`predict`).
+
+For a :class:`~invoc.discrete.DiscreteOptimalControlProblem` and
+:class:`~invoc.discrete.DiscreteTrajectory` observations the same three
+numbers are taken in discrete time: the feature vector is the discrete
+cost's sum ``mu = sum_k phi(k, x_k, u_k) + phi_T(x_T)``, the trajectory
+error ``dt (sum_{k=0}^{T} ||x_pred,k - x_obs,k||^2 + sum_{k=0}^{T-1}
+||u_pred,k - u_obs,k||^2)`` (``dt = 1`` where the problem has none), and the
+prediction is the DDP solution (``method="ddp"``, started from the
+observation's inputs) from the observation's ``x_0`` (and ``x_T`` for a
+fixed final state).
 """
 
 from __future__ import annotations
@@ -33,7 +43,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from .problem import OptimalControlProblem
 
 __all__ = ["parameter_error", "feature_error", "trajectory_error", "predict", "evaluate",
-           "normalize_weights", "TrajectoryErrorEvaluator"]
+           "normalize_weights", "TrajectoryErrorEvaluator", "discrete_feature_error",
+           "discrete_trajectory_error"]
 
 _NORMALIZATIONS = ("unit", "first")
 
@@ -323,6 +334,8 @@ def predict(problem: "OptimalControlProblem", weights, observation: Trajectory, 
     """
     from .forward import solve_forward
 
+    if _is_discrete(problem):
+        return _predict_discrete(problem, weights, observation, forward_options)
     if not isinstance(observation, Trajectory):
         raise ValueError(f"observation must be a Trajectory, got {type(observation).__name__}")
     observation.check_problem(problem, "observation")
@@ -334,6 +347,63 @@ def predict(problem: "OptimalControlProblem", weights, observation: Trajectory, 
     opts.setdefault("warm_start", observation)
     x0, xf = _boundary(problem, observation)
     return solve_forward(problem, weights, x0, xf, **opts)
+
+
+def _is_discrete(problem) -> bool:
+    from .discrete import DiscreteOptimalControlProblem
+    return isinstance(problem, DiscreteOptimalControlProblem)
+
+
+def discrete_feature_error(problem, predicted, observed) -> float:
+    """``||mu(pred) - mu(obs)||^2`` with the discrete feature vector
+    ``mu = sum_k phi(k, x_k, u_k) + phi_T(x_T)`` (module docstring)."""
+    for arg, tr in (("predicted", predicted), ("observed", observed)):
+        tr.check_problem(problem, arg)
+    d = problem.features(predicted.x, predicted.u) - problem.features(observed.x, observed.u)
+    return float(d @ d)
+
+
+def discrete_trajectory_error(predicted, observed, dt: float | None = None) -> float:
+    """``dt (sum_k ||x_pred,k - x_obs,k||^2 + sum_k ||u_pred,k - u_obs,k||^2)``.
+
+    Parameters
+    ----------
+    predicted, observed : DiscreteTrajectory
+        Same horizon and dimensions.
+    dt : float, optional
+        Step; default the trajectories' ``dt`` (1 where neither has one).
+    """
+    from .discrete import DiscreteTrajectory
+    for arg, tr in (("predicted", predicted), ("observed", observed)):
+        if not isinstance(tr, DiscreteTrajectory):
+            raise ValueError(f"{arg} must be a DiscreteTrajectory, got {type(tr).__name__}")
+    if predicted.x.shape != observed.x.shape or predicted.u.shape != observed.u.shape:
+        raise ValueError(f"predicted has x {predicted.x.shape}, u {predicted.u.shape} but "
+                         f"observed has x {observed.x.shape}, u {observed.u.shape}")
+    if dt is None:
+        dt = observed.dt if observed.dt is not None else (predicted.dt or 1.0)
+    return float(dt * (np.sum((predicted.x - observed.x) ** 2)
+                       + np.sum((predicted.u - observed.u) ** 2)))
+
+
+def _predict_discrete(problem, weights, observation, forward_options):
+    from .discrete import DiscreteTrajectory
+    from .forward import solve_forward
+
+    if not isinstance(observation, DiscreteTrajectory):
+        raise ValueError(f"observation must be a DiscreteTrajectory for a discrete problem, "
+                         f"got {type(observation).__name__}")
+    observation.check_problem(problem, "observation")
+    opts = dict(forward_options or {})
+    for bad in ("x0", "xf", "raise_on_failure"):
+        if bad in opts:
+            raise ValueError(f"forward_options may not set {bad!r}: it comes from the "
+                             "observation")
+    opts.setdefault("method", "ddp")
+    if opts["method"] in ("ddp", "ilqr", "direct"):
+        opts.setdefault("initial_inputs", observation.u)
+    xf = observation.xf if problem.terminal == "fixed" else None
+    return solve_forward(problem, weights, observation.x0, xf, **opts)
 
 
 def evaluate(problem: "OptimalControlProblem", weights, observations,
@@ -360,15 +430,20 @@ def evaluate(problem: "OptimalControlProblem", weights, observations,
         (unit norm) and ``parameter_error_first`` (first weight 1; ``nan``
         when either first weight is zero).
     """
-    if isinstance(observations, Trajectory):
+    from .discrete import DiscreteTrajectory
+
+    discrete = _is_discrete(problem)
+    kind = DiscreteTrajectory if discrete else Trajectory
+    if isinstance(observations, kind):
         observations = [observations]
     if not isinstance(observations, Sequence) or len(observations) == 0:
-        raise ValueError("observations must be a Trajectory or a non-empty list of them")
+        raise ValueError(f"observations must be a {kind.__name__} or a non-empty list of them")
     c = problem.check_weights(weights)
     feats, trajs, failed = [], [], 0
     for i, obs in enumerate(observations):
-        if not isinstance(obs, Trajectory):
-            raise ValueError(f"observation {i} is a {type(obs).__name__}, not a Trajectory")
+        if not isinstance(obs, kind):
+            raise ValueError(f"observation {i} is a {type(obs).__name__}, not a "
+                             f"{kind.__name__}")
         try:
             pred = predict(problem, c, obs, forward_options=forward_options)
         except ForwardSolveError:
@@ -376,8 +451,12 @@ def evaluate(problem: "OptimalControlProblem", weights, observations,
             feats.append(np.nan)
             trajs.append(np.nan)
             continue
-        feats.append(feature_error(problem, pred, obs))
-        trajs.append(trajectory_error(pred, obs))
+        if discrete:
+            feats.append(discrete_feature_error(problem, pred, obs))
+            trajs.append(discrete_trajectory_error(pred, obs, problem.dt))
+        else:
+            feats.append(feature_error(problem, pred, obs))
+            trajs.append(trajectory_error(pred, obs))
     out: dict[str, Any] = {
         "feature_error": float(np.mean(feats)),
         "trajectory_error": float(np.mean(trajs)),

@@ -137,3 +137,22 @@ def test_bad_observations_are_named():
                   method="residual")
     with pytest.raises(ValueError, match="for a discrete-time problem"):
         invoc.fit(problem, [traj], method="mombaur")
+
+
+def test_batched_reduction_matches_per_observation_twin():
+    """The stage QRs batched over observations = the per-observation sweep (1e-9), both
+    transversality settings, noisy (non-optimal) data so that the residual is not zero."""
+    from invoc.ioc.discrete_residual import (_costates_batch, reduce_discrete,
+                                             reduce_discrete_batch)
+    problem = _unicycle()
+    rng = np.random.default_rng(3)
+    obs = [DiscreteTrajectory(d.x + 1e-2 * rng.normal(size=d.x.shape), d.u, dt=0.1)
+           for d in (solve_forward(problem, W, x0, method="ddp") for x0 in X0S)]
+    for flag in (True, False):
+        fast = reduce_discrete_batch(problem, obs, flag)
+        lam = _costates_batch(fast, W)
+        for o, f, lf in zip(obs, fast, lam):
+            slow = reduce_discrete(problem, o, flag)
+            H = slow.R.T @ slow.R
+            np.testing.assert_allclose(f.R.T @ f.R, H, atol=1e-9 * np.abs(H).max())
+            np.testing.assert_allclose(lf, slow.costates(W), atol=1e-9)

@@ -201,6 +201,26 @@ def fig_c_4(out: str, *, trials: int = 1, systems=None, methods=None, jobs: int 
 # Discrete quadrotor IOC
 # ---------------------------------------------------------------------------
 
+#: Initial-state ranges of the demonstrations (:func:`quadrotor_initial_states`):
+#: aggressive starts (tilts up to 2.5 rad, rates up to 3 rad/s).  With the mild
+#: defaults (0.3 rad, 0.3 rad/s) the attitude weight's standard error at noise
+#: 1e-2 is 4.9% for 3 demonstrations and 1.5% for 20; with these starts every
+#: weight's is below 0.5% for 3 (docs/results/quadrotor-discrete.md).
+QUADROTOR_DESIGN = {"offset": 2.0, "speed": 1.5, "tilt": 2.5, "rate": 3.0}
+
+
+def _quadrotor_demonstration(problem, c, x0, hover):
+    """A discrete-optimal demonstration: DDP from hover thrusts; the direct
+    transcription where DDP stops at its largest regularization (some of the
+    aggressive starts)."""
+    from ..errors import ForwardSolveError
+    from ..forward import solve_forward
+    try:
+        return solve_forward(problem, c, x0, method="ddp", initial_inputs=hover)
+    except ForwardSolveError:
+        return solve_forward(problem, c, x0, method="direct", initial_inputs=hover)
+
+
 def _quadrotor_worker(unit: dict) -> dict:
     import warnings
 
@@ -215,8 +235,8 @@ def _quadrotor_worker(unit: dict) -> dict:
     c = QUADROTOR_WEIGHTS
     rng = np.random.default_rng(unit_seed(unit["seed"], unit["trial"]))
     hover = np.full((50, 4), QuadrotorParameters().hover_thrust)
-    x0s = quadrotor_initial_states(unit["demos"], seed=rng)
-    demos = [solve_forward(problem, c, x0, method="ddp", initial_inputs=hover) for x0 in x0s]
+    x0s = quadrotor_initial_states(unit["demos"], seed=rng, **QUADROTOR_DESIGN)
+    demos = [_quadrotor_demonstration(problem, c, x0, hover) for x0 in x0s]
     start = time.perf_counter()
     res = fit(problem, demos, method="residual")
     residual_time = time.perf_counter() - start
@@ -242,8 +262,8 @@ def quadrotor_discrete(out: str, *, trials: int = 5, systems=None, methods=None,
                        progress: bool = True) -> pd.DataFrame:
     """Residual and errors-in-variables IOC on the 13-state discrete quadrotor."""
     os.makedirs(out, exist_ok=True)
-    demos = 2 if quick else 20
-    config = {"demos": demos, "noise": 1e-2, "seed": seed}
+    demos = 2 if quick else 10
+    config = {"demos": demos, "noise": 1e-2, "seed": seed, "design": QUADROTOR_DESIGN}
     units = [{"key": f"trial{i}", "trial": i, **config} for i in range(trials)]
     with ResultStore(os.path.join(out, "results.sqlite")) as store:
         df = run_units("quadrotor-discrete", config, units, _quadrotor_worker, store=store,

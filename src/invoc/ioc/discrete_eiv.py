@@ -84,18 +84,18 @@ def _sigma(problem, obs_list, noise_levels) -> np.ndarray:
     return sig
 
 
-def _covariance(w, g_all, wopt, sigma, obs_list, fixed, k) -> WeightCovariance:
+def _covariance(solver, wopt, sigma, obs_list, fixed, k) -> WeightCovariance:
     """Gauss-Newton covariance of the weights (:mod:`invoc.ioc._uncertainty`).
 
     The misfit is linear in the decision vector (a selection scaled by
     ``1/sigma``), so its Jacobian is assembled directly; the constraint
-    Jacobian is evaluated through the mapped MX graph (expanding it to SX
-    took longer than the fit).
+    Jacobian is IPOPT's own (``nlp_jac_g`` of the solver), evaluated once at
+    the solution (deriving it again from the MX graph took longer than the
+    solve).
     """
     import scipy.sparse as sp
     try:
-        fn = ca.Function("eiv_constraint_jacobian", [w], [ca.jacobian(g_all, w)])
-        Gd = fn(ca.DM(wopt))
+        Gd = solver.get_function("nlp_jac_g")(ca.DM(wopt), ca.DM())[1]
         rows, cols = Gd.sparsity().get_triplet()
         G = sp.csc_matrix((np.asarray(Gd.nonzeros(), float), (rows, cols)), shape=Gd.shape)
     except RuntimeError as exc:
@@ -115,7 +115,7 @@ def _covariance(w, g_all, wopt, sigma, obs_list, fixed, k) -> WeightCovariance:
         diag.append(np.tile(1.0 / su, T))
         off += m * T + n * (T + 1)
     idx, diag = np.concatenate(idx), np.concatenate(diag)
-    J = sp.csc_matrix((diag, (np.arange(idx.size), idx)), shape=(idx.size, w.shape[0]))
+    J = sp.csc_matrix((diag, (np.arange(idx.size), idx)), shape=(idx.size, wopt.size))
     return constrained_least_squares_covariance(J, G, fixed, range(k))
 
 
@@ -203,19 +203,29 @@ def fit_discrete_eiv(problem, observations, *, noise_levels=None,
 
     c = ca.MX.sym("c", k)
     stage, term = _stage_conditions(problem), _terminal_condition(problem)
-    stage_map = stage.map(T)
-    ks = ca.DM(problem.stages[None, :])
-    P = ca.DM(problem.parameters.T)
-    w_parts, g_parts, r_parts, w0_parts = [c], [], [], [c0]
+    M = len(obs_list)
+    ks = ca.DM(np.tile(problem.stages, M)[None, :])
+    P = problem.parameters.T
+    w_parts, r_parts, w0_parts, cols = [c], [], [c0], []
     for o, lam in zip(obs_list, lam0):
         X, U, L = ca.MX.sym("X", n, T + 1), ca.MX.sym("U", m, T), ca.MX.sym("L", n, T + 1)
         w_parts += [ca.vec(X), ca.vec(U), ca.vec(L)]
         w0_parts += [o.x.ravel(), o.u.ravel(), lam.ravel()]
-        g = stage_map(ks, X[:, :T], U, X[:, 1:], L[:, :T], L[:, 1:], c, P[:, :T])
-        g_parts.append(ca.vec(g))
-        if transversality:
-            g_parts.append(term(X[:, T], L[:, T], c, P[:, T]))
+        cols.append((X, U, L))
         r_parts += [ca.vec((X - ca.DM(o.x.T)) / ca.DM(sx)), ca.vec((U - ca.DM(o.u.T)) / ca.DM(su))]
+    # One map over the M T stages of all observations: one call node in the
+    # graph, whose derivatives are mapped derivative functions of the stage.
+    g = stage.map(M * T)(ks, ca.horzcat(*[X[:, :T] for X, _, _ in cols]),
+                         ca.horzcat(*[U for _, U, _ in cols]),
+                         ca.horzcat(*[X[:, 1:] for X, _, _ in cols]),
+                         ca.horzcat(*[L[:, :T] for _, _, L in cols]),
+                         ca.horzcat(*[L[:, 1:] for _, _, L in cols]), c,
+                         ca.DM(np.tile(P[:, :T], (1, M))))
+    g_parts = [ca.vec(g)]
+    if transversality:
+        g_parts.append(ca.vec(term.map(M)(ca.horzcat(*[X[:, T] for X, _, _ in cols]),
+                                          ca.horzcat(*[L[:, T] for _, _, L in cols]), c,
+                                          ca.DM(np.tile(P[:, T:T + 1], (1, M))))))
     w, g_all, resid = ca.vertcat(*w_parts), ca.vertcat(*g_parts), ca.vertcat(*r_parts)
     count = resid.shape[0]
     nlp = {"x": w, "f": ca.sumsqr(resid) / count, "g": g_all}
@@ -223,6 +233,7 @@ def fit_discrete_eiv(problem, observations, *, noise_levels=None,
     opts.update(ipopt_options or {})
     # Not expanded to SX: the Hessian of the mapped stage conditions stays one
     # mapped derivative Function instead of T copies of third derivatives of F.
+    t_build = time.perf_counter()
     solver = ca.nlpsol("discrete_eiv", "ipopt", nlp, {"ipopt": opts, "print_time": False})
     lbx = np.full(w.shape[0], -np.inf)
     ubx = np.full(w.shape[0], np.inf)
@@ -230,6 +241,7 @@ def fit_discrete_eiv(problem, observations, *, noise_levels=None,
     if nonnegative:
         lbx[:k] = np.maximum(lbx[:k], 0.0)
     apply_solver_threads()
+    t_solve = time.perf_counter()
     sol = solver(x0=np.concatenate(w0_parts), lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
     st = solver.stats()
     success = bool(st.get("success", False))
@@ -254,7 +266,9 @@ def fit_discrete_eiv(problem, observations, *, noise_levels=None,
     fixed = [normalization_index]
     if nonnegative:
         fixed += [j for j in range(k) if j != normalization_index and weights[j] <= 1e-9]
-    unc = _covariance(w, g_all, wopt, sigma, obs_list, fixed, k)
+    t_cov = time.perf_counter()
+    unc = _covariance(solver, wopt, sigma, obs_list, fixed, k)
+    t_done = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", IdentifiabilityWarning)
         diag = fit_discrete_residual(problem, trajectories, normalization_index=normalization_index,
@@ -277,4 +291,8 @@ def fit_discrete_eiv(problem, observations, *, noise_levels=None,
                      normalization_value=value, nonnegative=nonnegative,
                      transversality=transversality),
         extra={"start": start_kind, "initial_weights": c0,
-               "standard_errors_message": unc.message, "discrete": True})
+               "standard_errors_message": unc.message, "discrete": True,
+               "timings_s": {"start": t_build - start, "build": t_solve - t_build,
+                             "ipopt": t_cov - t_solve, "covariance": t_done - t_cov,
+                             "ipopt_functions": {key: float(v) for key, v in st.items()
+                                                 if key.startswith("t_wall_nlp")}}})

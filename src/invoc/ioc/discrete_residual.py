@@ -47,7 +47,7 @@ from .normalize import NORMALIZATIONS, describe_direction, normalize_reduced_for
 from .result import IOCResult
 from .residual import IDENTIFIABILITY_RTOL
 
-__all__ = ["fit_discrete_residual", "reduce_discrete", "DiscreteReduction",
+__all__ = ["fit_discrete_residual", "reduce_discrete", "reduce_discrete_batch", "DiscreteReduction",
            "check_discrete_observations"]
 
 
@@ -136,6 +136,85 @@ def reduce_discrete(problem, obs, transversality: bool) -> DiscreteReduction:
     return DiscreteReduction(R=Rc, pivots=pivots, phix0=phix[0], Fx0=Fx[0])
 
 
+class _StageFailure(np.linalg.LinAlgError):
+    def __init__(self, index: int, message: str):
+        super().__init__(message)
+        self.index = index
+
+
+def reduce_discrete_batch(problem, observations, transversality: bool) -> list:
+    """:func:`reduce_discrete` for several observations at once.
+
+    The same backward sweep, each stage's QR factorizations batched over the
+    observations (one stacked ``numpy.linalg.qr`` per stage instead of one
+    per stage and observation); :func:`reduce_discrete` is its slow twin.
+    Raises ``np.linalg.LinAlgError`` with ``.index`` the failing observation.
+    """
+    n, m, k, T = problem.n_states, problem.n_inputs, problem.n_basis, problem.horizon
+    B = len(observations)
+    ds = [problem.eval_derivatives(o.x, o.u) for o in observations]
+    tr = lambda a: np.swapaxes(a, -1, -2)   # noqa: E731
+    FxT = tr(np.stack([d["Fx"] for d in ds]))       # (B, T, n, n)
+    FuT = tr(np.stack([d["Fu"] for d in ds]))       # (B, T, m, n)
+    phixT = tr(np.stack([d["phix"] for d in ds]))   # (B, T, n, k)
+    phiuT = tr(np.stack([d["phiu"] for d in ds]))   # (B, T, m, k)
+    if transversality:
+        acc = np.concatenate([np.broadcast_to(-np.eye(n), (B, n, n)),
+                              np.stack([d["phiTx"].T for d in ds])], axis=2)
+    else:
+        acc = np.zeros((B, 0, n + k))
+    scale = np.maximum.reduce([np.ones(B), np.abs(acc).max(axis=(1, 2), initial=0.0),
+                               np.abs(FxT).max(axis=(1, 2, 3)), np.abs(FuT).max(axis=(1, 2, 3))])
+    P11, P12, P13 = np.empty((B, T, n, n)), np.zeros((B, T, n, n)), np.empty((B, T, n, k))
+    minus_eye = np.broadcast_to(-np.eye(n), (B, n, n))
+    for s in range(T - 1, -1, -1):   # dynamic programming: sequential along the horizon
+        r = acc.shape[1]
+        if s > 0:   # columns (lambda_{s+1}, lambda_s, c)
+            Ms = np.concatenate([
+                np.concatenate([acc[:, :, :n], np.zeros((B, r, n)), acc[:, :, n:]], axis=2),
+                np.concatenate([FuT[:, s], np.zeros((B, m, n)), phiuT[:, s]], axis=2),
+                np.concatenate([FxT[:, s], minus_eye, phixT[:, s]], axis=2)], axis=1)
+        else:       # lambda_0 is free: columns (lambda_1, c)
+            Ms = np.concatenate([acc, np.concatenate([FuT[:, 0], phiuT[:, 0]], axis=2)], axis=1)
+        if Ms.shape[1] < n:
+            raise _StageFailure(0, f"stage {s}: fewer residual rows than multipliers")
+        R = np.linalg.qr(Ms, mode="r")
+        piv = np.abs(np.diagonal(R[:, :n, :n], axis1=1, axis2=2))
+        bad = piv.min(axis=1) <= 1e-13 * scale * np.maximum(1.0, piv.max(axis=1))
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise _StageFailure(i, f"stage {s}: the residual does not determine "
+                                   f"lambda_{s + 1} (smallest pivot {piv[i].min():.2e})")
+        P11[:, s] = R[:, :n, :n]
+        if s > 0:
+            P12[:, s] = R[:, :n, n:2 * n]
+            P13[:, s] = R[:, :n, 2 * n:]
+        else:
+            P13[:, s] = R[:, :n, n:]
+        acc = R[:, n:, n:]
+    out = []
+    for i, d in enumerate(ds):
+        Rc = acc[i] if acc.shape[1] else np.zeros((1, k))
+        pivots = [(P11[i, s], P12[i, s], P13[i, s]) for s in range(T)]
+        out.append(DiscreteReduction(R=Rc, pivots=pivots, phix0=d["phix"][0], Fx0=d["Fx"][0]))
+    return out
+
+
+def _costates_batch(reductions, c: np.ndarray) -> np.ndarray:
+    """:meth:`DiscreteReduction.costates` of several observations, ``(M, T+1, n)``:
+    the forward substitution batched over the observations."""
+    P11, P12, P13 = (np.array([[p[j] for p in r.pivots] for r in reductions]) for j in range(3))
+    M, T, n = P11.shape[0], P11.shape[1], P11.shape[2]
+    lam = np.zeros((M, T + 1, n))
+    for s in range(T):    # forward substitution: sequential along the horizon
+        rhs = P13[:, s] @ c + np.einsum("bij,bj->bi", P12[:, s], lam[:, s])
+        lam[:, s + 1] = -np.linalg.solve(P11[:, s], rhs[..., None])[..., 0]
+    phix0 = np.array([r.phix0 for r in reductions])
+    Fx0 = np.array([r.Fx0 for r in reductions])
+    lam[:, 0] = phix0.transpose(0, 2, 1) @ c + np.einsum("bji,bj->bi", Fx0, lam[:, 1])
+    return lam
+
+
 def fit_discrete_residual(problem, observations, *, normalization: str = "first",
                           normalization_index: int = 0, normalization_value: float = 1.0,
                           transversality=None, costates: bool = True,
@@ -197,12 +276,17 @@ def fit_discrete_residual(problem, observations, *, normalization: str = "first"
             raise ValueError(f"transversality has {len(trans)} entries for {M} observations")
     if any(trans) and problem.terminal == "fixed":
         raise ValueError("transversality cannot be imposed on a fixed final state")
-    reductions = []
-    for i, obs in enumerate(obs_list):
+    reductions = [None] * M
+    for flag in (True, False):    # one batch per transversality setting
+        idx = [i for i in range(M) if trans[i] == flag]
+        if not idx:
+            continue
         try:
-            reductions.append(reduce_discrete(problem, obs, trans[i]))
-        except np.linalg.LinAlgError as exc:
-            raise IOCSolveError(f"observation {i}: {exc}") from exc
+            batch = reduce_discrete_batch(problem, [obs_list[i] for i in idx], flag)
+        except _StageFailure as exc:
+            raise IOCSolveError(f"observation {idx[exc.index]}: {exc}") from exc
+        for i, red in zip(idx, batch):
+            reductions[i] = red
     Ri = [r.R for r in reductions]
     stacked = np.vstack(Ri)
     if not np.all(np.isfinite(stacked)):
@@ -224,8 +308,9 @@ def fit_discrete_residual(problem, observations, *, normalization: str = "first"
             "many (minimum norm along the undetermined directions)."), stacklevel=3)
     costate_trajs = None
     if costates:
-        costate_trajs = [DiscreteTrajectory(o.x, o.u, costate=r.costates(c), dt=o.dt, t0=o.t0)
-                         for o, r in zip(obs_list, reductions)]
+        lams = _costates_batch(reductions, c)
+        costate_trajs = [DiscreteTrajectory(o.x, o.u, costate=lam, dt=o.dt, t0=o.t0)
+                         for o, lam in zip(obs_list, lams)]
     return IOCResult(
         weights=c, method="residual", success=True, message=message,
         normalization=normalization, residual=float(per_obs.sum()),

@@ -117,13 +117,15 @@ class IOCResult:
         true_weights : array_like, shape (k,), optional
             The weights that generated the observations; adds the parameter
             errors.
-        problem : OptimalControlProblem, optional
+        problem : OptimalControlProblem or DiscreteOptimalControlProblem, optional
         observations : Trajectory or list of Trajectory, optional
             Given together, they add the feature and trajectory errors of
             the learned weights' predictions (forward solves from each
             observation's boundary conditions, see
             :func:`invoc.metrics.evaluate`; these solves are not counted in
-            ``forward_problems``).
+            ``forward_problems``).  For a discrete problem: DiscreteTrajectory
+            observations, DDP predictions from ``x_0`` and the discrete
+            feature vector (the cost's sum).
         forward_options : dict, optional
             Passed to :func:`invoc.metrics.predict`.
 

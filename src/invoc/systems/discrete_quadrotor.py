@@ -142,17 +142,28 @@ def discrete_quadrotor(dt: float = 0.1, horizon: int = 50, *,
         basis_names=BASIS_NAMES, name="discrete quadrotor")
 
 
-def quadrotor_initial_states(count: int, seed=0) -> np.ndarray:
-    """Random initial states ``(count, 13)``: offsets up to 1 m, speeds up to 0.5 m/s,
-    tilts up to 0.3 rad about a random axis, rates up to 0.3 rad/s."""
+def quadrotor_initial_states(count: int, seed=0, *, offset: float = 1.0, speed: float = 0.5,
+                             tilt: float = 0.3, rate: float = 0.3) -> np.ndarray:
+    """Random initial states ``(count, 13)``.
+
+    Position offsets uniform in ``[-offset, offset]`` (m) per axis, velocities
+    in ``[-speed, speed]`` (m/s), a tilt angle uniform in ``[0, tilt]`` (rad)
+    about a random axis, body rates in ``[-rate, rate]`` (rad/s).  The
+    defaults are mild starts; the quadrotor-discrete experiment uses
+    aggressive ones (``offset=2, speed=1.5, tilt=2.5, rate=3``), whose large
+    attitude excursions determine the attitude and rate weights.
+    """
+    for name, v in (("offset", offset), ("speed", speed), ("tilt", tilt), ("rate", rate)):
+        if not np.isfinite(v) or v < 0:
+            raise ValueError(f"{name} must be a finite nonnegative number, got {v!r}")
     rng = np.random.default_rng(seed)
     out = np.zeros((count, 13))
-    out[:, 0:3] = rng.uniform(-1.0, 1.0, (count, 3))
-    out[:, 3:6] = rng.uniform(-0.5, 0.5, (count, 3))
+    out[:, 0:3] = rng.uniform(-offset, offset, (count, 3))
+    out[:, 3:6] = rng.uniform(-speed, speed, (count, 3))
     axis = rng.normal(size=(count, 3))
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-    angle = rng.uniform(0.0, 0.3, count)
+    angle = rng.uniform(0.0, tilt, count)
     out[:, 6] = np.cos(angle / 2)
     out[:, 7:10] = np.sin(angle / 2)[:, None] * axis
-    out[:, 10:13] = rng.uniform(-0.3, 0.3, (count, 3))
+    out[:, 10:13] = rng.uniform(-rate, rate, (count, 3))
     return out
