@@ -317,7 +317,10 @@ def predict(problem: "OptimalControlProblem", weights, observation: Trajectory, 
     weights : array_like, shape (k,)
     observation : Trajectory
         Supplies ``x0 = observation.x0`` and, when ``problem.terminal ==
-        "fixed"``, ``xf = observation.xf``.
+        "fixed"``, ``xf = observation.xf``.  For a
+        :class:`~invoc.discrete.DiscreteOptimalControlProblem`: a
+        DiscreteTrajectory; the solve is DDP (``forward_options["method"]``
+        may say "ilqr" or "direct") started from the observation's inputs.
     forward_options : dict, optional
         Keyword arguments of :func:`invoc.solve_forward` (``method``,
         ``intervals``, ``degree``, ``ipopt_options``...).  The observation is
@@ -339,11 +342,7 @@ def predict(problem: "OptimalControlProblem", weights, observation: Trajectory, 
     if not isinstance(observation, Trajectory):
         raise ValueError(f"observation must be a Trajectory, got {type(observation).__name__}")
     observation.check_problem(problem, "observation")
-    opts = dict(forward_options or {})
-    for bad in ("x0", "xf", "raise_on_failure"):
-        if bad in opts:
-            raise ValueError(f"forward_options may not set {bad!r}: it comes from the "
-                             "observation")
+    opts = _forward_options(forward_options)
     opts.setdefault("warm_start", observation)
     x0, xf = _boundary(problem, observation)
     return solve_forward(problem, weights, x0, xf, **opts)
@@ -386,6 +385,16 @@ def discrete_trajectory_error(predicted, observed, dt: float | None = None) -> f
                        + np.sum((predicted.u - observed.u) ** 2)))
 
 
+def _forward_options(forward_options) -> dict:
+    """A copy of ``forward_options``, refusing what comes from the observation."""
+    opts = dict(forward_options or {})
+    for bad in ("x0", "xf", "raise_on_failure"):
+        if bad in opts:
+            raise ValueError(f"forward_options may not set {bad!r}: it comes from the "
+                             "observation")
+    return opts
+
+
 def _predict_discrete(problem, weights, observation, forward_options):
     from .discrete import DiscreteTrajectory
     from .forward import solve_forward
@@ -394,11 +403,7 @@ def _predict_discrete(problem, weights, observation, forward_options):
         raise ValueError(f"observation must be a DiscreteTrajectory for a discrete problem, "
                          f"got {type(observation).__name__}")
     observation.check_problem(problem, "observation")
-    opts = dict(forward_options or {})
-    for bad in ("x0", "xf", "raise_on_failure"):
-        if bad in opts:
-            raise ValueError(f"forward_options may not set {bad!r}: it comes from the "
-                             "observation")
+    opts = _forward_options(forward_options)
     opts.setdefault("method", "ddp")
     if opts["method"] in ("ddp", "ilqr", "direct"):
         opts.setdefault("initial_inputs", observation.u)

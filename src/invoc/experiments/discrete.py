@@ -284,7 +284,13 @@ def quadrotor_discrete(out: str, *, trials: int = 5, systems=None, methods=None,
     failed = df[df["status"] != "ok"]
     if len(failed):
         lines += ["", f"{len(failed)} trial(s) failed: " + "; ".join(failed["reason"].astype(str))]
-    lines += ["", "Errors are max over the weights of |c_hat - c| / c (normalization c[0] = 1)."]
+    d = QUADROTOR_DESIGN
+    lines += ["", "Errors are max over the weights of |c_hat - c| / c (normalization c[0] = 1).",
+              f"Initial states: offsets up to {d['offset']:g} m, speeds up to {d['speed']:g} m/s, "
+              f"tilts up to {d['tilt']:g} rad, rates up to {d['rate']:g} rad/s.",
+              "Residual time: wall time of the worker's first residual fit, including the "
+              "one-time compilation of the problem's derivative map; warm wall and CPU times "
+              "are in benchmarks/bench_discrete_residual.py."]
     with open(os.path.join(out, "quadrotor-discrete.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
     return df
