@@ -235,7 +235,7 @@ def _quadrotor_worker(unit: dict) -> dict:
     c = QUADROTOR_WEIGHTS
     rng = np.random.default_rng(unit_seed(unit["seed"], unit["trial"]))
     hover = np.full((50, 4), QuadrotorParameters().hover_thrust)
-    x0s = quadrotor_initial_states(unit["demos"], seed=rng, **QUADROTOR_DESIGN)
+    x0s = quadrotor_initial_states(unit["demos"], seed=rng, **unit["design"])
     demos = [_quadrotor_demonstration(problem, c, x0, hover) for x0 in x0s]
     start = time.perf_counter()
     res = fit(problem, demos, method="residual")
