@@ -83,5 +83,5 @@ def test_discrete_metrics_name_bad_input():
     x, u = _riccati(np.array([1.0, 0.5]), [1.0, 0.0])
     with pytest.raises(ValueError, match="DiscreteTrajectory"):
         metrics.evaluate(problem, [1.0, 0.5], [(x, u)])   # arrays, not a trajectory
-    with pytest.raises(ValueError, match="forward_options may not set 'x0'"):
+    with pytest.raises(ValueError, match="forward_options may not set"):
         metrics.predict(problem, [1.0, 0.5], DiscreteTrajectory(x, u), forward_options={"x0": x[0]})

@@ -40,7 +40,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from .problem import OptimalControlProblem, _as_column
+from .problem import OptimalControlProblem, as_column
 from .trajectory import SolverStats
 
 __all__ = ["DiscreteOptimalControlProblem", "DiscreteTrajectory", "discretize", "SCHEMES"]
@@ -159,16 +159,16 @@ class DiscreteOptimalControlProblem:
         u = ca.SX.sym("u", self.n_inputs)
         p = ca.SX.sym("p", q)
         extra = (p,) if with_p else ()
-        F_expr = _as_column(dynamics(k, x, u, *extra), "dynamics")
+        F_expr = as_column(dynamics(k, x, u, *extra), "dynamics")
         if F_expr.shape[0] != self.n_states:
             raise ValueError(f"dynamics returned {F_expr.shape[0]} components, "
                              f"expected n_states={self.n_states}")
-        phi_expr = _as_column(basis(k, x, u, *extra), "basis")
+        phi_expr = as_column(basis(k, x, u, *extra), "basis")
         self.n_basis = int(phi_expr.shape[0])
         if terminal_basis is None:
             phiT_expr = ca.SX.zeros(self.n_basis, 1)
         else:
-            phiT_expr = _as_column(terminal_basis(x, *extra), "terminal_basis")
+            phiT_expr = as_column(terminal_basis(x, *extra), "terminal_basis")
             if phiT_expr.shape[0] != self.n_basis:
                 raise ValueError(f"terminal_basis returned {phiT_expr.shape[0]} features, "
                                  f"basis returned {self.n_basis}: they must have the same "

@@ -182,7 +182,7 @@ def ilqr_real_system(problem, weights, x0, real_system: Callable, *, iterations:
     """
     from ..discrete import DiscreteTrajectory
     from ..trajectory import SolverStats
-    from .ddp import _Sweeps, solve_ddp
+    from .ddp import Sweeps, solve_ddp
 
     start = time.perf_counter()
     c = problem.check_weights(weights)
@@ -204,7 +204,7 @@ def ilqr_real_system(problem, weights, x0, real_system: Callable, *, iterations:
         initial_policy.check_problem(problem, "initial_policy")
         nominal = initial_policy
     # Gains of the nominal policy from one backward sweep of the model about it.
-    sweeps = _Sweeps(problem, c, False, "numpy")
+    sweeps = Sweeps(problem, c, False, "numpy")
     _, VxT, VxxT = sweeps.terminal(nominal.x[-1])
     res = sweeps.backward(np.array(nominal.x), np.array(nominal.u), 1e-9, VxT, VxxT)
     K = res[0] if not isinstance(res, float) else np.zeros((T, m, n))
@@ -214,7 +214,7 @@ def ilqr_real_system(problem, weights, x0, real_system: Callable, *, iterations:
     history = []
     for _ in range(int(iterations)):
         defects = problem.eval_dynamics(x, u) - x[1:]
-        blended = _Sweeps(problem, (1.0 - alpha) * c, False, "numpy",
+        blended = Sweeps(problem, (1.0 - alpha) * c, False, "numpy",
                           defects=defects if model_correction == "none" else None,
                           state_regularization=2.0 * alpha)
         _, VxT, VxxT = blended.terminal(x[-1])

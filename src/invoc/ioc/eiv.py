@@ -58,6 +58,8 @@ import numpy as np
 
 from ..errors import IdentifiabilityWarning, IOCSolveError
 from .._blas import apply_solver_threads
+from .._channels import channel_names
+from .._validate import HORIZON_RTOL, check_index
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
 from ..trajectory import SolverStats, Trajectory
 from ._uncertainty import WeightCovariance, constrained_least_squares_covariance
@@ -82,7 +84,7 @@ class _Data:
 
 def _as_data(problem, obs, i: int) -> _Data:
     n, m = problem.n_states, problem.n_inputs
-    names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
+    names = channel_names(n, m)
     if isinstance(obs, Trajectory):
         obs.check_problem(problem, f"observation {i}")
         return _Data(obs.t, np.hstack([obs.x, obs.u]), np.arange(n + m), names)
@@ -150,7 +152,7 @@ class _Block:
     """The collocation variables of one observation and their constraints."""
 
     def __init__(self, problem, grid: LGRGrid, data: _Data, sigma: np.ndarray, c, *,
-                 transversality: bool, free_final_time: bool, optimality: bool,
+                 transversality, free_final_time: bool, optimality: bool,
                  input_reg: float):
         n, m, Nc = problem.n_states, problem.n_inputs, grid.Nc
         self.grid, self.data = grid, data
@@ -159,17 +161,22 @@ class _Block:
         self.P = ca.MX.sym("P", n, Nc + 1) if optimality else None
         T = ca.DM(grid.t_colloc).T
         Xc = self.X[:, 1:]
-        g = [ca.vec(ca.mtimes(self.X, grid.D) - problem._mapped("f", Nc)(T, Xc, self.U))]
+        g = [ca.vec(grid.dynamics_defects(problem, self.X, self.U, T))]
         if optimality:
             Pc = self.P[:, 1:]
-            out = problem._mapped("pontryagin", Nc)(T, Xc, self.U, Pc, c)
+            out = problem.mapped("pontryagin", Nc)(T, Xc, self.U, Pc, c)
             pdot, Hu = out[1], out[2]
             g.append(ca.vec(ca.mtimes(self.P, grid.D) - pdot))
             g.append(ca.vec(Hu))
-            if transversality:
-                g.append(self.P[:, -1])
+            ends = np.flatnonzero(np.broadcast_to(np.asarray(transversality, bool), (n,)))
+            if ends.size:        # p_i(tf) = 0 for the components with a free end
+                g.append(self.P[ends.tolist(), -1])
             if free_final_time:
-                g.append(ca.vec(problem._mapped("hamiltonian", Nc)(T, Xc, self.U, Pc, c)))
+                # H(tf) = 0, the free-time condition.  Along the trajectory H
+                # is then constant up to the discretization (time-invariant
+                # problems): imposing H = 0 at every point as well would
+                # over-determine the discrete system.
+                g.append(problem.hamiltonian(T[-1], Xc[:, -1], self.U[:, -1], Pc[:, -1], c))
         self.g = ca.vertcat(*g)
         Ex, Eu = grid.interpolation_matrices(data.t)
         model = ca.vertcat(ca.mtimes(self.X, Ex.T), ca.mtimes(self.U, Eu.T))   # (n+m, S)
@@ -193,11 +200,8 @@ class _Block:
         return np.concatenate([data.values.ravel(), 1.0 / sigma[data.channels]])
 
     def unpack(self, w, n, m):
-        Nc = self.grid.Nc
-        X = w[: n * (Nc + 1)].reshape(Nc + 1, n)
-        U = w[n * (Nc + 1): n * (Nc + 1) + m * Nc].reshape(Nc, m)
-        P = w[n * (Nc + 1) + m * Nc:].reshape(Nc + 1, n) if self.P is not None else None
-        return X, U, P
+        X, U, rest = self.grid.unpack(w, n, m)
+        return X, U, rest.reshape(self.grid.Nc + 1, n) if self.P is not None else None
 
     def size(self, n, m):
         Nc = self.grid.Nc
@@ -235,16 +239,12 @@ def _cached_solver(problem, key, build):
 
     Returns the cached value and whether it was built now.
     """
-    from collections import OrderedDict
-    cache = problem.__dict__.setdefault("_eiv_solvers", OrderedDict())
-    value = cache.pop(key, None)
-    fresh = value is None
-    if fresh:
-        value = build()
-    cache[key] = value
-    while len(cache) > SOLVER_CACHE_SIZE:
-        cache.popitem(last=False)
-    return value, fresh
+    built = []
+
+    def build_once():
+        built.append(True)
+        return build()
+    return problem.cache(("eiv", key), build_once, size=SOLVER_CACHE_SIZE), bool(built)
 
 
 @lru_cache(maxsize=64)
@@ -270,9 +270,9 @@ def _options_key(options: dict) -> tuple:
 
 
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
-            degree: int = 6, normalization_index: int = 0, normalization_value: float = 1.0,
-            nonnegative: bool = False, transversality: bool | None = None,
-            final_time: str = "fixed", initial_weights=None,
+            degree: int = 6, normalization: str = "first", normalization_index: int = 0,
+            normalization_value: float = 1.0, nonnegative: bool = False, transversality: bool | None = None,
+            final_time: str | None = None, initial_weights=None,
             input_regularization: float = 1e-8, ipopt_options: dict | None = None,
             raise_on_failure: bool = True) -> IOCResult:
     """Errors-in-variables IOC on samples of some or all channels.
@@ -294,19 +294,28 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         Collocation intervals per observation; default
         ``clip(samples / 4, 10, 200)``, so nodes lie near the samples.
     degree : int
-        Collocation points per interval (default 6; with the default
-        intervals the discretization error of noise-free unicycle and LQR
-        data is below 1e-9 in the weights).
+        Collocation points per interval (default 6; measured:
+        ``docs/measured-choices.md``).
+    normalization : {"first"}
+        The residual method's ``"first"``: ``c[normalization_index] =
+        normalization_value`` (default ``c[0] = 1``, the dissertation's).  The
+        other normalizations are not offered: the fixed weight is what makes
+        the estimate's covariance well defined.
     normalization_index, normalization_value
-        As the residual method's ``normalization="first"``: the weight fixed: ``c[normalization_index] =
-        normalization_value`` (default ``c[0] = 1``, the dissertation's).
+        The weight fixed and its value.
     nonnegative : bool
         Constrain ``c >= 0``.
     transversality : bool, optional
-        Impose ``p(tf) = 0``; default when ``problem.terminal == "free"``.
-    final_time : {"fixed", "free"}
-        ``"free"`` imposes ``H = 0`` along each trajectory (time-invariant
-        problems), as the residual method's option of the same name.
+        Impose ``p_i(tf) = 0`` on the free components of
+        ``problem.terminal`` (on every component when none is free); default
+        when some component is free.
+    final_time : {"fixed", "free"} or None
+        ``"free"`` imposes ``H(tf) = 0`` on each trajectory (for a
+        time-invariant problem ``H`` is then zero along all of it, as the
+        residual method's option of the same name imposes).
+        Default (None): ``"free"`` for a problem with ``tf="free"``.  Then
+        each observation's horizon ends at its last sample (the time the
+        walker, say, reached the goal), which must lie in ``tf_bounds``.
     initial_weights : array_like (k,), optional
         Start from these weights instead of the residual method's.
     input_regularization : float
@@ -343,24 +352,43 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     if not obs_list:
         raise ValueError("observations is empty")
     n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
-    if isinstance(normalization_index, bool) or not 0 <= int(normalization_index) < k:
-        raise ValueError(f"normalization_index must be in [0, {k}), got {normalization_index!r}")
-    normalization_index = int(normalization_index)
+    if normalization != "first":
+        raise ValueError(f"normalization must be 'first' for method='eiv', got "
+                         f"{normalization!r}")
+    normalization_index = check_index(normalization_index, "normalization_index", k)
     if not np.isfinite(normalization_value) or normalization_value == 0:
         raise ValueError(f"normalization_value must be finite and nonzero, got {normalization_value}")
+    if final_time is None:
+        final_time = "free" if problem.free_final_time else "fixed"
     if final_time not in ("fixed", "free"):
-        raise ValueError(f"final_time must be 'fixed' or 'free', got {final_time!r}")
+        raise ValueError(f"final_time must be 'fixed', 'free' or None, got {final_time!r}")
     free_final_time = final_time == "free"
+    free_end = problem.terminal_free
     if transversality is None:
-        transversality = problem.terminal == "free"
+        transversality = bool(free_end.any())
+    # Where p_i(tf) = 0: the free components (every one when none is free).
+    end_mask = (free_end if free_end.any() else np.ones(n, bool)) if transversality \
+        else np.zeros(n, bool)
     data = [_as_data(problem, obs, i) for i, obs in enumerate(obs_list)]
+    ends = []
     for i, d in enumerate(data):
         if len(d.t) < 8:
             raise ValueError(f"observation {i} has {len(d.t)} samples; at least 8 are needed")
+        if problem.free_final_time:
+            # Each observation ends where its samples end.
+            lo, hi = problem.tf_bounds
+            span = hi - problem.t0
+            if d.t[0] < problem.t0 - 1e-9 * span or not lo <= d.t[-1] <= hi:
+                raise ValueError(f"observation {i} spans [{d.t[0]}, {d.t[-1]}]: with a free "
+                                 f"final time it must start at or after t0={problem.t0} and "
+                                 f"end (its final time) in tf_bounds={problem.tf_bounds}")
+            ends.append(float(d.t[-1]))
+            continue
         span = problem.tf - problem.t0
-        if d.t[0] < problem.t0 - 1e-9 * span or d.t[-1] > problem.tf + 1e-9 * span:
+        if d.t[0] < problem.t0 - HORIZON_RTOL * span or d.t[-1] > problem.tf + HORIZON_RTOL * span:
             raise ValueError(f"observation {i} has samples outside the horizon "
                              f"[{problem.t0}, {problem.tf}]")
+        ends.append(problem.tf)
     sigma = _noise_levels(problem, data, noise_levels)
     # A solve that has not converged in 200 iterations is going astray (it
     # converges in 5-40 from a good start); the next start is a better use of
@@ -368,9 +396,9 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     opts = dict(DEFAULT_IPOPT_OPTIONS, max_iter=200)
     opts.update(ipopt_options or {})
     grids = []
-    for d in data:
+    for d, tf in zip(data, ends):
         Ni = intervals if intervals is not None else int(np.clip(-(-len(d.t) // 4), 10, 200))
-        grids.append(_grid(float(problem.t0), float(problem.tf), Ni, int(degree)))
+        grids.append(_grid(float(problem.t0), float(tf), Ni, int(degree)))
 
     # (1) dynamics-constrained fit of each observation: completes the channels.
     # It runs on a coarse mesh (about one interval per 12 samples): with the
@@ -378,7 +406,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     # and give the residual method a wiggly start.
     fits, n_values, init_failures, built = [], 0, [], []
     for i, (grid, d) in enumerate(zip(grids, data)):
-        coarse = _grid(float(problem.t0), float(problem.tf),
+        coarse = _grid(float(problem.t0), float(grid.t_nodes[-1]),
                        int(np.clip(len(d.t) // 12, 4, 50)), grid.d)
 
         def build_fit(coarse=coarse, d=d):
@@ -424,7 +452,8 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                 res = fit_residual(problem, trajs, normalization="first",
                                    normalization_index=normalization_index,
                                    normalization_value=normalization_value,
-                                   transversality=transversality, final_time=final_time)
+                                   transversality=bool(end_mask.any()),
+                                   final_time=final_time)
             if not np.all(np.isfinite(res.weights)):
                 raise IOCSolveError("non-finite starting weights")
             starts.append(("residual", np.asarray(res.weights, float),
@@ -441,7 +470,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     # turn until one converges.
     def build_full():
         c = ca.MX.sym("c", k)
-        blocks = [_Block(problem, g, d, sigma, c, transversality=transversality,
+        blocks = [_Block(problem, g, d, sigma, c, transversality=end_mask,
                          free_final_time=free_final_time, optimality=True, input_reg=0.0)
                   for g, d in zip(grids, data)]
         J = sum(b.sq for b in blocks) / sum(b.n_values for b in blocks)
@@ -461,7 +490,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         return blocks, w, params, g_all, solver, jac
 
     full_key = ("eiv", tuple(_structure_key(g, d) for g, d in zip(grids, data)),
-                bool(transversality), bool(free_final_time), _options_key(opts))
+                tuple(bool(v) for v in end_mask), bool(free_final_time), _options_key(opts))
     (blocks, w, params, g_all, solver, jac), fresh = _cached_solver(problem, full_key,
                                                                     build_full)
     built.append(fresh)
@@ -506,7 +535,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         t = g.t_nodes
         stats = SolverStats("eiv", success, status, int(st.get("iter_count", -1)), 0.0, None,
                             {"mesh_intervals": g.Ni, "degree": g.d})
-        trajectories.append(Trajectory._from_interpolants(
+        trajectories.append(Trajectory.from_interpolants(
             t, X, np.vstack([u_pp(t[:1]), U]), P, x_pp, u_pp, p_pp, stats=stats,
             quad_points=g.d + 1, breaks=g.edges))
         Ex, Eu = g.interpolation_matrices(d.t)
@@ -524,13 +553,13 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         unc = WeightCovariance(np.full((k, k), np.nan), np.full(k, np.nan),
                                f"the Jacobians could not be evaluated: {exc}")
     diag = _identifiability(problem, trajectories, normalization_index, normalization_value,
-                            transversality, final_time)
-    names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
+                            bool(end_mask.any()), final_time)
+    names = channel_names(n, m)
     measured = sorted({int(ch) for d in data for ch in d.channels})
     return IOCResult(
         weights=weights, method="eiv", success=success,
-        message=f"IPOPT: {status}", normalization=f"c[{normalization_index}] = {normalization_value:g}",
-        residual=gof, residual_per_observation=np.array(per_obs), costates=trajectories,
+        message=f"IPOPT: {status}", normalization="first",
+        residual=gof, residual_measure="goodness_of_fit", residual_per_observation=np.array(per_obs), costates=trajectories,
         eigenvalues=diag.eigenvalues, condition=diag.condition,
         unidentified=list(diag.unidentified),
         n_forward_solves=0, n_iterations=int(st.get("iter_count", -1)),
@@ -539,10 +568,12 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         noise_levels={names[j]: float(sigma[j]) for j in measured},
         goodness_of_fit=gof, standard_errors=unc.standard_errors, covariance=unc.covariance,
         options=dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
-                     normalization_index=normalization_index, normalization_value=normalization_value,
+                     normalization=normalization, normalization_index=normalization_index,
+                     normalization_value=normalization_value,
                      nonnegative=nonnegative, transversality=transversality,
                      final_time=final_time),
-        extra={"start": start_kind, "initial_weights": c0, "starts_tried": tried,
+        extra={"normalization_detail": f"c[{normalization_index}] = {normalization_value:g}",
+               "start": start_kind, "initial_weights": c0, "starts_tried": tried,
                "solver_cached": not built[-1],
                "initialization_solvers_cached": int(sum(not b for b in built[:-1])),
                "initialization_failures": init_failures,
