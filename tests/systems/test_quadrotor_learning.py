@@ -108,3 +108,26 @@ def test_demonstration_record_and_reconstruction():
     assert err[:, 6:9].max() < 0.2                  # attitude: a few degrees at worst
     x_end = fl.x[0, sel][-1, :3]
     assert np.linalg.norm(x_end - D.GOAL) < 0.3     # the pilot got there
+
+
+def test_eiv_on_positions_and_yaw_recovers_weights_within_standard_errors():
+    """Known answer: mocap-like samples (50 Hz, 1 mm / 3 mrad) of an exactly optimal 3-D flight
+    of the pilot's weights on the nominal model (collocation, 30 x 6).  EIV on positions and yaw
+    only must converge at the noise level and put every weight within 3.5 of its own standard
+    errors of the truth, with standard errors small enough to mean something."""
+    x0 = Q.hover_state((0.0, 0.4, -0.3), yaw=0.3)
+    xf = Q.hover_state(D.GOAL)
+    flight = solve_forward(PROBLEM, D.PILOT_WEIGHTS, x0, xf, intervals=30, degree=6,
+                           warm_start=Q.hover_guess(PROBLEM, x0, xf))
+    record = L.mocap_record(flight, x0, xf, rng=np.random.default_rng(1))
+    e = L.fit_eiv_positions_yaw(PROBLEM, record, horizon=D.HORIZON, mesh=(10, 4))
+    assert e.success, e.message
+    assert 0.6 < e.goodness_of_fit < 1.4            # chi^2 / dof of 604 values
+    se = e.standard_errors
+    assert se[0] == 0 and np.all(np.isfinite(se[1:])) and np.all(se[1:] > 0)
+    z = (e.weights - D.PILOT_WEIGHTS)[1:] / se[1:]
+    assert np.abs(z).max() < 3.5, z
+    # Translation, vertical and thrust weights are pinned to better than 10 %.
+    for name in ("vx^2", "vz^2", "u2^2", "(u4-mg)^2", "(z-zg)^2"):
+        j = Q.BASIS_NAMES.index(name)
+        assert se[j] < 0.1 * D.PILOT_WEIGHTS[j], name

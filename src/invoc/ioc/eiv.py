@@ -272,7 +272,7 @@ def _options_key(options: dict) -> tuple:
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
             degree: int = 6, normalization_index: int = 0, normalization_value: float = 1.0,
             nonnegative: bool = False, transversality: bool | None = None,
-            final_time: str = "fixed", initial_weights=None,
+            final_time: str = "fixed", initial_weights=None, initial_trajectories=None,
             input_regularization: float = 1e-8, ipopt_options: dict | None = None,
             raise_on_failure: bool = True) -> IOCResult:
     """Errors-in-variables IOC on samples of some or all channels.
@@ -309,6 +309,15 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         problems), as the residual method's option of the same name.
     initial_weights : array_like (k,), optional
         Start from these weights instead of the residual method's.
+    initial_trajectories : Trajectory or list of them, optional
+        One full-state trajectory per observation (e.g. a reconstruction
+        from the measured channels by differential flatness) to start from
+        instead of the dynamics-constrained initialization fit (1).  The
+        residual method on them gives the starting weights and costates
+        (unless ``initial_weights`` is given).  Systems with many unmeasured
+        states converge from a good reconstruction in a few dozen iterations
+        where the fit from the measured channels alone (unmeasured states and
+        inputs starting at zero) may not converge at all.
     input_regularization : float
         Weight of ``mean(u^2)`` in the initialization fit only (not in the
         final problem); it keeps inputs that the data do not determine finite.
@@ -377,7 +386,23 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     # input free, a mesh as fine as the final one would interpolate the noise
     # and give the residual method a wiggly start.
     fits, n_values, init_failures, built = [], 0, [], []
+    if initial_trajectories is not None:
+        guesses = (list(initial_trajectories)
+                   if isinstance(initial_trajectories, (list, tuple)) else [initial_trajectories])
+        if len(guesses) != len(data):
+            raise ValueError(f"initial_trajectories has {len(guesses)} trajectories for "
+                             f"{len(data)} observations")
+        for i, (grid, tr) in enumerate(zip(grids, guesses)):
+            if not isinstance(tr, Trajectory):
+                raise ValueError(f"initial_trajectories[{i}] is a {type(tr).__name__}, "
+                                 f"not a Trajectory")
+            tr.check_problem(problem, f"initial_trajectories[{i}]")
+            fits.append((tr.state_at(grid.t_nodes), tr.input_at(grid.t_colloc),
+                         tr.input_at(grid.t_nodes)))
     for i, (grid, d) in enumerate(zip(grids, data)):
+        if initial_trajectories is not None:
+            n_values += d.values.size
+            continue
         coarse = _grid(float(problem.t0), float(problem.tf),
                        int(np.clip(len(d.t) // 12, 4, 50)), grid.d)
 

@@ -16,7 +16,8 @@ import numpy as np
 
 from ...ioc.residual import IDENTIFIABILITY_RTOL, reduced_forms
 
-__all__ = ["IdentifiabilityReport", "identifiability_report", "complete_weights"]
+__all__ = ["IdentifiabilityReport", "identifiability_report", "complete_weights", "fit_tied",
+           "mocap_record", "fit_eiv_positions_yaw", "EIV_MESH"]
 
 
 @dataclass
@@ -195,3 +196,70 @@ def fit_tied(problem, observations, groups=SYMMETRIC_GROUPS, *, index: int = 0,
         theta[keep] = -np.linalg.pinv(Ht[np.ix_(keep, keep)], rcond=1e-12) @ Ht[keep, g0]
     c = T @ theta
     return c / c[index], np.linalg.eigvalsh(Ht)
+
+
+#: Mesh of the errors-in-variables fit of one 3 s manoeuvre: sized to the
+#: manoeuvre's bandwidth (15 intervals of degree 5, 90 collocation points per
+#: state), not to the 150 samples (the default ``samples / 4`` intervals of
+#: degree 6 gives an NLP of ~7000 variables that IPOPT did not solve in ten
+#: minutes).
+EIV_MESH = (15, 5)
+
+
+def mocap_record(flight, x0, xf, *, rate: float = 50.0, margin: float = 0.5,
+                 noise=None, rng: np.random.Generator | None = None):
+    """Positions and yaw of ``flight`` sampled like a motion-capture system.
+
+    ``flight`` (a Trajectory on ``[0, tf]``) is held at hover ``x0`` for
+    ``margin`` seconds before and at ``xf`` after (a take starts and ends in
+    hover); samples at ``rate`` Hz with Gaussian noise ``noise = (position m,
+    yaw rad)`` (default :data:`~.demonstrations.MOCAP_NOISE`).  Returns the
+    :class:`~invoc.Samples` of channels ``x1, x2, x3, x9`` on
+    ``[-margin, tf + margin]``.
+    """
+    from ...observe.samples import Samples
+    from .demonstrations import MOCAP_NOISE
+    noise = MOCAP_NOISE if noise is None else noise
+    rng = np.random.default_rng(0) if rng is None else rng
+    t0, tf = float(flight.t[0]), float(flight.t[-1])
+    t = np.arange(round((t0 - margin) * rate), round((tf + margin) * rate) + 1) / rate
+    x = flight.state_at(np.clip(t, t0, tf))
+    x = np.where(t[:, None] < t0, np.asarray(x0, float), x)
+    x = np.where(t[:, None] > tf, np.asarray(xf, float), x)
+    values = np.hstack([x[:, :3], x[:, 8:9]])
+    values = values + rng.normal(size=values.shape) * np.array([noise[0]] * 3 + [noise[1]])
+    return Samples(t, values, ("x1", "x2", "x3", "x9"))
+
+
+def fit_eiv_positions_yaw(problem, record, *, horizon: float, noise=None, mesh=EIV_MESH,
+                          ipopt_options: dict | None = None):
+    """Errors-in-variables IOC on the positions and yaw of one record.
+
+    The NLP starts from the flatness reconstruction of the whole record (its
+    states and inputs; :func:`~.flatness.flat_trajectory`) and from unit
+    weights with zero costates: the residual method's weights on a
+    reconstruction are a poor start (the attitude and rate weights are
+    weakly determined and come out negative), and the measured channels
+    alone leave the thrust at zero, a free fall far from any flight.
+    Unmeasured channels carry no misfit (their noise level is irrelevant).
+
+    Returns the :class:`~invoc.IOCResult` (weights, ``standard_errors``) of
+    :func:`invoc.ioc.eiv.fit_eiv` on the samples in ``[0, horizon]``.
+    """
+    from ...ioc.eiv import fit_eiv
+    from ...observe.samples import Samples
+    from .demonstrations import MOCAP_NOISE
+    from .flatness import flat_trajectory
+    noise = MOCAP_NOISE if noise is None else noise
+    t, v = np.asarray(record.t, float), np.asarray(record.values, float)
+    recon = flat_trajectory(t, v[:, :3], v[:, 3], noise=(noise[0],) * 3 + (noise[1],),
+                            params=problem.quadrotor["params"], window=(0.0, horizon))
+    sel = (t >= -1e-9) & (t <= horizon + 1e-9)
+    maneuver = Samples(t[sel], v[sel], record.channels)
+    levels = np.ones(problem.n_states + problem.n_inputs)
+    levels[:3], levels[8] = noise[0], noise[1]
+    return fit_eiv(problem, [maneuver], noise_levels=levels, intervals=mesh[0],
+                   degree=mesh[1], initial_trajectories=[recon],
+                   initial_weights=np.ones(problem.n_basis),
+                   ipopt_options=dict({"max_iter": 300}, **(ipopt_options or {})),
+                   raise_on_failure=False)
