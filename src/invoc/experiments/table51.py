@@ -65,9 +65,10 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
     """Run the chapter-5 comparison; writes tables, reports and figures to ``out``.
 
     ``trials`` scales the number of starts of the Table 5.1 flights (20 per
-    trial, 3 in quick mode).  ``methods``: ``"residual"`` always; add
-    ``"eiv"`` for errors-in-variables IOC on the positions and yaw of one
-    demonstration (full mode only: slow at 12 states).  Returns one row per Table 5.1 flight
+    trial, 3 in quick mode).  ``methods``: ``"residual"`` always; the full
+    mode also runs errors-in-variables IOC on the positions and yaw of one
+    manoeuvre, recorded ideally and as flown (about a minute each); quick mode
+    runs it only with ``"eiv"`` in ``methods``.  Returns one row per Table 5.1 flight
     (``method``, ``start``, ``x0_error``, ``xf_error``, ``status``);
     ``attrs["markdown"]`` holds the table, ``attrs["artifacts"]`` the files.
     """
@@ -117,24 +118,17 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
     say(f"residual IOC on {len(recon)} flatness reconstructions: parameter error "
         f"{perr(res.weights):.3g} (unit-norm convention)")
     eiv_info = {"run": False}
-    if cfg["eiv"] and "eiv" in methods:
+    if cfg["eiv"] or "eiv" in methods:
         t0 = time.perf_counter()
-        levels = [D.MOCAP_NOISE[0]] * 3 + [1.0] * 5 + [D.MOCAP_NOISE[1]] + [1.0] * 7
-        try:
-            e = fit(prob, [demos[0].maneuver], method="eiv", intervals=10, degree=4,
-                    noise_levels=levels, ipopt_options={"max_iter": 100},
-                    raise_on_failure=False)
-            eiv_info = {"run": True, "success": bool(e.success), "weights": e.weights.tolist(),
-                        "standard_errors": (None if e.standard_errors is None
-                                            else e.standard_errors.tolist()),
-                        "parameter_error": perr(e.weights), "message": e.message}
-        except Exception as exc:  # reported, not hidden: EIV is the slow optional step
-            eiv_info = {"run": True, "success": False, "message": repr(exc)}
+        eiv_info = {"run": True, "cases": eiv_comparison(out, seed=seed, progress=progress)}
+        artifacts += [os.path.join(out, n) for n in ("table-5.1-eiv.md", "table-5.1-eiv.json")]
         timings["eiv"] = time.perf_counter() - t0
-        say(f"EIV on positions and yaw of one demonstration: {eiv_info.get('message')}")
+        for case, c in eiv_info["cases"].items():
+            say(f"EIV on positions and yaw ({case}): {c['message']}, {c['iterations']} "
+                f"iterations, {c['seconds']:.0f} s, goodness of fit "
+                f"{c['goodness_of_fit']:.3g}, parameter error {c['parameter_error']:.3g}")
     else:
-        say("EIV not run (quick mode, or 'eiv' not in --methods: it takes more than ten "
-            "minutes per demonstration at 12 states on 2 cores)")
+        say("EIV not run (quick mode; add --methods residual eiv)")
 
     # 3. Novel exemplars -----------------------------------------------------
     t0 = time.perf_counter()
@@ -303,18 +297,97 @@ def _markdown(mean, T_to, T_learned, refined_T, sto, sto_fit, sched, cfit, ilc, 
     if notes:
         lines += ["Changes made before the forward solves:", ""] + [f"- {s}" for s in notes] + [""]
     if eiv_info.get("run"):
-        lines += ["### Errors-in-variables on positions and yaw (one demonstration)", "",
-                  f"status: {eiv_info.get('message')}", ""]
-        if eiv_info.get("weights") is not None:
-            se = eiv_info.get("standard_errors") or [float("nan")] * len(eiv_info["weights"])
-            lines += ["| feature | weight | standard error |", "| --- | --- | --- |"]
-            lines += [f"| `{nm}` | {w:.4g} | {s:.2g} |" for nm, w, s in
-                      zip(report.basis_names, eiv_info["weights"], se)]
-            lines += ["", f"parameter error (unit-norm): {eiv_info['parameter_error']:.3g}", ""]
+        lines += _eiv_markdown(report.basis_names, eiv_info["cases"])
     else:
-        lines += ["Errors-in-variables IOC was not run (quick mode, or not requested with "
+        lines += ["Errors-in-variables IOC was not run (quick mode; add "
                   "`--methods residual eiv`).", ""]
     return "\n".join(lines) + "\n"
+
+
+def eiv_comparison(out: str, *, seed: int = 0, progress: bool = False) -> dict:
+    """Errors-in-variables on positions and yaw of one manoeuvre, recorded two ways.
+
+    (a) ``ideal``: the pilot's intended optimal flight of the hidden weights
+    on the nominal model, recorded like mocap (the data are optimal for the
+    hidden weights: only information limits the estimate); (b) ``pilot``:
+    what he flew through the mismatched vehicle (``demonstrations(1,
+    seed)``; model mismatch added).  Writes ``table-5.1-eiv.md`` and
+    ``table-5.1-eiv.json`` to ``out`` and returns the two cases (weights,
+    standard errors, goodness of fit, parameter error, iterations, seconds).
+    """
+    from ..systems import quadrotor as Q
+    from ..systems.quadrotor import demonstrations as D
+    from ..systems.quadrotor import learning as L
+    os.makedirs(out, exist_ok=True)
+    prob = Q.problem(goal=D.GOAL, tf=D.HORIZON, terminal="fixed")
+    demo = D.demonstrations(1, seed=seed)[0]
+    intent = demo.intent
+    ideal = L.mocap_record(intent, intent.x[0], intent.x[-1],
+                           rng=np.random.default_rng(seed + 1))
+    c_true = D.PILOT_WEIGHTS
+    cases = {}
+    for case, record in (("ideal", ideal), ("pilot", demo.record)):
+        t1 = time.perf_counter()
+        e = L.fit_eiv_positions_yaw(prob, record, horizon=D.HORIZON)
+        c = e.weights
+        cases[case] = {
+            "success": bool(e.success), "message": e.message, "weights": c.tolist(),
+            "standard_errors": e.standard_errors.tolist(),
+            "goodness_of_fit": float(e.goodness_of_fit), "iterations": int(e.n_iterations),
+            "seconds": time.perf_counter() - t1,
+            "parameter_error": float(np.sum((c / np.linalg.norm(c)
+                                             - c_true / np.linalg.norm(c_true)) ** 2))}
+        if progress:
+            print(f"EIV ({case}): {e.message}, {e.n_iterations} iterations", flush=True)
+    _write(out, "table-5.1-eiv.json", json.dumps({"mesh": list(L.EIV_MESH), "seed": seed,
+                                                  "hidden_weights": c_true.tolist(),
+                                                  "cases": cases}, indent=2), [])
+    write_eiv_markdown(out, cases)
+    return cases
+
+
+def write_eiv_markdown(out: str, cases: dict) -> None:
+    """``table-5.1-eiv.md`` from the cases of :func:`eiv_comparison` (or its JSON)."""
+    from ..systems.quadrotor import BASIS_NAMES
+    md = "\n".join(["# Table 5.1 companion: errors-in-variables IOC of the quadrotor", ""]
+                    + _eiv_markdown(BASIS_NAMES, cases)) + "\n"
+    _write(out, "table-5.1-eiv.md", md, [])
+
+
+def _eiv_markdown(names, cases) -> list[str]:
+    """The hidden weights beside the EIV estimates of the ideal and the flown record."""
+    from ..systems.quadrotor.demonstrations import PILOT_WEIGHTS
+    a, b = cases["ideal"], cases["pilot"]
+    lines = ["### Errors-in-variables on positions and yaw: ideal record vs pilot", "",
+             "One manoeuvre, positions and yaw at 50 Hz (1 mm, 3 mrad noise), EIV with "
+             "standard errors (`c[0] = 1`). (a) the pilot's intended optimal flight of the "
+             "hidden weights on the nominal model, recorded like mocap; (b) what he flew "
+             "through the mismatched vehicle (demonstration 0). z = (estimate - hidden) / "
+             "standard error: |z| of a few is information, |z| >> 1 is model mismatch; a "
+             "relative standard error (to the estimate) above 0.5 marks a weight the "
+             "manoeuvre determines weakly; where the weights are that weak the standard errors "
+             "are linearizations and |z| can be large without mismatch (see "
+             "docs/quadrotor.md).", "",
+             "| feature | hidden | (a) ideal | se | z | (b) pilot | se | z |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for j, nm in enumerate(names):
+        row = [f"`{nm}`", f"{PILOT_WEIGHTS[j]:.3g}"]
+        for c in (a, b):
+            w, se = c["weights"][j], c["standard_errors"][j]
+            z = (w - PILOT_WEIGHTS[j]) / se if se > 0 else 0.0
+            row += [f"{w:.3g}", f"{se:.2g}", f"{z:.1f}"]
+        lines.append("| " + " | ".join(row) + " |")
+    weak = [nm for j, nm in enumerate(names)
+            if a["standard_errors"][j] > 0.5 * abs(a["weights"][j])]
+    lines += ["", "| | (a) ideal | (b) pilot |", "| --- | --- | --- |"]
+    for key, fmt in (("message", "{}"), ("goodness_of_fit", "{:.3g}"),
+                     ("parameter_error", "{:.3g}"), ("iterations", "{}"),
+                     ("seconds", "{:.0f}")):
+        lines.append(f"| {key.replace('_', ' ')} | {fmt.format(a[key])} | "
+                     f"{fmt.format(b[key])} |")
+    lines += ["", "Weakly determined by this manoeuvre (standard error above half the estimate "
+              "on the ideal record): " + ", ".join(f"`{nm}`" for nm in weak), ""]
+    return lines
 
 
 def _figures(out, artifacts, demos, recon, nominal_learned, flights_learned, flights_to, ilc,

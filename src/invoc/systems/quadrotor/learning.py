@@ -199,11 +199,12 @@ def fit_tied(problem, observations, groups=SYMMETRIC_GROUPS, *, index: int = 0,
 
 
 #: Mesh of the errors-in-variables fit of one 3 s manoeuvre: sized to the
-#: manoeuvre's bandwidth (15 intervals of degree 5, 90 collocation points per
-#: state), not to the 150 samples (the default ``samples / 4`` intervals of
-#: degree 6 gives an NLP of ~7000 variables that IPOPT did not solve in ten
-#: minutes).
-EIV_MESH = (15, 5)
+#: manoeuvre's bandwidth (10 intervals of degree 4, 40 collocation points per
+#: state and costate; on an exactly optimal flight recorded at 50 Hz the
+#: estimates lie within their standard errors of the truth), not to the 150
+#: samples (the default ``samples / 4`` intervals of degree 6 makes an NLP of
+#: about 7000 variables).
+EIV_MESH = (10, 4)
 
 
 def mocap_record(flight, x0, xf, *, rate: float = 50.0, margin: float = 0.5,
