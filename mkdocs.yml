@@ -119,5 +119,7 @@ nav:
       - Discrete time, DDP and iLQR: discrete.md
       - "Scale: Dask clusters": scale.md
       - Misprints: misprints.md
+      - One vocabulary (option names): vocabulary.md
+      - Measured choices (defaults): measured-choices.md
   - API reference: reference/
   - Writing these pages: contributing-docs.md

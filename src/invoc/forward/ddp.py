@@ -287,7 +287,7 @@ def _min_eig(M: np.ndarray) -> float:
     return float(min(np.linalg.eigvalsh(M).min(), 0.0))
 
 
-class _Sweeps:
+class Sweeps:
     """Backward and forward sweeps of one problem, weights and backend."""
 
     def __init__(self, problem, c, second_order: bool, backend: str, defects=None,
@@ -473,7 +473,7 @@ def solve_ddp(problem, weights, x0, xf=None, *, method: str = "ddp", initial_inp
         raise ValueError("ddp_options['backend']='casadi' does not handle input bounds; "
                          "use 'numpy' or 'auto' (box-DDP)")
     second_order = method == "ddp"
-    sweeps = _Sweeps(problem, c, second_order, backend, jit=bool(opts["jit"]))
+    sweeps = Sweeps(problem, c, second_order, backend, jit=bool(opts["jit"]))
     fixed = xf is not None
     nu = np.zeros(problem.n_states)           # multiplier of x_T = x_f
     rho = float(opts["penalty"]) if fixed else 0.0
