@@ -151,11 +151,13 @@ def _noise_levels(problem, data: list[_Data], noise_levels) -> np.ndarray:
 class _Block:
     """The collocation variables of one observation and their constraints."""
 
-    def __init__(self, problem, grid: LGRGrid, data: _Data, sigma: np.ndarray, c, *,
+    def __init__(self, problem, grid: LGRGrid, data: _Data, c, *,
                  transversality, free_final_time: bool, optimality: bool,
                  input_reg: float):
         n, m, Nc = problem.n_states, problem.n_inputs, grid.Nc
-        self.grid, self.data = grid, data
+        # Only the structure of `data` (sample times, channels) enters: the
+        # values are parameters, so a cached block holds no data of its own.
+        self.grid = grid
         self.X = ca.MX.sym("X", n, Nc + 1)
         self.U = ca.MX.sym("U", m, Nc)
         self.P = ca.MX.sym("P", n, Nc + 1) if optimality else None
@@ -272,7 +274,7 @@ def _options_key(options: dict) -> tuple:
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
             degree: int = 6, normalization: str = "first", normalization_index: int = 0,
             normalization_value: float = 1.0, nonnegative: bool = False, transversality: bool | None = None,
-            final_time: str | None = None, initial_weights=None,
+            final_time: str | None = None, initial_weights=None, initial_trajectories=None,
             input_regularization: float = 1e-8, ipopt_options: dict | None = None,
             raise_on_failure: bool = True) -> IOCResult:
     """Errors-in-variables IOC on samples of some or all channels.
@@ -318,6 +320,15 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         walker, say, reached the goal), which must lie in ``tf_bounds``.
     initial_weights : array_like (k,), optional
         Start from these weights instead of the residual method's.
+    initial_trajectories : Trajectory or list of them, optional
+        One full-state trajectory per observation (e.g. a reconstruction
+        from the measured channels by differential flatness) to start from
+        instead of the dynamics-constrained initialization fit (1).  The
+        residual method on them gives the starting weights and costates
+        (unless ``initial_weights`` is given).  Systems with many unmeasured
+        states converge from a good reconstruction in a few dozen iterations
+        where the fit from the measured channels alone (unmeasured states and
+        inputs starting at zero) may not converge at all.
     input_regularization : float
         Weight of ``mean(u^2)`` in the initialization fit only (not in the
         final problem); it keeps inputs that the data do not determine finite.
@@ -405,12 +416,28 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     # input free, a mesh as fine as the final one would interpolate the noise
     # and give the residual method a wiggly start.
     fits, n_values, init_failures, built = [], 0, [], []
+    if initial_trajectories is not None:
+        guesses = (list(initial_trajectories)
+                   if isinstance(initial_trajectories, (list, tuple)) else [initial_trajectories])
+        if len(guesses) != len(data):
+            raise ValueError(f"initial_trajectories has {len(guesses)} trajectories for "
+                             f"{len(data)} observations")
+        for i, (grid, tr) in enumerate(zip(grids, guesses)):
+            if not isinstance(tr, Trajectory):
+                raise ValueError(f"initial_trajectories[{i}] is a {type(tr).__name__}, "
+                                 f"not a Trajectory")
+            tr.check_problem(problem, f"initial_trajectories[{i}]")
+            fits.append((tr.state_at(grid.t_nodes), tr.input_at(grid.t_colloc),
+                         tr.input_at(grid.t_nodes)))
     for i, (grid, d) in enumerate(zip(grids, data)):
+        if initial_trajectories is not None:
+            n_values += d.values.size
+            continue
         coarse = _grid(float(problem.t0), float(grid.t_nodes[-1]),
                        int(np.clip(len(d.t) // 12, 4, 50)), grid.d)
 
         def build_fit(coarse=coarse, d=d):
-            blk = _Block(problem, coarse, d, sigma, None, transversality=False,
+            blk = _Block(problem, coarse, d, None, transversality=False,
                          free_final_time=False, optimality=False,
                          input_reg=input_regularization)
             nlp = {"x": ca.vertcat(*blk.vars), "p": ca.vertcat(*blk.params),
@@ -470,7 +497,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     # turn until one converges.
     def build_full():
         c = ca.MX.sym("c", k)
-        blocks = [_Block(problem, g, d, sigma, c, transversality=end_mask,
+        blocks = [_Block(problem, g, d, c, transversality=end_mask,
                          free_final_time=free_final_time, optimality=True, input_reg=0.0)
                   for g, d in zip(grids, data)]
         J = sum(b.sq for b in blocks) / sum(b.n_values for b in blocks)
