@@ -21,6 +21,7 @@ from .figures import (NOISE_METHODS, fig_2_5, fig_2_6, fig_2_7, fig_2_8, fig_2_9
 from .rod import fig_3_4, table_3_1, table_3_2
 from .runner import backend as backend_context
 from .table21 import table_2_1
+from .table41 import table_4_1
 from .table51 import table_5_1
 
 __all__ = ["EXPERIMENTS", "run_experiment", "COLORS", "METHODS", "SYSTEMS"]
@@ -54,6 +55,10 @@ EXPERIMENTS = {
     "noise-robustness": _Spec(noise_robustness, "parameter error against noise: "
                               "residual, errors-in-variables and bi-level methods (unicycle)",
                               10, 2, NOISE_METHODS),
+    "table-4.1": _Spec(table_4_1, "walking paths of synthetic subjects, per-trajectory "
+                       "and pooled fits (Table 4.1, figs. 4.2 / 4.3)", 3, 1,
+                       ("mombaur", "abbeel", "ratliff", "residual", "eiv"), ("walking",),
+                       ("mombaur", "abbeel", "ratliff", "residual")),
     "table-5.1": _Spec(table_5_1, "quadrotor: learning from demonstration against "
                        "time-optimal control (Table 5.1, figs. 5.2-5.6)", 1, 1,
                        ("residual", "eiv"), ("quadrotor",), ("residual",)),

@@ -87,6 +87,11 @@ def check_horizon(problem: "OptimalControlProblem", observations: list[Trajector
         _check_horizon(problem, obs, f"observation {i}")
 
 
+def boundary_of(problem: "OptimalControlProblem", obs: Trajectory):
+    """The final state to impose for an observation: its own, where fixed."""
+    return obs.xf if problem.terminal_fixed.any() else None
+
+
 class ForwardSolves:
     """Forward solves for candidate weights, per observation, counted and warm-started.
 
@@ -94,8 +99,8 @@ class ForwardSolves:
     ----------
     problem : OptimalControlProblem
     observations : list of Trajectory
-        Each supplies its boundary conditions: ``x0 = obs.x0`` and, when
-        ``problem.terminal == "fixed"``, ``xf = obs.xf``.
+        Each supplies its boundary conditions: ``x0 = obs.x0`` and, where
+        ``problem.terminal`` fixes components, ``xf = obs.xf``.
     forward_options : dict
         Keyword arguments of :func:`invoc.solve_forward` (validated by
         :func:`check_forward_options`).
@@ -152,7 +157,7 @@ class ForwardSolves:
     def _attempt(self, weights: np.ndarray, i: int, iteration: int,
                  warm: Trajectory | None) -> Trajectory | None:
         obs = self.observations[i]
-        xf = obs.xf if self.problem.terminal == "fixed" else None
+        xf = boundary_of(self.problem, obs)
         self.n_solves += 1
         start = time.perf_counter()
         guess = {} if self.warm_mode == "none" else {"warm_start": warm}
