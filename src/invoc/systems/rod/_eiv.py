@@ -37,6 +37,9 @@ from ._shape import solve_shape
 
 __all__ = ["fit_eiv"]
 
+#: Bound on |log(c_j / c_fixed)| during the search.
+_LOG_RATIO = 5.0
+
 
 def _as_markers(o) -> RodMarkers:
     if isinstance(o, RodMarkers):
@@ -198,7 +201,10 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
 
     def full(x):
         th = theta0.copy()
-        th[cfree] = np.exp(np.clip(x[:2], -30.0, 30.0))
+        # Stiffness ratios beyond e^{+-5} (150) are not a cable's, and a torsion
+        # stiffness of 1e-6 makes the costate equations so stiff that one
+        # integration takes minutes: the search stays inside.
+        th[cfree] = np.exp(np.clip(x[:2], -_LOG_RATIO, _LOG_RATIO))
         th[3:] = x[2:]
         return th
 
