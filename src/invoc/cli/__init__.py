@@ -42,9 +42,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args._run(args) or 0)
-    except ValueError as exc:
+    except (ValueError, TypeError) as exc:
+        # Bad input of every kind (arguments, files, options) is a ValueError
+        # or TypeError naming what is wrong: a message and exit status 2.
         print(f"invoc {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # 128 + SIGINT, the shell's convention; outputs are written only at the
+        # end (results, tables) or per finished unit (experiment stores).
+        print(f"invoc {args.command}: interrupted; nothing written for the unfinished work",
+              file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -18,6 +18,7 @@ from typing import Any
 
 import pandas as pd
 
+from .._interrupt import interruptible
 from .store import ResultStore, config_hash
 
 __all__ = ["run_units", "unit_seed"]
@@ -31,7 +32,10 @@ def unit_seed(seed: int, *indices: int) -> list[int]:
 def _run_one(worker: Callable[[dict], dict], unit: dict) -> dict:
     start = time.perf_counter()
     try:
-        record = dict(worker(unit))
+        # An interrupt stops the run and stores nothing for this unit; it is
+        # never recorded as a failure (CasADi would turn it into one).
+        with interruptible():
+            record = dict(worker(unit))
         record.setdefault("status", "ok")
     except Exception as exc:  # a failed unit is recorded with its reason, never dropped
         record = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}",

@@ -42,6 +42,7 @@ from scipy.interpolate import PPoly
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
 from .._blas import apply_solver_threads
+from .._interrupt import solve_nlp
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -305,9 +306,8 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
         # Same transcription: start from the previous primal-dual point.
         args["x0"], args["lam_x0"], args["lam_g0"] = raw[1], raw[2], raw[3]
     start = time.perf_counter()
-    sol = tr.solver(**args)
+    sol, st = solve_nlp(tr.solver, **args)
     wall = time.perf_counter() - start
-    st = tr.solver.stats()
     status = st.get("return_status", "unknown")
     success = bool(st.get("success", False))
     w = np.asarray(sol["x"]).ravel()

@@ -10,6 +10,8 @@ import importlib
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from .._interrupt import interruptible
+from .._validate import check_within_horizon
 from ..trajectory import Trajectory
 from .result import IOCResult
 
@@ -32,7 +34,9 @@ METHODS = {
 def check_observations(problem: "OptimalControlProblem", observations) -> list[Trajectory]:
     """Return ``observations`` as a non-empty list of trajectories matching ``problem``.
 
-    Raises ValueError naming the offending observation's index.
+    Raises ValueError naming the offending observation's index: wrong
+    dimensions, or samples outside the problem's horizon ``[t0, tf]`` (to
+    :data:`invoc._validate.HORIZON_RTOL` of its length).
     """
     if isinstance(observations, Trajectory) or hasattr(observations, "missing_channels"):
         observations = [observations]
@@ -52,10 +56,12 @@ def check_observations(problem: "OptimalControlProblem", observations) -> list[T
                 "noisy samples, or build a Trajectory with invoc.observe.from_samples")
         if not isinstance(obs, Trajectory):
             raise ValueError(f"observation {i} is a {type(obs).__name__}, not a Trajectory")
-        try:
-            obs.check_problem(problem, f"observation {i}")
-        except ValueError:
-            raise
+        obs.check_problem(problem, f"observation {i}")
+        # A trajectory on another interval would be fitted as if it were on
+        # this one: wrong weights for a time-varying problem, silently.  Part
+        # of the horizon is fine (the residual method fits cut-short
+        # observations); methods that need all of it check that themselves.
+        check_within_horizon(problem, obs, f"observation {i}")
         out.append(obs)
     return out
 
@@ -81,9 +87,17 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
     Returns
     -------
     IOCResult
+
+    Raises
+    ------
+    KeyboardInterrupt
+        Ctrl-C (SIGINT) during the fit stops it, also inside IPOPT, which
+        would otherwise report an interrupted solve as an ordinary failure.
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
     module, func = METHODS[method].split(":")
     fn = getattr(importlib.import_module(module), func)
-    return fn(problem, observations, **options)
+    # Ctrl-C stops the fit with KeyboardInterrupt, even where a solver swallowed it.
+    with interruptible():
+        return fn(problem, observations, **options)

@@ -1,0 +1,103 @@
+"""Ctrl-C stops solves, fits and experiment units with KeyboardInterrupt.
+
+CasADi catches SIGINT inside IPOPT and reports the solve as an ordinary
+failure (status ``NonIpopt_Exception_Thrown``); without invoc's handling a
+fit carried on after Ctrl-C and an experiment stored the unit as failed for
+good.  Each test interrupts a solve that would otherwise run for minutes
+(IPOPT with unreachable tolerances), from a timer thread, so the signal
+lands inside IPOPT.
+"""
+
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import invoc
+from invoc.experiments.runner import run_units
+from invoc.experiments.store import ResultStore
+from invoc.systems import unicycle
+
+#: Tolerances IPOPT cannot reach: the solve runs for seconds (300 iterations)
+#: unless interrupted.
+ENDLESS = {"tol": 1e-300, "acceptable_iter": 0, "acceptable_tol": 1e-300,
+           "constr_viol_tol": 1e-300, "dual_inf_tol": 1e-300, "compl_inf_tol": 1e-300,
+           "max_iter": 300}
+W, X0 = [1.0, 1.0, 1.0, 1.0], [1.0, -1.0, 0.5]
+
+
+def _sigint_after(seconds):
+    timer = threading.Timer(seconds, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    return timer
+
+
+def _endless_solve(problem, **kwargs):
+    return invoc.solve_forward(problem, W, X0, intervals=10, degree=8, ipopt_options=ENDLESS,
+                               **kwargs)
+
+
+def _build_endless(problem):
+    """Build (and cache) the endless NLP, so that a later signal lands inside IPOPT."""
+    _sigint_after(0.3)
+    try:
+        _endless_solve(problem, raise_on_failure=False)
+        time.sleep(1.0)         # a signal that came after the solve lands here
+    except KeyboardInterrupt:
+        pass
+
+
+def test_ctrl_c_inside_ipopt_raises_keyboard_interrupt():
+    problem = unicycle()
+    invoc.solve_forward(problem, W, X0, intervals=10, degree=8)   # build outside the timing
+    start = time.perf_counter()
+    _sigint_after(0.5)
+    with pytest.raises(KeyboardInterrupt):
+        _endless_solve(problem)
+    assert time.perf_counter() - start < 30, "the solve must stop at the interrupt"
+    # The handler is restored: the next solve works as usual.
+    assert invoc.solve_forward(problem, W, X0, intervals=10, degree=8).stats.success
+
+
+_PROBLEM = unicycle()
+
+
+def _endless_worker(unit):
+    if unit["i"] == 1:
+        _endless_solve(_PROBLEM)              # prebuilt: the signal lands in IPOPT
+    else:
+        invoc.solve_forward(_PROBLEM, W, X0, intervals=10, degree=8)
+    if unit["i"] == 0:
+        _sigint_after(0.5)
+    return {"value": float(unit["i"])}
+
+
+def test_interrupted_unit_is_not_stored(tmp_path):
+    units = [{"key": f"u{i}", "i": i} for i in range(3)]
+    _build_endless(_PROBLEM)
+    with ResultStore(tmp_path / "results.sqlite") as store:
+        with pytest.raises(KeyboardInterrupt):
+            run_units("toy", {}, units, _endless_worker, store=store, progress=False)
+        done = store.finished("toy", next(iter(_hashes(store))))
+    # Unit 0 finished and is kept; the interrupted unit 1 is not stored at all
+    # (not as failed), and unit 2 never ran.
+    assert sorted(done) == ["u0"]
+
+
+def _hashes(store):
+    return {h for (h,) in store._con.execute("SELECT DISTINCT config_hash FROM units")}
+
+
+def test_ctrl_c_stops_a_fit():
+    problem = unicycle()
+    exact = invoc.solve_forward(problem, [0.5, 0.8, 0.3, 0.6], [1.5, -2.0, 0.7])
+    options = {"intervals": 10, "degree": 8, "ipopt_options": ENDLESS}
+    _build_endless(problem)
+    _sigint_after(1.5)
+    start = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt):
+        invoc.fit(problem, exact, method="mombaur", max_evaluations=3, forward_options=options)
+    assert time.perf_counter() - start < 30
