@@ -191,10 +191,16 @@ def test_initial_failure_raises(walk, monkeypatch):
 def test_seed_reproducible_and_bad_input(walk):
     problem, observations, _ = walk
     obs = observations[0]
-    a = fit_abbeel(problem, obs, seed=3, max_iterations=2)
-    b = fit_abbeel(problem, obs, seed=3, max_iterations=2)
+    a = fit_abbeel(problem, obs, seed=0, max_iterations=2)
+    b = fit_abbeel(problem, obs, seed=0, max_iterations=2)
     np.testing.assert_array_equal(a.extra["candidate_weights"], b.extra["candidate_weights"])
     assert not a.success and a.n_iterations == 2
+    # Seed 3 draws a first candidate with a nearly free input whose collocation
+    # solve IPOPT reports as converged although its states drift from the
+    # dynamics by 86% of their size (also on twice the intervals): a failed
+    # forward solve, reported, where it used to be used silently.
+    c = fit_abbeel(problem, obs, seed=3, max_iterations=2)
+    assert not c.success and "dynamics defect" in c.message
     with pytest.raises(ValueError, match="variant"):
         fit_abbeel(problem, obs, variant="mixture")
     with pytest.raises(ValueError, match="initial_weights must be nonnegative"):

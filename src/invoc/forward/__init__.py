@@ -20,7 +20,11 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 
+from .._interrupt import interruptible
+from .._validate import check_ipopt_options, check_positive
+from ..errors import ForwardSolveError
 from ..trajectory import Trajectory
+from .checks import DYNAMICS_TOL, check_dynamics
 from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
 from .indirect import integrate_extremal, solve_indirect
 from .second_order import SecondOrderCheck, check_second_order
@@ -46,6 +50,7 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
                   warm_start: Trajectory | None = None, ipopt_options: dict | None = None,
                   bvp_tol: float = 1e-10, max_nodes: int = 100_000,
                   solve_bvp_kwargs: dict | None = None, solve_ivp_kwargs: dict | None = None,
+                  dynamics_tol: float = DYNAMICS_TOL,
                   raise_on_failure: bool = True) -> Trajectory:
     """Solve the forward optimal control problem (1.1) for given weights.
 
@@ -86,10 +91,22 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         and any further keyword arguments).
     solve_ivp_kwargs : dict, optional
         Options of the Riccati integration (``rtol``, ``atol``, ``method``...).
+    dynamics_tol : float
+        Tolerance of the post-solve check of every method
+        (:func:`invoc.forward.checks.dynamics_defect`): on the pieces between
+        consecutive nodes of the returned trajectory, the integral form of
+        the dynamics is checked at quadrature points no solver imposed, and
+        the states may drift from a solution of ``xdot = f`` (driven by the
+        trajectory's own input) by at most ``dynamics_tol`` of their size.
+        A solve that fails the check is a failed solve, whatever the solver
+        reported.  Default :data:`~invoc.forward.checks.DYNAMICS_TOL`
+        (6e-2); the defect is recorded in ``stats.extra["dynamics_defect"]``.
     raise_on_failure : bool
-        If True (default) a solve that does not converge raises
+        If True (default) a solve that does not converge, does not meet the
+        mesh tolerance of ``refine=True`` or fails the dynamics check raises
         :class:`~invoc.errors.ForwardSolveError`; if False the trajectory is
-        returned with ``stats.success == False``.
+        returned with ``stats.success == False`` and the reason in
+        ``stats.status``.
 
     Returns
     -------
@@ -101,7 +118,10 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     ValueError
         Bad input, detected before any solver runs.
     ForwardSolveError
-        The solver did not converge (unless ``raise_on_failure=False``).
+        The solver did not converge, or its solution fails the dynamics check
+        (unless ``raise_on_failure=False``).
+    KeyboardInterrupt
+        Ctrl-C during the solve (IPOPT would otherwise report it as a failure).
 
     Examples
     --------
@@ -119,9 +139,23 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         if not isinstance(warm_start, Trajectory):
             raise ValueError("warm_start must be a Trajectory")
         warm_start.check_problem(problem, "warm_start")
-    opts = dict(DEFAULT_IPOPT_OPTIONS)
-    opts.update(ipopt_options or {})
+    dynamics_tol = check_positive(dynamics_tol, "dynamics_tol")
+    opts = check_ipopt_options(ipopt_options, DEFAULT_IPOPT_OPTIONS)
+    with interruptible():
+        traj = _solve(problem, c, x0, xf, method, intervals, degree, refine, refine_tol,
+                      max_refinements, warm_start, opts, bvp_tol, max_nodes, solve_bvp_kwargs,
+                      solve_ivp_kwargs, raise_on_failure)
+    s = traj.stats
+    if raise_on_failure and not s.success:
+        # Only refine=True gets here: the solvers raise on their own failures.
+        raise ForwardSolveError(f"{s.method}: {s.status}", status=s.status,
+                                iterations=s.iterations, method=s.method, trajectory=traj)
+    return check_dynamics(problem, traj, dynamics_tol, raise_on_failure)
 
+
+def _solve(problem, c, x0, xf, method, intervals, degree, refine, refine_tol, max_refinements,
+           warm_start, opts, bvp_tol, max_nodes, solve_bvp_kwargs, solve_ivp_kwargs,
+           raise_on_failure) -> Trajectory:
     if method == "riccati":
         from .lqr import solve_lq_problem
         return solve_lq_problem(problem, c, x0, solve_ivp_kwargs=solve_ivp_kwargs,
