@@ -10,12 +10,36 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["check_times", "check_values"]
+__all__ = ["as_float_array", "check_times", "check_values", "check_positive", "check_n_jobs", "check_horizon", "check_within_horizon",
+           "HORIZON_RTOL", "check_channel_names", "RESERVED_NAMES", "check_ipopt_options",
+           "check_output_file", "check_output_folder"]
+
+
+def as_float_array(values, arg: str) -> np.ndarray:
+    """``values`` as a new float array, or an error naming ``arg``.
+
+    NumPy would drop an imaginary part with only a warning (TypeError here),
+    and report text or a ragged list without saying which argument
+    (ValueError here).
+    """
+    try:
+        a = np.asarray(values)
+    except ValueError as exc:         # ragged nested sequences
+        raise ValueError(f"{arg} must be a rectangular array of real numbers ({exc})") from None
+    if np.iscomplexobj(a) or (a.dtype == object
+                              and any(isinstance(v, complex) for v in a.ravel())):
+        raise TypeError(f"{arg} is complex-valued; invoc works with real numbers (pass "
+                        "the real part explicitly if that is what is meant)")
+    try:
+        return np.array(a, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{arg} must be an array of real numbers, got "
+                         f"{type(values).__name__} ({exc})") from None
 
 
 def check_times(t, arg: str = "t", min_samples: int = 1) -> np.ndarray:
     """``t`` as a finite, strictly increasing 1-D float array (a new array)."""
-    t = np.array(t, dtype=float)
+    t = as_float_array(t, arg)
     if t.ndim != 1 or t.shape[0] < min_samples:
         raise ValueError(f"{arg} must be a 1-D array of at least {min_samples} sample "
                          f"time(s), got shape {t.shape}")
@@ -38,7 +62,7 @@ def check_values(values, N: int, arg: str, channels: Sequence[str] | None = None
     With ``allow_nan_columns`` a column that is entirely NaN is accepted (it
     marks a channel that was not observed).
     """
-    a = np.array(values, dtype=float)
+    a = as_float_array(values, arg)
     if a.ndim == 1:
         a = a[:, None]
     if a.ndim != 2 or a.shape[0] != N:
@@ -52,3 +76,185 @@ def check_values(values, N: int, arg: str, channels: Sequence[str] | None = None
         ch = repr(channels[j]) if channels is not None else str(j)
         raise ValueError(f"{arg} has a non-finite value at sample {i}, channel {ch}")
     return a
+
+
+# ----------------------------------------------------------------- scalars
+def check_positive(value, arg: str, allow_zero: bool = False) -> float:
+    """``value`` as a finite float > 0 (>= 0 with ``allow_zero``)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{arg} must be a number, got {value!r}") from None
+    if isinstance(value, (bool, np.bool_)) or not np.isfinite(v) or v < 0 \
+            or (v == 0 and not allow_zero):
+        raise ValueError(f"{arg} must be {'nonnegative' if allow_zero else 'positive'} "
+                         f"and finite, got {value!r}")
+    return v
+
+
+def check_n_jobs(n_jobs, arg: str = "n_jobs") -> int | None:
+    """A joblib worker count: None, a positive int, or -1 (every core).
+
+    joblib's own ``-2, -3, ...`` (all cores but some) are refused: on a small
+    machine they silently mean one process, which is rarely what was meant.
+    """
+    if n_jobs is None:
+        return None
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)):
+        raise TypeError(f"{arg} must be None, a positive integer or -1 (every core), got "
+                        f"{type(n_jobs).__name__} {n_jobs!r}")
+    if n_jobs == 0 or n_jobs < -1:
+        raise ValueError(f"{arg} must be None, a positive integer or -1 (every core), got "
+                         f"{n_jobs}")
+    return int(n_jobs)
+
+
+# ------------------------------------------------------------------ horizon
+#: Relative tolerance (of the horizon length ``tf - t0``) to which two times
+#: count as the same end of a horizon: loose enough for time stamps read from
+#: text files (``0.1 * 100`` is not ``10``), tight enough that a shifted
+#: trajectory fails.
+HORIZON_RTOL = 1e-6
+
+
+def check_horizon(problem, trajectory, arg: str) -> None:
+    """``trajectory`` (anything with ``t0``, ``tf``) must span ``[problem.t0, problem.tf]``."""
+    tol = HORIZON_RTOL * (problem.tf - problem.t0)
+    if abs(trajectory.t0 - problem.t0) > tol or abs(trajectory.tf - problem.tf) > tol:
+        raise ValueError(f"{arg} spans [{trajectory.t0:.10g}, {trajectory.tf:.10g}], but the "
+                         f"problem's horizon is [{problem.t0:.10g}, {problem.tf:.10g}]")
+
+
+def check_within_horizon(problem, trajectory, arg: str) -> None:
+    """``trajectory``'s samples must lie in ``[problem.t0, problem.tf]`` (a part is allowed).
+
+    For methods that accept an observation of part of the horizon (the
+    residual method on a cut-short observation); same tolerance as
+    :func:`check_horizon`.
+    """
+    tol = HORIZON_RTOL * (problem.tf - problem.t0)
+    if trajectory.t0 < problem.t0 - tol or trajectory.tf > problem.tf + tol:
+        raise ValueError(f"{arg} spans [{trajectory.t0:.10g}, {trajectory.tf:.10g}], outside "
+                         f"the problem's horizon [{problem.t0:.10g}, {problem.tf:.10g}]")
+
+
+# ------------------------------------------------------------------- names
+#: Column names the observation files reserve.
+RESERVED_NAMES = ("t", "trajectory")
+
+
+def check_channel_names(state_names, input_names) -> None:
+    """Channel names that the CSV/NPZ writers can write and the readers read back.
+
+    Names are stripped by the readers and compared across states and inputs,
+    so they must be non-empty, free of surrounding whitespace and control
+    characters, distinct across states and inputs, and not ``t`` or
+    ``trajectory``.
+    """
+    seen: dict[str, str] = {}
+    for kind, names in (("state_names", state_names), ("input_names", input_names)):
+        for name in names:
+            if name == "" or name != name.strip():
+                raise ValueError(f"{kind}: {name!r} is empty or has surrounding whitespace, "
+                                 "which observation files cannot hold")
+            if any(not ch.isprintable() for ch in name):
+                raise ValueError(f"{kind}: {name!r} holds a control character, which "
+                                 "observation files cannot hold")
+            if name in RESERVED_NAMES:
+                raise ValueError(f"{kind}: {name!r} is reserved for the sample times and "
+                                 "trajectory labels of observation files")
+            if name.startswith("#"):
+                raise ValueError(f"{kind}: {name!r} starts with '#', which marks a comment "
+                                 "line in observation files")
+            if name in seen:
+                raise ValueError(f"{kind}: {name!r} is also a name in {seen[name]}; state and "
+                                 "input names must be distinct")
+            seen[name] = kind
+
+
+# ------------------------------------------------------------ IPOPT options
+_IPOPT_CHECKED: dict[str, None] = {}
+
+
+def check_ipopt_options(options, defaults: dict | None = None,
+                        arg: str = "ipopt_options") -> dict:
+    """``defaults`` updated by the user's IPOPT ``options``, checked by IPOPT itself.
+
+    IPOPT validates its options only when a solver is built, deep inside
+    CasADi (``RuntimeError``); here a one-variable NLP is built with them
+    (once per distinct set) so that a misspelt option or a bad value raises
+    ``ValueError`` naming ``arg`` before any real solver is built.
+    """
+    if options is not None and not isinstance(options, dict):
+        raise TypeError(f"{arg} must be a dict of IPOPT options, got "
+                        f"{type(options).__name__}")
+    merged = dict(defaults or {})
+    for key, value in (options or {}).items():
+        if not isinstance(key, str):
+            raise TypeError(f"{arg}: option names must be strings, got {key!r}")
+        if isinstance(value, bool) or not isinstance(value, (str, int, float, np.integer,
+                                                             np.floating)):
+            raise TypeError(f"{arg}: option {key!r} must be a string or a number, got "
+                            f"{type(value).__name__} {value!r}")
+        merged[key] = value.item() if isinstance(value, np.generic) else value
+    key = repr(sorted(merged.items()))
+    if key not in _IPOPT_CHECKED:
+        import casadi as ca
+        x = ca.MX.sym("x")
+        try:
+            ca.nlpsol("check", "ipopt", {"x": x, "f": x * x},
+                      {"print_time": False, "ipopt": dict(merged, print_level=0, sb="yes")})
+        except RuntimeError as exc:
+            # The last line reads ".../ipopt_interface.cpp:320: No such IPOPT option: x".
+            last = str(exc).strip().splitlines()[-1]
+            reason = last.split(".cpp:", 1)[-1].split(": ", 1)[-1]
+            raise ValueError(f"{arg}: IPOPT refused the options {options!r}: "
+                             f"{reason}") from None
+        _IPOPT_CHECKED[key] = None
+        while len(_IPOPT_CHECKED) > 64:
+            _IPOPT_CHECKED.pop(next(iter(_IPOPT_CHECKED)))
+    return merged
+
+
+# ------------------------------------------------------------------- files
+def check_output_file(path, arg: str) -> str:
+    """Fail early, naming ``arg``, where an output file could not be written.
+
+    Checked before any long computation (a fit, an experiment) so that a
+    typo in an output path does not cost the run: the path must not be a
+    folder, and its folder must exist, be a folder and be writable.  A
+    symbolic link is followed (the file it points to is replaced), as a
+    shell redirection would do.
+    """
+    import os
+    path = os.fspath(path)
+    target = os.path.realpath(path)
+    if os.path.isdir(target):
+        raise ValueError(f"{arg} {path!r} is a folder; give a file name")
+    folder = os.path.dirname(target) or "."
+    if not os.path.exists(folder):
+        raise ValueError(f"{arg} {path!r}: the folder {folder!r} does not exist")
+    if not os.path.isdir(folder):
+        raise ValueError(f"{arg} {path!r}: {folder!r} is a file, not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(f"{arg} {path!r}: the folder {folder!r} is not writable")
+    if os.path.exists(target) and not os.access(target, os.W_OK) and not os.access(
+            folder, os.W_OK):
+        raise ValueError(f"{arg} {path!r} is not writable")
+    return path
+
+
+def check_output_folder(path, arg: str) -> str:
+    """An output folder: an existing folder, or a path where one can be created."""
+    import os
+    path = os.fspath(path)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f"{arg} {path!r} is a file; give a folder")
+    parent = os.path.abspath(path)
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        raise ValueError(f"{arg} {path!r}: {parent!r} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"{arg} {path!r}: {parent!r} is not writable")
+    return path

@@ -27,6 +27,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ._validate import as_float_array, check_channel_names
+
 __all__ = ["OptimalControlProblem"]
 
 _TERMINALS = ("free", "fixed")
@@ -56,6 +58,19 @@ def _as_column(expr: Any, what: str) -> ca.SX:
     return expr
 
 
+def _trace(fn: Callable, what: str, t, x, u):
+    """Call a user's ``fn(t, x, u)`` on CasADi symbols; its errors become ValueError."""
+    try:
+        return fn(t, x, u)
+    except Exception as exc:
+        # CasADi reports x[5] on a 3-vector as an assertion deep in slice.cpp.
+        detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else ""
+        raise ValueError(f"{what}(t, x, u) raised {type(exc).__name__} while invoc traced it "
+                         f"with symbols t (scalar), x ({x.shape[0]} states: x[0]..x["
+                         f"{x.shape[0] - 1}]) and u ({u.shape[0]} inputs: u[0]..u["
+                         f"{u.shape[0] - 1}]): {detail}") from exc
+
+
 class OptimalControlProblem:
     """An optimal control problem with cost ``c^T phi(t, x, u)`` (eq. 1.1).
 
@@ -83,7 +98,11 @@ class OptimalControlProblem:
         method assume an unconstrained input.
     state_names, input_names, basis_names : sequence of str, optional
         Names used in files, tables and plots.  Defaults ``x1..xn``,
-        ``u1..um``, ``phi1..phik``.
+        ``u1..um``, ``phi1..phik``.  State and input names are column names
+        of observation files, so they must be distinct across states and
+        inputs, non-empty, without surrounding whitespace or control
+        characters, not ``t`` or ``trajectory`` and not starting with ``#``
+        (ValueError otherwise).
     name : str, optional
         A label for messages.
 
@@ -146,11 +165,11 @@ class OptimalControlProblem:
         t = ca.SX.sym("t")
         x = ca.SX.sym("x", self.n_states)
         u = ca.SX.sym("u", self.n_inputs)
-        f_expr = _as_column(dynamics(t, x, u), "dynamics")
+        f_expr = _as_column(_trace(dynamics, "dynamics", t, x, u), "dynamics")
         if f_expr.shape[0] != self.n_states:
             raise ValueError(f"dynamics returned {f_expr.shape[0]} components, "
                              f"expected n_states={self.n_states}")
-        phi_expr = _as_column(basis(t, x, u), "basis")
+        phi_expr = _as_column(_trace(basis, "basis", t, x, u), "basis")
         self.n_basis = int(phi_expr.shape[0])
         if isinstance(f_expr, ca.MX) or isinstance(phi_expr, ca.MX):
             raise ValueError("dynamics and basis must be built from the SX symbols they "
@@ -159,6 +178,7 @@ class OptimalControlProblem:
         self.state_names = self._names(state_names, "x", self.n_states, "state_names")
         self.input_names = self._names(input_names, "u", self.n_inputs, "input_names")
         self.basis_names = self._names(basis_names, "phi", self.n_basis, "basis_names")
+        check_channel_names(self.state_names, self.input_names)
         self.input_bounds = self._bounds(input_bounds)
 
         p = ca.SX.sym("p", self.n_states)
@@ -229,7 +249,7 @@ class OptimalControlProblem:
     # ------------------------------------------------------------- validation
     def check_weights(self, weights, arg: str = "weights") -> np.ndarray:
         """Return ``weights`` as a float array of length k, or raise ValueError."""
-        c = np.asarray(weights, dtype=float)
+        c = as_float_array(weights, arg)
         if c.ndim != 1 or c.shape[0] != self.n_basis:
             raise ValueError(f"{arg} must have length n_basis={self.n_basis}, "
                              f"got shape {c.shape}")
@@ -239,7 +259,7 @@ class OptimalControlProblem:
 
     def check_state(self, x, arg: str) -> np.ndarray:
         """Return ``x`` as a finite float array of length n, or raise ValueError."""
-        v = np.asarray(x, dtype=float)
+        v = as_float_array(x, arg)
         if v.ndim != 1 or v.shape[0] != self.n_states:
             raise ValueError(f"{arg} must have length n_states={self.n_states}, "
                              f"got shape {v.shape}")

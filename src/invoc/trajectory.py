@@ -337,19 +337,25 @@ class Trajectory:
         path = os.fspath(path)
         ext = os.path.splitext(path)[1].lower()
         if ext == ".npz":
-            with np.load(path, allow_pickle=False) as data:
-                missing = {"t", "x", "u"} - set(data.files)
-                if missing:
-                    raise ValueError(f"{path}: missing arrays {sorted(missing)}")
-                p = data["costate"] if "costate" in data.files else None
-                try:
-                    return cls(data["t"], data["x"], data["u"], costate=p)
-                except ValueError as exc:
-                    raise ValueError(f"{path}: {exc}") from None
+            from ._npz import load_npz_arrays
+            data = load_npz_arrays(path)        # NpzError (a ValueError) names the cause
+            missing = {"t", "x", "u"} - set(data)
+            if missing:
+                raise ValueError(f"{path}: missing arrays {sorted(missing)}")
+            try:
+                return cls(data["t"], data["x"], data["u"], costate=data.get("costate"))
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"{path}: {exc}") from None
         if ext != ".csv":
             raise ValueError(f"path must end in .npz or .csv, got {path!r}")
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
+        try:
+            with open(path, encoding="utf-8") as fh:   # universal newlines, as the readers
+                reader = csv.reader(fh)
+                rows = list(reader)
+        except csv.Error as exc:
+            raise ValueError(f"{path}, line {reader.line_num}: malformed CSV: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path}: not a UTF-8 text file ({exc.reason})") from None
         if not rows:
             raise ValueError(f"{path}: empty file")
         header = [h.strip() for h in rows[0]]

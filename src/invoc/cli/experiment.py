@@ -25,6 +25,7 @@ def add_parser(sub):
 def run(args) -> int:
     import os
 
+    from .._validate import check_output_folder
     from ..experiments import EXPERIMENTS, run_experiment
     if args.list or not args.name:
         width = max(len(n) for n in EXPERIMENTS)
@@ -35,7 +36,7 @@ def run(args) -> int:
         raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     if args.trials is not None and args.trials < 1:
         raise ValueError(f"--trials must be >= 1, got {args.trials}")
-    out = args.out or os.path.join("results", args.name)
+    out = check_output_folder(args.out or os.path.join("results", args.name), "--out")
     result = run_experiment(args.name, out=out, trials=args.trials, systems=args.systems,
                             methods=args.methods, jobs=args.jobs, seed=args.seed,
                             quick=args.quick, progress=not args.no_progress)

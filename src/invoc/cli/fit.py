@@ -172,11 +172,14 @@ def result_payload(result, problem, problem_info, files, args, opts) -> dict:
 def run(args) -> int:
     from .. import fit
     from ..errors import IdentifiabilityWarning, InvocError
+    from .._validate import check_output_file
     from ._data import parse_per_channel, read_data, write_json
     from .problem_file import load_problem
 
-    if args.out is not None and not args.out.lower().endswith(".json"):
-        raise ValueError(f"--out must end in .json, got {args.out!r}")
+    if args.out is not None:
+        if not args.out.lower().endswith(".json"):
+            raise ValueError(f"--out must end in .json, got {args.out!r}")
+        check_output_file(args.out, "--out")      # before the fit, not after it
     smoothing = parse_per_channel(args.smoothing, "--smoothing", allow_auto=True)
     noise = parse_per_channel(args.noise_scale, "--noise-scale", allow_auto=False)
     opts = _method_options(args.method, args)

@@ -90,6 +90,7 @@ def _problem_spec(args, payload) -> str:
 def run(args) -> int:
     from ..errors import ForwardSolveError
     from ..metrics import feature_error, predict, trajectory_error
+    from .._validate import check_output_file
     from ._data import parse_per_channel, read_data, write_json
     from .problem_file import load_problem
 
@@ -97,6 +98,8 @@ def run(args) -> int:
         value = getattr(args, opt[2:])
         if value is not None and not value.lower().endswith(ext):
             raise ValueError(f"{opt} must end in {ext}, got {value!r}")
+        if value is not None:
+            check_output_file(value, opt)          # before the solves, not after them
     payload = _load_result(args.result)
     problem, info = load_problem(_problem_spec(args, payload))
     recorded = (payload.get("problem") or {}).get("sha256")

@@ -34,6 +34,10 @@ CREATE TABLE IF NOT EXISTS units (
 """
 
 
+_COLUMNS = ["experiment", "config_hash", "unit", "status", "reason", "record", "elapsed",
+            "finished_at"]
+
+
 def config_hash(config: dict[str, Any]) -> str:
     """A stable hash of a JSON-serializable configuration."""
     blob = json.dumps(config, sort_keys=True, default=str).encode()
@@ -47,17 +51,58 @@ class ResultStore:
     ----------
     path : str
         The SQLite file (created with its folder if missing).
+
+    Raises
+    ------
+    ValueError
+        The folder cannot be created, the path is a folder, or the file
+        exists but is not an invoc result store (random bytes, another
+        SQLite database, another schema); such a file is never written to.
     """
 
     def __init__(self, path: str | os.PathLike):
         path = os.fspath(path)
-        os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+        folder = os.path.dirname(os.path.abspath(path))
+        if os.path.exists(folder) and not os.path.isdir(folder):
+            raise ValueError(f"{folder} is a file, not a folder for the result store")
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f"cannot create the result folder {folder}: "
+                             f"{exc.strerror or exc}") from None
+        if os.path.isdir(path):
+            raise ValueError(f"{path} is a folder, not an invoc result store (SQLite file)")
         self.path = path
-        # A long timeout lets several processes share the file without "database is locked".
-        self._con = sqlite3.connect(path, timeout=60.0)
-        self._con.execute("PRAGMA journal_mode=WAL")
-        self._con.execute(_SCHEMA)
-        self._con.commit()
+        existed = os.path.exists(path) and os.path.getsize(path) > 0
+        try:
+            # A long timeout lets several processes share the file without "database is locked".
+            self._con = sqlite3.connect(path, timeout=60.0)
+        except sqlite3.Error as exc:
+            raise ValueError(f"{path}: cannot open the result store: {exc}") from None
+        try:
+            if existed:
+                self._check_ours()
+            self._con.execute("PRAGMA journal_mode=WAL")
+            self._con.execute(_SCHEMA)
+            self._con.commit()
+        except sqlite3.DatabaseError as exc:
+            self._con.close()
+            raise ValueError(f"{path} is not an invoc result store ({exc}); it was left "
+                             "untouched: remove it or choose another --out") from None
+        except ValueError:
+            self._con.close()
+            raise
+
+    def _check_ours(self) -> None:
+        """An existing file must hold only our ``units`` table, or no table yet."""
+        tables = {name for (name,) in self._con.execute(
+            "SELECT name FROM sqlite_master WHERE type = 'table'")}
+        columns = [row[1] for row in self._con.execute("PRAGMA table_info(units)")]
+        if tables and (tables != {"units"} or columns != _COLUMNS):   # empty: being created
+            raise ValueError(
+                f"{self.path} is an SQLite file but not an invoc result store (tables "
+                f"{sorted(tables)}, units columns {columns}); it was left untouched: "
+                "remove it or choose another --out")
 
     def close(self) -> None:
         self._con.close()
@@ -73,7 +118,15 @@ class ResultStore:
         rows = self._con.execute(
             "SELECT unit, record FROM units WHERE experiment = ? AND config_hash = ?",
             (experiment, chash)).fetchall()
-        return {unit: json.loads(rec) for unit, rec in rows}
+        out = {}
+        for unit, rec in rows:
+            try:
+                out[unit] = json.loads(rec)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"{self.path}: the stored record of unit {unit!r} of "
+                                 f"{experiment} is not valid JSON ({exc}); delete that row "
+                                 "or the file to recompute it") from None
+        return out
 
     def put(self, experiment: str, chash: str, unit: str, record: dict) -> None:
         """Write one finished unit and commit at once."""

@@ -57,6 +57,8 @@ import numpy as np
 
 from ..errors import IdentifiabilityWarning, IOCSolveError
 from .._blas import apply_solver_threads
+from .._interrupt import solve_nlp
+from .._validate import check_ipopt_options
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
 from ..trajectory import SolverStats, Trajectory
 from .result import IOCResult
@@ -124,7 +126,17 @@ def _noise_levels(problem, data: list[_Data], noise_levels) -> np.ndarray:
     """Per-channel sigma of every channel of [x; u], shape (n + m,)."""
     nc = problem.n_states + problem.n_inputs
     if noise_levels is not None:
-        sig = np.broadcast_to(np.asarray(noise_levels, float), (nc,)).copy()
+        try:
+            sig = np.asarray(noise_levels, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"noise_levels must be a positive number or one per channel "
+                            f"({nc} = n_states + n_inputs), got {noise_levels!r}") from None
+        if sig.ndim > 1 or sig.size not in (1, nc):
+            raise ValueError(f"noise_levels must be one positive number or {nc} of them (one "
+                             f"per state and input channel, in the order "
+                             f"{list(problem.state_names) + list(problem.input_names)}), got "
+                             f"shape {sig.shape}")
+        sig = np.broadcast_to(sig.reshape(-1), (nc,)).copy()
         if np.any(~np.isfinite(sig)) or np.any(sig <= 0):
             raise ValueError(f"noise_levels must be positive and finite, got {sig}")
         return sig
@@ -206,9 +218,7 @@ def _solve(nlp, x0, lbx, ubx, ng, ipopt_options, what):
     opts = {"expand": True, "print_time": False, "ipopt": ipopt_options}
     apply_solver_threads()
     solver = ca.nlpsol(what, "ipopt", nlp, opts)
-    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=np.zeros(ng), ubg=np.zeros(ng))
-    st = solver.stats()
-    return sol, st
+    return solve_nlp(solver, x0=x0, lbx=lbx, ubx=ubx, lbg=np.zeros(ng), ubg=np.zeros(ng))
 
 
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
@@ -303,8 +313,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     # A solve that has not converged in 200 iterations is going astray (it
     # converges in 5-40 from a good start); the next start is a better use of
     # the time.
-    opts = dict(DEFAULT_IPOPT_OPTIONS, max_iter=200)
-    opts.update(ipopt_options or {})
+    opts = check_ipopt_options(ipopt_options, dict(DEFAULT_IPOPT_OPTIONS, max_iter=200))
     grids = []
     for d in data:
         Ni = intervals if intervals is not None else int(np.clip(-(-len(d.t) // 4), 10, 200))
@@ -387,8 +396,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         c0[normalization_index] = normalization_value
         w0 = np.concatenate([c0] + [np.concatenate([X.ravel(), U.ravel(), P.ravel()])
                                     for (X, U, _), P in zip(fits, P0s)])
-        sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
-        st = solver.stats()
+        sol, st = solve_nlp(solver, x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
         ok = bool(st.get("success", False))
         tried.append(f"{start_kind.split(':')[0]}: {st.get('return_status')} "
                      f"({st.get('iter_count')} iterations, objective {float(sol['f']):.3g})")

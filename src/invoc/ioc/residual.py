@@ -58,6 +58,7 @@ import numpy as np
 
 from ..errors import ForwardSolveError, IdentifiabilityWarning, IOCSolveError
 from ..trajectory import Trajectory
+from .._validate import check_n_jobs
 from . import check_observations
 from .._blas import single_blas_thread
 from ._residual_blocks import BlockEvaluator
@@ -238,6 +239,7 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
     if final_time not in _FINAL_TIMES:
         raise ValueError(f"final_time must be one of {_FINAL_TIMES}, got {final_time!r}")
     degree = _check_int(degree, "degree", 1)
+    n_jobs = check_n_jobs(n_jobs)
     refinements = _check_int(refinements, "refinements", 0)
     points = max(degree, 2) if quadrature_points is None else _check_int(
         quadrature_points, "quadrature_points", 1)

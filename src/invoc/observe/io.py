@@ -52,6 +52,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._npz import NpzError, load_npz_arrays
 from ..trajectory import Trajectory
 from .samples import Samples, channel_names, parse_channel
 from .splines import MIN_SAMPLES_INTERPOLATION, MIN_SAMPLES_SMOOTHING, _smoothing_spec
@@ -199,23 +200,41 @@ def _check_count(g: _Group, path, min_samples: int, npz: bool):
 
 
 # ---------------------------------------------------------------------- CSV
+def _csv_rows(reader, path):
+    """The rows of a ``csv.reader``, its ``csv.Error`` as ObservationFileError with the line."""
+    while True:
+        try:
+            row = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            raise ObservationFileError(path, f"malformed CSV: {exc}",
+                                       line=reader.line_num) from None
+        yield row
+
+
 def _read_csv(path: str, problem) -> tuple[list[_Group], tuple[str, ...]]:
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
             text = fh.read()
     except FileNotFoundError:
         raise ObservationFileError(path, "no such file") from None
+    except IsADirectoryError:
+        raise ObservationFileError(path, "is a folder, not a file") from None
+    except OSError as exc:
+        raise ObservationFileError(path, f"cannot be read: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
         raise ObservationFileError(path, f"not a UTF-8 text file ({exc.reason} at byte "
                                    f"{exc.start})") from None
-    reader = csv.reader(io.StringIO(text))
+    # Universal newlines: CR-only (old Mac) and CRLF files read like LF files.
+    reader = csv.reader(io.StringIO(text, newline=None))
     header = None
     header_line = None
     groups: dict[str, _Group] = {}
     order: list[_Group] = []
     mapping = _column_map(problem)
     channels: tuple[str, ...] = ()
-    for row in reader:
+    for row in _csv_rows(reader, path):
         line = reader.line_num
         if not row or all(c.strip() == "" for c in row) or row[0].lstrip().startswith("#"):
             continue
@@ -286,22 +305,10 @@ def _read_csv(path: str, problem) -> tuple[list[_Group], tuple[str, ...]]:
 # ---------------------------------------------------------------------- NPZ
 def _read_npz(path: str, problem) -> tuple[list[_Group], tuple[str, ...]]:
     try:
-        data = np.load(path, allow_pickle=False)
-    except FileNotFoundError:
-        raise ObservationFileError(path, "no such file") from None
-    except (zipfile.BadZipFile, OSError, ValueError) as exc:
-        raise ObservationFileError(path, f"not a readable NPZ file: {exc}") from None
-    if not isinstance(data, np.lib.npyio.NpzFile):
-        raise ObservationFileError(path, "not an NPZ archive (a single .npy array)")
-    with data:
-        keys = set(data.files)
-        arrays = {}
-        for k in keys:
-            try:
-                arrays[k] = data[k]
-            except ValueError:
-                raise ObservationFileError(path, "holds pickled objects, which are not "
-                                           "read (allow_pickle=False)", column=k) from None
+        arrays = load_npz_arrays(path)
+    except NpzError as exc:
+        raise ObservationFileError(path, exc.reason, column=exc.member) from None
+    keys = set(arrays)
     if {"x", "u"} <= keys and "values" not in keys:
         allowed = {"t", "x", "u", "costate", "trajectory", "comment"}
         layout = "trajectory"
