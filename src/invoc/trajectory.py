@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.interpolate import make_interp_spline
 
+from ._files import atomic_write
 from ._validate import check_times, check_values
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -301,29 +302,23 @@ class Trajectory:
         ext = os.path.splitext(path)[1].lower()
         if ext not in (".npz", ".csv"):
             raise ValueError(f"path must end in .npz or .csv, got {path!r}")
-        tmp = path + ".tmp"
-        try:
-            if ext == ".npz":
-                arrays = {"t": self._t, "x": self._x, "u": self._u}
-                if self._p is not None:
-                    arrays["costate"] = self._p
-                with open(tmp, "wb") as fh:
-                    np.savez(fh, **arrays)
-            else:
-                cols = [self._t[:, None], self._x, self._u]
-                if self._p is not None:
-                    cols.append(self._p)
-                data = np.hstack(cols)
-                buf = io.StringIO()
-                writer = csv.writer(buf, lineterminator="\n")
-                writer.writerow(self._columns(state_names, input_names))
-                writer.writerows([[repr(float(v)) for v in row] for row in data])
-                with open(tmp, "w", encoding="utf-8") as fh:
-                    fh.write(buf.getvalue())
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        if ext == ".npz":
+            arrays = {"t": self._t, "x": self._x, "u": self._u}
+            if self._p is not None:
+                arrays["costate"] = self._p
+            with atomic_write(path, "wb") as fh:
+                np.savez(fh, **arrays)
+        else:
+            cols = [self._t[:, None], self._x, self._u]
+            if self._p is not None:
+                cols.append(self._p)
+            data = np.hstack(cols)
+            buf = io.StringIO()
+            writer = csv.writer(buf, lineterminator="\n")
+            writer.writerow(self._columns(state_names, input_names))
+            writer.writerows([[repr(float(v)) for v in row] for row in data])
+            with atomic_write(path, "w") as fh:
+                fh.write(buf.getvalue())
 
     @classmethod
     def load(cls, path: str | os.PathLike, n_states: int | None = None) -> "Trajectory":

@@ -5,11 +5,11 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 
 import numpy as np
 
+from .._files import atomic_write
 from ..trajectory import Trajectory
 
 __all__ = ["parse_per_channel", "read_data", "write_json", "jsonable", "DataFile"]
@@ -115,16 +115,7 @@ def jsonable(value):
 
 
 def write_json(path: str, payload: dict) -> None:
-    """Write JSON through a temporary file renamed into place (nothing on failure)."""
+    """Write JSON atomically (:func:`invoc._files.atomic_write`: nothing on failure)."""
     text = json.dumps(jsonable(payload), indent=2, allow_nan=False) + "\n"
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix="." + os.path.basename(path) + ".",
-                               suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    with atomic_write(path, "w") as fh:
+        fh.write(text)

@@ -102,10 +102,17 @@ def run(args) -> int:
             check_output_file(value, opt)          # before the solves, not after them
     payload = _load_result(args.result)
     problem, info = load_problem(_problem_spec(args, payload))
-    recorded = (payload.get("problem") or {}).get("sha256")
+    rec = payload.get("problem") or {}
+    recorded = rec.get("sha256")
+    same_file = rec.get("path") is not None and os.path.abspath(rec["path"]) == info["path"]
     if recorded and recorded != info["sha256"]:
-        print(f"warning: {info['file']} has changed since the fit (sha256 differs from "
-              f"{args.result})", file=sys.stderr)
+        if same_file or args.problem is None:
+            print(f"warning: {info['file']} has changed since the fit (sha256 differs from "
+                  f"{args.result})", file=sys.stderr)
+        else:
+            recorded_file = rec.get("file") or rec.get("path")
+            print(f"note: using the problem file {info['file']}, not {recorded_file} "
+                  f"recorded in {args.result}", file=sys.stderr)
     weights = problem.check_weights(payload["weights"], f"{args.result}: weights")
     if list(payload["basis_names"]) != list(problem.basis_names):
         raise ValueError(f"{args.result} holds weights for the basis {payload['basis_names']}, "
@@ -130,6 +137,11 @@ def run(args) -> int:
         forward["intervals"] = args.intervals
     if args.degree is not None:
         forward["degree"] = args.degree
+    from ..forward import Mesh
+    try:                 # before the table header is printed, not inside the first solve
+        Mesh.make(forward.get("intervals", 30), forward.get("degree", 8))
+    except ValueError as exc:
+        raise ValueError(f"--intervals/--degree: {exc}") from None
     rows, observations, predictions, labels = [], [], [], []
     failed = 0
     print(f"weights {np.array2string(weights, precision=6)} ({', '.join(problem.basis_names)})")

@@ -17,7 +17,10 @@ One entry point, :func:`solve_forward`, with ``method=``:
 
 from __future__ import annotations
 
+import warnings
 from typing import TYPE_CHECKING
+
+import numpy as np
 
 
 from .._interrupt import interruptible
@@ -140,6 +143,10 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
             raise ValueError("warm_start must be a Trajectory")
         warm_start.check_problem(problem, "warm_start")
     dynamics_tol = check_positive(dynamics_tol, "dynamics_tol")
+    if not np.any(c):
+        warnings.warn("all weights are zero: the cost is zero for every trajectory, so the "
+                      "solution returned is arbitrary (whatever the solver met first)",
+                      UserWarning, stacklevel=2)
     opts = check_ipopt_options(ipopt_options, DEFAULT_IPOPT_OPTIONS)
     with interruptible():
         traj = _solve(problem, c, x0, xf, method, intervals, degree, refine, refine_tol,

@@ -52,6 +52,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._files import atomic_write
 from .._npz import NpzError, load_npz_arrays
 from ..trajectory import Trajectory
 from .samples import Samples, channel_names, parse_channel
@@ -603,36 +604,27 @@ def write_observations(path: str | os.PathLike, observations,
     else:
         header_names = list(channels)
 
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix="." + os.path.basename(path) + ".",
-                               suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            if ext == ".npz":
-                arrays = {"t": np.concatenate([c[0] for c in cols]),
-                          "values": np.vstack([c[1] for c in cols]),
-                          "channels": np.array(channels, dtype=str)}
-                if comment is not None:
-                    arrays["comment"] = np.array(str(comment))
-                if labels is not None:
-                    arrays["trajectory"] = np.concatenate(
-                        [np.full(len(c[0]), lb) for c, lb in zip(cols, labels)]).astype(str)
-                np.savez(fh, **arrays)
-            else:
-                buf = io.StringIO()
-                writer = csv.writer(buf, lineterminator="\n")
-                for text in ([] if comment is None else str(comment).splitlines()):
-                    buf.write(f"# {text}\n" if text else "#\n")
-                writer.writerow((["trajectory"] if labels is not None else [])
-                                + ["t"] + header_names)
-                for k, (t, values, _) in enumerate(cols):
-                    prefix = [labels[k]] if labels is not None else []
-                    for ti, row in zip(t, values):
-                        writer.writerow(prefix + [repr(float(ti))]
-                                        + [repr(float(v)) for v in row])
-                fh.write(buf.getvalue().encode("utf-8"))
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    with atomic_write(path, "wb") as fh:
+        if ext == ".npz":
+            arrays = {"t": np.concatenate([c[0] for c in cols]),
+                      "values": np.vstack([c[1] for c in cols]),
+                      "channels": np.array(channels, dtype=str)}
+            if comment is not None:
+                arrays["comment"] = np.array(str(comment))
+            if labels is not None:
+                arrays["trajectory"] = np.concatenate(
+                    [np.full(len(c[0]), lb) for c, lb in zip(cols, labels)]).astype(str)
+            np.savez(fh, **arrays)
+        else:
+            buf = io.StringIO()
+            writer = csv.writer(buf, lineterminator="\n")
+            for text in ([] if comment is None else str(comment).splitlines()):
+                buf.write(f"# {text}\n" if text else "#\n")
+            writer.writerow((["trajectory"] if labels is not None else [])
+                            + ["t"] + header_names)
+            for k, (t, values, _) in enumerate(cols):
+                prefix = [labels[k]] if labels is not None else []
+                for ti, row in zip(t, values):
+                    writer.writerow(prefix + [repr(float(ti))]
+                                    + [repr(float(v)) for v in row])
+            fh.write(buf.getvalue().encode("utf-8"))
