@@ -30,6 +30,12 @@ METHODS = {
     "eiv": "invoc.ioc.eiv:fit_eiv",
 }
 
+#: The methods for a :class:`~invoc.discrete.DiscreteOptimalControlProblem`.
+DISCRETE_METHODS = {
+    "residual": "invoc.ioc.discrete_residual:fit_discrete_residual",
+    "eiv": "invoc.ioc.discrete_eiv:fit_discrete_eiv",
+}
+
 
 def check_observations(problem: "OptimalControlProblem", observations) -> list[Trajectory]:
     """Return ``observations`` as a non-empty list of trajectories matching ``problem``.
@@ -80,6 +86,9 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
     method : str
         One of :data:`METHODS`: ``"residual"`` (the dissertation's method,
         no forward solves), ``"mombaur"``, ``"abbeel"``, ``"ratliff"``.
+        For a discrete-time problem: ``"residual"``
+        (:mod:`invoc.ioc.discrete_residual`) or ``"eiv"``
+        (:mod:`invoc.ioc.discrete_eiv`).
     **options
         The chosen method's options, documented in its module
         (:mod:`invoc.ioc.residual`, ...).  An unknown option raises TypeError.
@@ -94,9 +103,12 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
         Ctrl-C (SIGINT) during the fit stops it, also inside IPOPT, which
         would otherwise report an interrupted solve as an ordinary failure.
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
-    module, func = METHODS[method].split(":")
+    from ..discrete import DiscreteOptimalControlProblem
+    table = DISCRETE_METHODS if isinstance(problem, DiscreteOptimalControlProblem) else METHODS
+    if method not in table:
+        kind = " for a discrete-time problem" if table is DISCRETE_METHODS else ""
+        raise ValueError(f"method must be one of {sorted(table)}{kind}, got {method!r}")
+    module, func = table[method].split(":")
     fn = getattr(importlib.import_module(module), func)
     # Ctrl-C stops the fit with KeyboardInterrupt, even where a solver swallowed it.
     with interruptible():
