@@ -450,7 +450,9 @@ class OptimalControlProblem:
 
     def _call_mapped(self, name: str, *columns: np.ndarray) -> list[np.ndarray]:
         n = columns[0].shape[1]
-        out = self._mapped(name, n).call([ca.DM(col) for col in columns])
+        # C-contiguous input takes CasADi's fast conversion path (a transposed
+        # view was 5-10 times slower: most of the time of a 1000-sample call).
+        out = self._mapped(name, n).call([ca.DM(np.ascontiguousarray(col)) for col in columns])
         return [np.asarray(o) for o in out]
 
     def _stack_args(self, t, x, u):
