@@ -132,10 +132,15 @@ def check_within_horizon(problem, trajectory, arg: str) -> None:
     residual method on a cut-short observation); same tolerance as
     :func:`check_horizon`.
     """
-    tol = HORIZON_RTOL * (problem.tf - problem.t0)
-    if trajectory.t0 < problem.t0 - tol or trajectory.tf > problem.tf + tol:
+    tf = problem.tf
+    if tf is None:                      # free final time: tf lies in tf_bounds
+        tf = problem.tf_bounds[1]
+    tol = HORIZON_RTOL * (tf - problem.t0)
+    if trajectory.t0 < problem.t0 - tol or trajectory.tf > tf + tol:
+        horizon = (f"[{problem.t0:.10g}, {tf:.10g}]" if problem.tf is not None else
+                   f"[{problem.t0:.10g}, tf] with tf at most {tf:.10g}")
         raise ValueError(f"{arg} spans [{trajectory.t0:.10g}, {trajectory.tf:.10g}], outside "
-                         f"the problem's horizon [{problem.t0:.10g}, {problem.tf:.10g}]")
+                         f"the problem's horizon {horizon}")
 
 
 # ------------------------------------------------------------------- names

@@ -250,7 +250,7 @@ def test_malformed_npz(tmp_path, arrays, row, column, match):
 
 def test_not_an_npz_file(tmp_path):
     path = _write(tmp_path, "text.npz", "t,x1\n")
-    with pytest.raises(ObservationFileError, match="not a readable NPZ"):
+    with pytest.raises(ObservationFileError, match="not an NPZ archive"):
         read_samples(path)
     with pytest.raises(ObservationFileError, match="no such file"):
         read_samples(tmp_path / "absent.csv")
