@@ -104,7 +104,9 @@ nav:
       - Indirect: solvers/indirect.md
       - Riccati: solvers/riccati.md
       - DDP, iLQR, direct (discrete time): solvers/ddp.md
-  - Applications: applications/index.md
+  - Applications:
+      - applications/index.md
+      - Quadrotor: quadrotor.md
   - Observations and the command line: observations.md
   - Command line reference: cli.md
   - Results:
@@ -117,5 +119,7 @@ nav:
       - Discrete time, DDP and iLQR: discrete.md
       - "Scale: Dask clusters": scale.md
       - Misprints: misprints.md
+      - One vocabulary (option names): vocabulary.md
+      - Measured choices (defaults): measured-choices.md
   - API reference: reference/
   - Writing these pages: contributing-docs.md

@@ -1,18 +1,24 @@
-"""Validation of sample times and sample values, shared by every data type.
+"""The validators every module shares: one rule, one message, one tolerance.
 
-Error messages name the argument, the sample and the channel, so that a user
-can find the bad value in their data.
+Sample times and values (shared by every data type), integers and indices
+(booleans refused), positive numbers, pass-through option dicts with the keys
+invoc reserves, the horizon tolerance, and renamed options.  Error messages
+name the argument, the sample and the channel, so that a user can find the bad
+value in their data.
 """
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["as_float_array", "check_times", "check_values", "check_positive", "check_n_jobs", "check_horizon", "check_within_horizon",
-           "HORIZON_RTOL", "check_channel_names", "RESERVED_NAMES", "check_ipopt_options",
-           "check_output_file", "check_output_folder"]
+__all__ = ["check_times", "check_values", "check_int", "check_index", "check_positive",
+           "check_options", "check_horizon", "same_time", "HORIZON_RTOL", "renamed_option",
+           "SOLVE_IVP_RESERVED", "as_float_array", "check_n_jobs", "check_within_horizon",
+           "check_channel_names", "RESERVED_NAMES", "check_ipopt_options", "check_output_file",
+           "check_output_folder"]
 
 
 def as_float_array(values, arg: str) -> np.ndarray:
@@ -78,7 +84,42 @@ def check_values(values, N: int, arg: str, channels: Sequence[str] | None = None
     return a
 
 
-# ----------------------------------------------------------------- scalars
+# ---------------------------------------------------------------------------
+# Scalars and options
+# ---------------------------------------------------------------------------
+
+def check_int(value, arg: str, minimum: int | None = None,
+              maximum: int | None = None) -> int:
+    """``value`` as an int in ``[minimum, maximum]`` (either end optional).
+
+    Booleans are rejected although Python counts them as integers: ``True``
+    passed as a count is always a mistake.
+    """
+    ok = not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, np.integer))
+    if ok and ((minimum is not None and value < minimum)
+               or (maximum is not None and value > maximum)):
+        ok = False
+    if not ok:
+        if minimum is not None and maximum is not None:
+            what = f"an integer from {minimum} to {maximum}"
+        elif minimum is not None:
+            what = f"an integer >= {minimum}"
+        elif maximum is not None:
+            what = f"an integer <= {maximum}"
+        else:
+            what = "an integer"
+        raise ValueError(f"{arg} must be {what}, got {value!r}")
+    return int(value)
+
+
+def check_index(value, arg: str, size: int) -> int:
+    """``value`` as an index into a sequence of ``size`` items, ``[0, size)``."""
+    if (isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer))
+            or not 0 <= value < size):
+        raise ValueError(f"{arg} must be an integer in [0, {size}), got {value!r}")
+    return int(value)
+
+
 def check_positive(value, arg: str, allow_zero: bool = False) -> float:
     """``value`` as a finite float > 0 (>= 0 with ``allow_zero``)."""
     try:
@@ -90,6 +131,79 @@ def check_positive(value, arg: str, allow_zero: bool = False) -> float:
         raise ValueError(f"{arg} must be {'nonnegative' if allow_zero else 'positive'} "
                          f"and finite, got {value!r}")
     return v
+
+
+#: ``scipy.integrate.solve_ivp`` arguments that invoc's integrations set
+#: themselves (the problem, the output they read, and the stopping events).
+SOLVE_IVP_RESERVED = ("fun", "t_span", "y0", "t_eval", "dense_output", "vectorized", "args",
+                      "events")
+
+
+def check_options(options, reserved: Sequence[str], arg: str, why: str | None = None) -> dict:
+    """A copy of the pass-through options dict ``options`` (None -> ``{}``).
+
+    ``reserved`` are the keys invoc sets itself (the function's own arguments,
+    or what the algorithm depends on); setting one is an error, not a silent
+    override.
+    """
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"{arg} must be a dict, got {type(options).__name__}")
+    clash = sorted(set(options) & set(reserved))
+    if clash:
+        raise ValueError(f"{arg} may not set {clash}: " + (
+            why or "they are set by invoc (use the function's own arguments where there "
+            "is one)"))
+    return dict(options)
+
+
+# ---------------------------------------------------------------------------
+# Horizons
+# ---------------------------------------------------------------------------
+
+#: Relative tolerance (of the horizon length ``tf - t0``) to which two times
+#: count as the same end of a horizon.  Loose enough for time stamps written
+#: with seven significant digits, as recorded data often are; far below any
+#: sample period a solver or a sensor uses.
+HORIZON_RTOL = 1e-6
+
+
+def same_time(a: float, b: float, span: float) -> bool:
+    """Whether ``a`` and ``b`` agree to :data:`HORIZON_RTOL` of ``span``."""
+    return abs(a - b) <= HORIZON_RTOL * span
+
+
+def check_horizon(problem, trajectory, arg: str) -> tuple[float, float]:
+    """``trajectory`` (anything with sample times ``t``) must span the problem's horizon.
+
+    Returns ``(t0, tf)``: the problem's, or for a free final time the
+    trajectory's own end (:meth:`~invoc.OptimalControlProblem.horizon_of`).
+    """
+    return problem.horizon_of(trajectory, arg)
+
+
+# ---------------------------------------------------------------------------
+# Renamed options
+# ---------------------------------------------------------------------------
+
+def renamed_option(old: str, old_value, new: str, new_value, default, func: str):
+    """The value of option ``new``, taking a deprecated spelling ``old`` into account.
+
+    ``old_value`` is None when the caller did not use the old spelling; when it
+    did, a DeprecationWarning names the new one, and giving both is an error.
+    """
+    if old_value is None:
+        return new_value
+    warnings.warn(f"{func}: {old}= is deprecated, use {new}=", DeprecationWarning,
+                  stacklevel=3)
+    try:
+        same = new_value is default or bool(new_value == default)
+    except (TypeError, ValueError):   # an array compared elementwise
+        same = False
+    if not same:
+        raise TypeError(f"{func}: give {new}= only (not also its old spelling {old}=)")
+    return old_value
 
 
 def check_n_jobs(n_jobs, arg: str = "n_jobs") -> int | None:
@@ -107,22 +221,6 @@ def check_n_jobs(n_jobs, arg: str = "n_jobs") -> int | None:
         raise ValueError(f"{arg} must be None, a positive integer or -1 (every core), got "
                          f"{n_jobs}")
     return int(n_jobs)
-
-
-# ------------------------------------------------------------------ horizon
-#: Relative tolerance (of the horizon length ``tf - t0``) to which two times
-#: count as the same end of a horizon: loose enough for time stamps read from
-#: text files (``0.1 * 100`` is not ``10``), tight enough that a shifted
-#: trajectory fails.
-HORIZON_RTOL = 1e-6
-
-
-def check_horizon(problem, trajectory, arg: str) -> None:
-    """``trajectory`` (anything with ``t0``, ``tf``) must span ``[problem.t0, problem.tf]``."""
-    tol = HORIZON_RTOL * (problem.tf - problem.t0)
-    if abs(trajectory.t0 - problem.t0) > tol or abs(trajectory.tf - problem.tf) > tol:
-        raise ValueError(f"{arg} spans [{trajectory.t0:.10g}, {trajectory.tf:.10g}], but the "
-                         f"problem's horizon is [{problem.t0:.10g}, {problem.tf:.10g}]")
 
 
 def check_within_horizon(problem, trajectory, arg: str) -> None:

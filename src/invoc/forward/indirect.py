@@ -66,8 +66,11 @@ import numpy as np
 from scipy.integrate import solve_bvp, solve_ivp
 from scipy.interpolate import CubicHermiteSpline, PPoly
 
+from .._validate import (SOLVE_IVP_RESERVED, check_horizon, check_int, check_options,
+                         renamed_option)
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
+from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -83,9 +86,6 @@ NEWTON_MAX_ITER = 50
 
 #: ``solve_bvp`` options set by :func:`solve_indirect` itself.
 _RESERVED_BVP = ("fun", "bc", "x", "y", "p", "S", "fun_jac", "bc_jac", "tol", "max_nodes")
-#: ``solve_ivp`` options set by :func:`integrate_extremal` itself.
-_RESERVED_IVP = ("fun", "t_span", "y0", "t_eval", "dense_output", "vectorized", "args",
-                 "events")
 #: Defaults of the extremal integration: tight enough that the integration
 #: error is far below the tolerances of the forward solvers it is compared with.
 DEFAULT_EXTREMAL_IVP = {"method": "DOP853", "rtol": 1e-12, "atol": 1e-12}
@@ -134,7 +134,7 @@ def _newton_function(problem: "OptimalControlProblem", jacobian: bool, N: int) -
     plain Function for N = 1), cached on the problem.
     """
     def build():
-        s = problem._symbols
+        s = problem.symbols
         t, x, u, p, c = s["t"], s["x"], s["u"], s["p"], s["c"]
         H = ca.dot(c, s["phi"]) + ca.dot(p, s["f"])
         Hu = ca.gradient(H, u)
@@ -151,28 +151,17 @@ def _newton_function(problem: "OptimalControlProblem", jacobian: bool, N: int) -
     return _cached_function(problem, "newton_jac" if jacobian else "newton", build, N)
 
 
-#: Mapped Functions kept per problem: solve_bvp asks for a new length at
-#: every mesh, and an IOC loop runs many solves; the oldest are dropped.
-_MAPPED_CACHE_SIZE = 32
-
-
 def _cached_function(problem: "OptimalControlProblem", name: str, build, N: int) -> ca.Function:
-    """The Function ``build()`` (built once per problem), mapped over N samples."""
-    cache = problem.__dict__.setdefault("_indirect_cache", {})
-    base = cache.get((name, 1))
-    if base is None:
-        base = cache[(name, 1)] = build()
+    """The Function ``build()`` (built once per problem), mapped over N samples.
+
+    Both live in the problem's bounded cache: solve_bvp asks for a new length
+    at every mesh, and an IOC loop runs many solves; the least recently used
+    lengths are dropped.
+    """
+    base = problem.cache(("indirect", name), build)
     if N == 1:
         return base
-    key = (name, int(N))
-    fn = cache.pop(key, None)  # re-inserted below: most recently used last
-    if fn is None:
-        fn = base.map(int(N))
-        mapped = [k for k in cache if k[1] != 1]
-        if len(mapped) >= _MAPPED_CACHE_SIZE:
-            cache.pop(mapped[0], None)
-    cache[key] = fn
-    return fn
+    return problem.cache(("indirect-mapped", name, int(N)), lambda: base.map(int(N)))
 
 
 def eliminate_input(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarray,
@@ -254,7 +243,7 @@ def eliminate_input(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarr
 def _hut_function(problem: "OptimalControlProblem", N: int) -> ca.Function:
     """``(t, x, u, p, c) -> dH_u/dt`` (partial in t), mapped over N samples, cached."""
     def build():
-        s = problem._symbols
+        s = problem.symbols
         H = ca.dot(s["c"], s["phi"]) + ca.dot(s["p"], s["f"])
         Hut = ca.jacobian(ca.gradient(H, s["u"]), s["t"])
         return ca.Function("Hut", [s["t"], s["x"], s["u"], s["p"], s["c"]], [Hut])
@@ -278,17 +267,13 @@ def input_rate(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarray,
     return -np.linalg.solve(q["Huu"], rhs[:, :, None])[:, :, 0]
 
 
-def _check_horizon(problem, traj: Trajectory, arg: str) -> None:
-    problem.horizon_of(traj, arg)
-
-
 def _ft_function(problem: "OptimalControlProblem", N: int) -> ca.Function:
     """``(t, x, u, p, c) -> [dF/dt; dH/dt]``, the partials in ``t`` at fixed
     ``(x, p)`` through ``u = u(t, x, p)`` (``du/dt = -H_uu^{-1} H_ut``), and
     ``[H_x; f]`` (the gradient of ``H`` in ``(x, p)`` at ``H_u = 0``).
     Mapped over N samples, cached."""
     def build():
-        s = problem._symbols
+        s = problem.symbols
         t, x, u, p, c = s["t"], s["x"], s["u"], s["p"], s["c"]
         H = ca.dot(c, s["phi"]) + ca.dot(p, s["f"])
         Hu = ca.gradient(H, u)
@@ -301,25 +286,14 @@ def _ft_function(problem: "OptimalControlProblem", N: int) -> ca.Function:
     return _cached_function(problem, "Ft", build, N)
 
 
-def _check_options(options, reserved, arg: str) -> dict:
-    if options is None:
-        return {}
-    if not isinstance(options, dict):
-        raise ValueError(f"{arg} must be a dict, got {type(options).__name__}")
-    clash = sorted(set(options) & set(reserved))
-    if clash:
-        raise ValueError(f"{arg} may not set {clash}: they are set by invoc "
-                         "(use the function's own arguments where there is one)")
-    return dict(options)
-
-
 # ----------------------------------------------------------------------------------
 # The boundary value problem
 # ----------------------------------------------------------------------------------
 def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
-                   seed: Trajectory | None = None, tol: float = 1e-10,
+                   warm_start: Trajectory | None = None, tol: float = 1e-10,
                    max_nodes: int = 100_000, solve_bvp_kwargs: dict | None = None,
-                   raise_on_failure: bool = True) -> Trajectory:
+                   raise_on_failure: bool = True,
+                   seed: Trajectory | None = None) -> Trajectory:
     """Solve the forward problem by Pontryagin's boundary value problem.
 
     Parameters
@@ -334,7 +308,7 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         Final state: required when some component is fixed (entries of free
         components are ignored), None for ``terminal == "free"``.  Free
         components get ``p_i(tf) = 0``.
-    seed : Trajectory, optional
+    warm_start : Trajectory, optional
         Initial guess with a costate, normally the collocation solution
         (``solve_forward(..., method="indirect")`` passes it).  Its sample
         times are the initial BVP mesh, its input the starting point of the
@@ -373,14 +347,14 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     Raises
     ------
     ValueError
-        Bad input, input bounds, a seed without costate.
+        Bad input, input bounds, a warm start without costate.
     ForwardSolveError
         ``solve_bvp`` did not converge (``status`` its message,
         ``iterations`` its ``niter``), or ``H_u = 0`` could not be solved
         for ``u`` with ``H_uu > 0`` along an iterate.  With
         ``raise_on_failure=False`` the trajectory is returned instead; when
         the failure is in the input elimination there is no iterate and the
-        seed is returned, resampled, with ``stats.success == False``.
+        warm start is returned, resampled, with ``stats.success == False``.
 
     Notes
     -----
@@ -412,19 +386,19 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     tol = float(tol)
     if not (np.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be a positive number, got {tol}")
-    if isinstance(max_nodes, bool) or not isinstance(max_nodes, (int, np.integer)) \
-            or max_nodes < 2:
-        raise ValueError(f"max_nodes must be an integer >= 2, got {max_nodes!r}")
-    bvp_opts = _check_options(solve_bvp_kwargs, _RESERVED_BVP, "solve_bvp_kwargs")
+    max_nodes = check_int(max_nodes, "max_nodes", 2)
+    bvp_opts = check_options(solve_bvp_kwargs, _RESERVED_BVP, "solve_bvp_kwargs")
+    seed = renamed_option("seed", seed, "warm_start", warm_start, None, "solve_indirect")
     if seed is None:
-        from . import solve_forward
-        seed = solve_forward(problem, c, x0, xf, method="collocation")
+        seed = solve_collocation(problem, c, x0, xf, mesh=Mesh.make(),
+                                 ipopt_options=dict(DEFAULT_IPOPT_OPTIONS), warm_start=None,
+                                 raise_on_failure=True)
     if not isinstance(seed, Trajectory):
-        raise ValueError(f"seed must be a Trajectory, got {type(seed).__name__}")
-    seed.check_problem(problem, "seed")
+        raise ValueError(f"warm_start must be a Trajectory, got {type(seed).__name__}")
+    seed.check_problem(problem, "warm_start")
     if seed.costate is None:
-        raise ValueError("seed must carry a costate (e.g. a collocation solution)")
-    _check_horizon(problem, seed, "seed")
+        raise ValueError("warm_start must carry a costate (e.g. a collocation solution)")
+    check_horizon(problem, seed, "warm_start")
 
     n = problem.n_states
     t0 = problem.t0
@@ -638,7 +612,7 @@ def _bvp_trajectory(problem, c, sol, d: np.ndarray, seed: Trajectory,
     x_pp = PPoly(coef[:, :, :n], t, extrapolate=True)
     p_pp = PPoly(coef[:, :, n:], t, extrapolate=True)
     u_pp = CubicHermiteSpline(t, u, dudt, axis=0)
-    traj = Trajectory._from_interpolants(t, x, u, p, x_pp, u_pp, p_pp, quad_points=4,
+    traj = Trajectory.from_interpolants(t, x, u, p, x_pp, u_pp, p_pp, quad_points=4,
                                          breaks=t)
     return traj, float(np.min(el.min_eig_Huu))
 
@@ -732,7 +706,7 @@ def integrate_extremal(problem: "OptimalControlProblem", weights, x0, p0, *,
         raise ValueError(f"u_guess must be a finite array of length n_inputs={m}, "
                          f"got shape {u_guess.shape}")
     opts = dict(DEFAULT_EXTREMAL_IVP)
-    opts.update(_check_options(solve_ivp_kwargs, _RESERVED_IVP, "solve_ivp_kwargs"))
+    opts.update(check_options(solve_ivp_kwargs, SOLVE_IVP_RESERVED, "solve_ivp_kwargs"))
 
     last_u = u_guess.copy()
     # Inputs met along the integration: the starting points of the vectorized
@@ -770,7 +744,7 @@ def integrate_extremal(problem: "OptimalControlProblem", weights, x0, p0, *,
     u = el.u
     dudt = input_rate(problem, c, t_eval, x, u, p)
     xdot, pdot = el.F[:, :n], el.F[:, n:]
-    traj = Trajectory._from_interpolants(
+    traj = Trajectory.from_interpolants(
         t_eval, x, u, p, CubicHermiteSpline(t_eval, x, xdot, axis=0),
         CubicHermiteSpline(t_eval, u, dudt, axis=0),
         CubicHermiteSpline(t_eval, p, pdot, axis=0), quad_points=4, breaks=t_eval)

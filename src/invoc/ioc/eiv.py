@@ -58,8 +58,9 @@ import numpy as np
 
 from ..errors import IdentifiabilityWarning, IOCSolveError
 from .._blas import apply_solver_threads
+from .._channels import channel_names
 from .._interrupt import solve_nlp
-from .._validate import check_ipopt_options
+from .._validate import HORIZON_RTOL, check_index, check_ipopt_options
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
 from ..trajectory import SolverStats, Trajectory
 from ._uncertainty import WeightCovariance, constrained_least_squares_covariance
@@ -84,7 +85,7 @@ class _Data:
 
 def _as_data(problem, obs, i: int) -> _Data:
     n, m = problem.n_states, problem.n_inputs
-    names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
+    names = channel_names(n, m)
     if isinstance(obs, Trajectory):
         obs.check_problem(problem, f"observation {i}")
         return _Data(obs.t, np.hstack([obs.x, obs.u]), np.arange(n + m), names)
@@ -171,17 +172,17 @@ class _Block:
         self.P = ca.MX.sym("P", n, Nc + 1) if optimality else None
         T = ca.DM(grid.t_colloc).T
         Xc = self.X[:, 1:]
-        g = [ca.vec(ca.mtimes(self.X, grid.D) - problem._mapped("f", Nc)(T, Xc, self.U))]
+        g = [ca.vec(grid.dynamics_defects(problem, self.X, self.U, T))]
         if optimality:
             Pc = self.P[:, 1:]
-            out = problem._mapped("pontryagin", Nc)(T, Xc, self.U, Pc, c)
+            out = problem.mapped("pontryagin", Nc)(T, Xc, self.U, Pc, c)
             pdot, Hu = out[1], out[2]
             g.append(ca.vec(ca.mtimes(self.P, grid.D) - pdot))
             g.append(ca.vec(Hu))
             if transversality:
                 g.append(self.P[:, -1])
             if free_final_time:
-                g.append(ca.vec(problem._mapped("hamiltonian", Nc)(T, Xc, self.U, Pc, c)))
+                g.append(ca.vec(problem.mapped("hamiltonian", Nc)(T, Xc, self.U, Pc, c)))
         self.g = ca.vertcat(*g)
         Ex, Eu = grid.interpolation_matrices(data.t)
         model = ca.vertcat(ca.mtimes(self.X, Ex.T), ca.mtimes(self.U, Eu.T))   # (n+m, S)
@@ -205,11 +206,8 @@ class _Block:
         return np.concatenate([data.values.ravel(), 1.0 / sigma[data.channels]])
 
     def unpack(self, w, n, m):
-        Nc = self.grid.Nc
-        X = w[: n * (Nc + 1)].reshape(Nc + 1, n)
-        U = w[n * (Nc + 1): n * (Nc + 1) + m * Nc].reshape(Nc, m)
-        P = w[n * (Nc + 1) + m * Nc:].reshape(Nc + 1, n) if self.P is not None else None
-        return X, U, P
+        X, U, rest = self.grid.unpack(w, n, m)
+        return X, U, rest.reshape(self.grid.Nc + 1, n) if self.P is not None else None
 
     def size(self, n, m):
         Nc = self.grid.Nc
@@ -247,16 +245,12 @@ def _cached_solver(problem, key, build):
 
     Returns the cached value and whether it was built now.
     """
-    from collections import OrderedDict
-    cache = problem.__dict__.setdefault("_eiv_solvers", OrderedDict())
-    value = cache.pop(key, None)
-    fresh = value is None
-    if fresh:
-        value = build()
-    cache[key] = value
-    while len(cache) > SOLVER_CACHE_SIZE:
-        cache.popitem(last=False)
-    return value, fresh
+    built = []
+
+    def build_once():
+        built.append(True)
+        return build()
+    return problem.cache(("eiv", key), build_once, size=SOLVER_CACHE_SIZE), bool(built)
 
 
 @lru_cache(maxsize=64)
@@ -282,8 +276,8 @@ def _options_key(options: dict) -> tuple:
 
 
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
-            degree: int = 6, normalization_index: int = 0, normalization_value: float = 1.0,
-            nonnegative: bool = False, transversality: bool | None = None,
+            degree: int = 6, normalization: str = "first", normalization_index: int = 0,
+            normalization_value: float = 1.0, nonnegative: bool = False, transversality: bool | None = None,
             final_time: str = "fixed", initial_weights=None,
             input_regularization: float = 1e-8, ipopt_options: dict | None = None,
             raise_on_failure: bool = True) -> IOCResult:
@@ -306,12 +300,15 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         Collocation intervals per observation; default
         ``clip(samples / 4, 10, 200)``, so nodes lie near the samples.
     degree : int
-        Collocation points per interval (default 6; with the default
-        intervals the discretization error of noise-free unicycle and LQR
-        data is below 1e-9 in the weights).
+        Collocation points per interval (default 6; measured:
+        ``docs/measured-choices.md``).
+    normalization : {"first"}
+        The residual method's ``"first"``: ``c[normalization_index] =
+        normalization_value`` (default ``c[0] = 1``, the dissertation's).  The
+        other normalizations are not offered: the fixed weight is what makes
+        the estimate's covariance well defined.
     normalization_index, normalization_value
-        As the residual method's ``normalization="first"``: the weight fixed: ``c[normalization_index] =
-        normalization_value`` (default ``c[0] = 1``, the dissertation's).
+        The weight fixed and its value.
     nonnegative : bool
         Constrain ``c >= 0``.
     transversality : bool, optional
@@ -355,9 +352,10 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     if not obs_list:
         raise ValueError("observations is empty")
     n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
-    if isinstance(normalization_index, bool) or not 0 <= int(normalization_index) < k:
-        raise ValueError(f"normalization_index must be in [0, {k}), got {normalization_index!r}")
-    normalization_index = int(normalization_index)
+    if normalization != "first":
+        raise ValueError(f"normalization must be 'first' for method='eiv', got "
+                         f"{normalization!r}")
+    normalization_index = check_index(normalization_index, "normalization_index", k)
     if not np.isfinite(normalization_value) or normalization_value == 0:
         raise ValueError(f"normalization_value must be finite and nonzero, got {normalization_value}")
     if final_time not in ("fixed", "free"):
@@ -370,7 +368,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         if len(d.t) < 8:
             raise ValueError(f"observation {i} has {len(d.t)} samples; at least 8 are needed")
         span = problem.tf - problem.t0
-        if d.t[0] < problem.t0 - 1e-9 * span or d.t[-1] > problem.tf + 1e-9 * span:
+        if d.t[0] < problem.t0 - HORIZON_RTOL * span or d.t[-1] > problem.tf + HORIZON_RTOL * span:
             raise ValueError(f"observation {i} has samples outside the horizon "
                              f"[{problem.t0}, {problem.tf}]")
     sigma = _noise_levels(problem, data, noise_levels)
@@ -516,7 +514,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         t = g.t_nodes
         stats = SolverStats("eiv", success, status, int(st.get("iter_count", -1)), 0.0, None,
                             {"mesh_intervals": g.Ni, "degree": g.d})
-        trajectories.append(Trajectory._from_interpolants(
+        trajectories.append(Trajectory.from_interpolants(
             t, X, np.vstack([u_pp(t[:1]), U]), P, x_pp, u_pp, p_pp, stats=stats,
             quad_points=g.d + 1, breaks=g.edges))
         Ex, Eu = g.interpolation_matrices(d.t)
@@ -535,12 +533,12 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                                f"the Jacobians could not be evaluated: {exc}")
     diag = _identifiability(problem, trajectories, normalization_index, normalization_value,
                             transversality, final_time)
-    names = tuple(f"x{j + 1}" for j in range(n)) + tuple(f"u{j + 1}" for j in range(m))
+    names = channel_names(n, m)
     measured = sorted({int(ch) for d in data for ch in d.channels})
     return IOCResult(
         weights=weights, method="eiv", success=success,
-        message=f"IPOPT: {status}", normalization=f"c[{normalization_index}] = {normalization_value:g}",
-        residual=gof, residual_per_observation=np.array(per_obs), costates=trajectories,
+        message=f"IPOPT: {status}", normalization="first",
+        residual=gof, residual_measure="goodness_of_fit", residual_per_observation=np.array(per_obs), costates=trajectories,
         eigenvalues=diag.eigenvalues, condition=diag.condition,
         unidentified=list(diag.unidentified),
         n_forward_solves=0, n_iterations=int(st.get("iter_count", -1)),
@@ -549,10 +547,12 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         noise_levels={names[j]: float(sigma[j]) for j in measured},
         goodness_of_fit=gof, standard_errors=unc.standard_errors, covariance=unc.covariance,
         options=dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
-                     normalization_index=normalization_index, normalization_value=normalization_value,
+                     normalization=normalization, normalization_index=normalization_index,
+                     normalization_value=normalization_value,
                      nonnegative=nonnegative, transversality=transversality,
                      final_time=final_time),
-        extra={"start": start_kind, "initial_weights": c0, "starts_tried": tried,
+        extra={"normalization_detail": f"c[{normalization_index}] = {normalization_value:g}",
+               "start": start_kind, "initial_weights": c0, "starts_tried": tried,
                "solver_cached": not built[-1],
                "initialization_solvers_cached": int(sum(not b for b in built[:-1])),
                "initialization_failures": init_failures,

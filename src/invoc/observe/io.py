@@ -45,7 +45,6 @@ from __future__ import annotations
 import csv
 import io
 import os
-import tempfile
 import zipfile
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -55,8 +54,8 @@ import numpy as np
 from .._files import atomic_write
 from .._npz import NpzError, load_npz_arrays
 from ..trajectory import Trajectory
-from .samples import Samples, channel_names, parse_channel
-from .splines import MIN_SAMPLES_INTERPOLATION, MIN_SAMPLES_SMOOTHING, _smoothing_spec
+from .samples import Samples, channel_names, from_samples, parse_channel
+from .splines import MIN_SAMPLES_INTERPOLATION, MIN_SAMPLES_SMOOTHING, smoothing_spec
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -492,14 +491,13 @@ def read_observations(path: str | os.PathLike,
         spanning the problem's horizon); the message names file, line and
         column.
     """
-    from .splines import from_samples
 
     path, npz, groups, channels = _read_groups(path, problem)
     complete = _is_complete(channels, problem)
     if not complete:
         min_samples = MIN_SAMPLES_INTERPOLATION
     else:
-        spec = _smoothing_spec(smoothing, len(channels))
+        spec = smoothing_spec(smoothing, len(channels))
         min_samples = (MIN_SAMPLES_INTERPOLATION if all(s == 0 for s in spec)
                        else MIN_SAMPLES_SMOOTHING)
     out = []

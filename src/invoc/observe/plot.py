@@ -8,14 +8,14 @@ a plot is made.  Figures are drawn on the Agg canvas directly, without
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._files import atomic_write
 from ..trajectory import Trajectory
-from .samples import Samples
+from .samples import Samples, channel_names
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -23,7 +23,8 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["plot_observations", "save_figure"]
 
 
-def _matplotlib():
+def require_matplotlib():
+    """matplotlib's ``Figure`` and ``FigureCanvasAgg``, or an ImportError saying how to install it."""
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -38,17 +39,8 @@ def save_figure(fig, path: str | os.PathLike, dpi: int = 120) -> None:
     path = os.fspath(path)
     if not path.lower().endswith(".png"):
         raise ValueError(f"plot path must end in .png, got {path!r}")
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix="." + os.path.basename(path) + ".",
-                               suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=dpi)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+    with atomic_write(path, "wb") as fh:
+        fig.savefig(fh, format="png", dpi=dpi)
 
 
 def plot_observations(problem: "OptimalControlProblem", observations,
@@ -84,7 +76,7 @@ def plot_observations(problem: "OptimalControlProblem", observations,
     ImportError
         matplotlib is not installed.
     """
-    Figure, FigureCanvasAgg = _matplotlib()
+    Figure, FigureCanvasAgg = require_matplotlib()
     if isinstance(observations, Trajectory):
         observations = [observations]
     observations = list(observations)
@@ -98,6 +90,7 @@ def plot_observations(problem: "OptimalControlProblem", observations,
     n, m = problem.n_states, problem.n_inputs
     names = list(problem.state_names) + list(problem.input_names)
     rows = n + m
+    channels = channel_names(n, m)
     fig = Figure(figsize=(8.0, 1.9 * rows + 0.8), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, 1, sharex=True, squeeze=False)[:, 0]
@@ -114,7 +107,7 @@ def plot_observations(problem: "OptimalControlProblem", observations,
             pv = np.hstack([pred.state_at(tp), pred.input_at(tp)])
         for j in range(rows):
             ax = axes[j]
-            channel = f"x{j + 1}" if j < n else f"u{j - n + 1}"
+            channel = channels[j]
             if isinstance(raw, Samples) and raw.has(channel):
                 ax.plot(raw.t, raw.channel(channel), ".", ms=3, color=colors[i], alpha=0.5,
                         label=f"{labels[i]}: samples" if j == 0 else None)
