@@ -311,8 +311,8 @@ def check_ipopt_options(options, defaults: dict | None = None,
             # The last line reads ".../ipopt_interface.cpp:320: No such IPOPT option: x".
             last = str(exc).strip().splitlines()[-1]
             reason = last.split(".cpp:", 1)[-1].split(": ", 1)[-1]
-            raise ValueError(f"{arg}: IPOPT refused the options {options!r}: "
-                             f"{reason}") from None
+            raise ValueError(f"{arg}: {reason} (IPOPT refused the options "
+                             f"{options!r})") from None
         _IPOPT_CHECKED[key] = None
         while len(_IPOPT_CHECKED) > 64:
             _IPOPT_CHECKED.pop(next(iter(_IPOPT_CHECKED)))
