@@ -162,11 +162,13 @@ def _noise_levels(problem, data: list[_Data], noise_levels) -> np.ndarray:
 class _Block:
     """The collocation variables of one observation and their constraints."""
 
-    def __init__(self, problem, grid: LGRGrid, data: _Data, sigma: np.ndarray, c, *,
-                 transversality: bool, free_final_time: bool, optimality: bool,
+    def __init__(self, problem, grid: LGRGrid, data: _Data, c, *,
+                 transversality, free_final_time: bool, optimality: bool,
                  input_reg: float):
         n, m, Nc = problem.n_states, problem.n_inputs, grid.Nc
-        self.grid, self.data = grid, data
+        # Only the structure of `data` (sample times, channels) enters: the
+        # values are parameters, so a cached block holds no data of its own.
+        self.grid = grid
         self.X = ca.MX.sym("X", n, Nc + 1)
         self.U = ca.MX.sym("U", m, Nc)
         self.P = ca.MX.sym("P", n, Nc + 1) if optimality else None
@@ -179,10 +181,15 @@ class _Block:
             pdot, Hu = out[1], out[2]
             g.append(ca.vec(ca.mtimes(self.P, grid.D) - pdot))
             g.append(ca.vec(Hu))
-            if transversality:
-                g.append(self.P[:, -1])
+            ends = np.flatnonzero(np.broadcast_to(np.asarray(transversality, bool), (n,)))
+            if ends.size:        # p_i(tf) = 0 for the components with a free end
+                g.append(self.P[ends.tolist(), -1])
             if free_final_time:
-                g.append(ca.vec(problem.mapped("hamiltonian", Nc)(T, Xc, self.U, Pc, c)))
+                # H(tf) = 0, the free-time condition.  Along the trajectory H
+                # is then constant up to the discretization (time-invariant
+                # problems): imposing H = 0 at every point as well would
+                # over-determine the discrete system.
+                g.append(problem.hamiltonian(T[-1], Xc[:, -1], self.U[:, -1], Pc[:, -1], c))
         self.g = ca.vertcat(*g)
         Ex, Eu = grid.interpolation_matrices(data.t)
         model = ca.vertcat(ca.mtimes(self.X, Ex.T), ca.mtimes(self.U, Eu.T))   # (n+m, S)
@@ -278,7 +285,7 @@ def _options_key(options: dict) -> tuple:
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
             degree: int = 6, normalization: str = "first", normalization_index: int = 0,
             normalization_value: float = 1.0, nonnegative: bool = False, transversality: bool | None = None,
-            final_time: str = "fixed", initial_weights=None,
+            final_time: str | None = None, initial_weights=None, initial_trajectories=None,
             input_regularization: float = 1e-8, ipopt_options: dict | None = None,
             raise_on_failure: bool = True) -> IOCResult:
     """Errors-in-variables IOC on samples of some or all channels.
@@ -312,12 +319,27 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     nonnegative : bool
         Constrain ``c >= 0``.
     transversality : bool, optional
-        Impose ``p(tf) = 0``; default when ``problem.terminal == "free"``.
-    final_time : {"fixed", "free"}
-        ``"free"`` imposes ``H = 0`` along each trajectory (time-invariant
-        problems), as the residual method's option of the same name.
+        Impose ``p_i(tf) = 0`` on the free components of
+        ``problem.terminal`` (on every component when none is free); default
+        when some component is free.
+    final_time : {"fixed", "free"} or None
+        ``"free"`` imposes ``H(tf) = 0`` on each trajectory (for a
+        time-invariant problem ``H`` is then zero along all of it, as the
+        residual method's option of the same name imposes).
+        Default (None): ``"free"`` for a problem with ``tf="free"``.  Then
+        each observation's horizon ends at its last sample (the time the
+        walker, say, reached the goal), which must lie in ``tf_bounds``.
     initial_weights : array_like (k,), optional
         Start from these weights instead of the residual method's.
+    initial_trajectories : Trajectory or list of them, optional
+        One full-state trajectory per observation (e.g. a reconstruction
+        from the measured channels by differential flatness) to start from
+        instead of the dynamics-constrained initialization fit (1).  The
+        residual method on them gives the starting weights and costates
+        (unless ``initial_weights`` is given).  Systems with many unmeasured
+        states converge from a good reconstruction in a few dozen iterations
+        where the fit from the measured channels alone (unmeasured states and
+        inputs starting at zero) may not converge at all.
     input_regularization : float
         Weight of ``mean(u^2)`` in the initialization fit only (not in the
         final problem); it keeps inputs that the data do not determine finite.
@@ -358,40 +380,74 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     normalization_index = check_index(normalization_index, "normalization_index", k)
     if not np.isfinite(normalization_value) or normalization_value == 0:
         raise ValueError(f"normalization_value must be finite and nonzero, got {normalization_value}")
+    if final_time is None:
+        final_time = "free" if problem.free_final_time else "fixed"
     if final_time not in ("fixed", "free"):
-        raise ValueError(f"final_time must be 'fixed' or 'free', got {final_time!r}")
+        raise ValueError(f"final_time must be 'fixed', 'free' or None, got {final_time!r}")
     free_final_time = final_time == "free"
+    free_end = problem.terminal_free
     if transversality is None:
-        transversality = problem.terminal == "free"
+        transversality = bool(free_end.any())
+    # Where p_i(tf) = 0: the free components (every one when none is free).
+    end_mask = (free_end if free_end.any() else np.ones(n, bool)) if transversality \
+        else np.zeros(n, bool)
     data = [_as_data(problem, obs, i) for i, obs in enumerate(obs_list)]
+    ends = []
     for i, d in enumerate(data):
         if len(d.t) < 8:
             raise ValueError(f"observation {i} has {len(d.t)} samples; at least 8 are needed")
+        if problem.free_final_time:
+            # Each observation ends where its samples end.
+            lo, hi = problem.tf_bounds
+            span = hi - problem.t0
+            if d.t[0] < problem.t0 - 1e-9 * span or not lo <= d.t[-1] <= hi:
+                raise ValueError(f"observation {i} spans [{d.t[0]}, {d.t[-1]}]: with a free "
+                                 f"final time it must start at or after t0={problem.t0} and "
+                                 f"end (its final time) in tf_bounds={problem.tf_bounds}")
+            ends.append(float(d.t[-1]))
+            continue
         span = problem.tf - problem.t0
         if d.t[0] < problem.t0 - HORIZON_RTOL * span or d.t[-1] > problem.tf + HORIZON_RTOL * span:
             raise ValueError(f"observation {i} has samples outside the horizon "
                              f"[{problem.t0}, {problem.tf}]")
+        ends.append(problem.tf)
     sigma = _noise_levels(problem, data, noise_levels)
     # A solve that has not converged in 200 iterations is going astray (it
     # converges in 5-40 from a good start); the next start is a better use of
     # the time.
     opts = check_ipopt_options(ipopt_options, dict(DEFAULT_IPOPT_OPTIONS, max_iter=200))
     grids = []
-    for d in data:
+    for d, tf in zip(data, ends):
         Ni = intervals if intervals is not None else int(np.clip(-(-len(d.t) // 4), 10, 200))
-        grids.append(_grid(float(problem.t0), float(problem.tf), Ni, int(degree)))
+        grids.append(_grid(float(problem.t0), float(tf), Ni, int(degree)))
 
     # (1) dynamics-constrained fit of each observation: completes the channels.
     # It runs on a coarse mesh (about one interval per 12 samples): with the
     # input free, a mesh as fine as the final one would interpolate the noise
     # and give the residual method a wiggly start.
     fits, n_values, init_failures, built = [], 0, [], []
+    if initial_trajectories is not None:
+        guesses = (list(initial_trajectories)
+                   if isinstance(initial_trajectories, (list, tuple)) else [initial_trajectories])
+        if len(guesses) != len(data):
+            raise ValueError(f"initial_trajectories has {len(guesses)} trajectories for "
+                             f"{len(data)} observations")
+        for i, (grid, tr) in enumerate(zip(grids, guesses)):
+            if not isinstance(tr, Trajectory):
+                raise ValueError(f"initial_trajectories[{i}] is a {type(tr).__name__}, "
+                                 f"not a Trajectory")
+            tr.check_problem(problem, f"initial_trajectories[{i}]")
+            fits.append((tr.state_at(grid.t_nodes), tr.input_at(grid.t_colloc),
+                         tr.input_at(grid.t_nodes)))
     for i, (grid, d) in enumerate(zip(grids, data)):
-        coarse = _grid(float(problem.t0), float(problem.tf),
+        if initial_trajectories is not None:
+            n_values += d.values.size
+            continue
+        coarse = _grid(float(problem.t0), float(grid.t_nodes[-1]),
                        int(np.clip(len(d.t) // 12, 4, 50)), grid.d)
 
         def build_fit(coarse=coarse, d=d):
-            blk = _Block(problem, coarse, d, sigma, None, transversality=False,
+            blk = _Block(problem, coarse, d, None, transversality=False,
                          free_final_time=False, optimality=False,
                          input_reg=input_regularization)
             nlp = {"x": ca.vertcat(*blk.vars), "p": ca.vertcat(*blk.params),
@@ -433,7 +489,8 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                 res = fit_residual(problem, trajs, normalization="first",
                                    normalization_index=normalization_index,
                                    normalization_value=normalization_value,
-                                   transversality=transversality, final_time=final_time)
+                                   transversality=bool(end_mask.any()),
+                                   final_time=final_time)
             if not np.all(np.isfinite(res.weights)):
                 raise IOCSolveError("non-finite starting weights")
             starts.append(("residual", np.asarray(res.weights, float),
@@ -450,7 +507,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     # turn until one converges.
     def build_full():
         c = ca.MX.sym("c", k)
-        blocks = [_Block(problem, g, d, sigma, c, transversality=transversality,
+        blocks = [_Block(problem, g, d, c, transversality=end_mask,
                          free_final_time=free_final_time, optimality=True, input_reg=0.0)
                   for g, d in zip(grids, data)]
         J = sum(b.sq for b in blocks) / sum(b.n_values for b in blocks)
@@ -470,7 +527,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         return blocks, w, params, g_all, solver, jac
 
     full_key = ("eiv", tuple(_structure_key(g, d) for g, d in zip(grids, data)),
-                bool(transversality), bool(free_final_time), _options_key(opts))
+                tuple(bool(v) for v in end_mask), bool(free_final_time), _options_key(opts))
     (blocks, w, params, g_all, solver, jac), fresh = _cached_solver(problem, full_key,
                                                                     build_full)
     built.append(fresh)
@@ -532,7 +589,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         unc = WeightCovariance(np.full((k, k), np.nan), np.full(k, np.nan),
                                f"the Jacobians could not be evaluated: {exc}")
     diag = _identifiability(problem, trajectories, normalization_index, normalization_value,
-                            transversality, final_time)
+                            bool(end_mask.any()), final_time)
     names = channel_names(n, m)
     measured = sorted({int(ch) for d in data for ch in d.channels})
     return IOCResult(
