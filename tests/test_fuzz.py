@@ -180,3 +180,25 @@ def test_cli_arguments_give_an_exit_status_not_a_traceback(tmp_path, monkeypatch
         rc = exc.code
     assert rc in (0, 1, 2, None)
     assert "Traceback" not in capsys.readouterr().err
+
+
+_PED_FIELDS = st.sampled_from(["0", "10", "20", "15", "-10", "1e30", "3", "1.5", "-2.25",
+                               "nan", "inf", "x", "", "10.0", "1e-300", "#"])
+
+
+@FUZZ
+@given(lines=st.lists(st.lists(_PED_FIELDS, min_size=0, max_size=5), max_size=10),
+       sep=st.sampled_from(["\t", " ", "  ", ","]),
+       eol=st.sampled_from(["\n", "\r\n", "\r"]))
+def test_pedestrian_track_reader_raises_only_its_documented_error(tmp_path, lines, sep, eol):
+    from invoc.observe.pedestrians import read_pedestrian_tracks
+    path = tmp_path / "tracks.txt"
+    path.write_text(eol.join(sep.join(fields) for fields in lines), newline="")
+    try:
+        tracks = read_pedestrian_tracks(path)
+    except ValueError as exc:             # ObservationFileError is a ValueError
+        assert str(path) in str(exc)
+    else:
+        for track in tracks:
+            assert np.all(np.isfinite(track.xy)) and np.all(np.diff(track.t) > 0)
+    assert os.listdir(tmp_path) == ["tracks.txt"]
