@@ -89,6 +89,17 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
     -------
     IOCResult
     """
+    # A problem class may bring its own implementations of the methods (the
+    # geometric rod of invoc.systems.rod): its ``ioc_methods`` table of
+    # "module:function" entries, imported on use.
+    custom = getattr(problem, "ioc_methods", None)
+    if custom is not None:
+        if method not in custom:
+            raise ValueError(f"method must be one of {sorted(custom)} for "
+                             f"{type(problem).__name__}, got {method!r}")
+        import importlib
+        module, func = custom[method].split(":")
+        return getattr(importlib.import_module(module), func)(problem, observations, **options)
     table = DISCRETE_METHODS if isinstance(problem, DiscreteOptimalControlProblem) else METHODS
     if method not in table:
         kind = " for a discrete-time problem" if table is DISCRETE_METHODS else ""
