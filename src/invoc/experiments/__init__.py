@@ -1,4 +1,4 @@
-"""The experiments of chapters 2 and 5, runnable (chapter 2: resumable).
+"""The experiments of chapters 2, 3 and 5, runnable (chapter 2: resumable).
 
 Each experiment is a function ``(out, *, trials, systems, methods, jobs,
 seed, quick, progress) -> pandas.DataFrame`` (one row per unit) that writes
@@ -18,6 +18,7 @@ from .common import COLORS, METHODS, SYSTEMS
 from .discrete import fig_c_4, quadrotor_discrete, table_c_1
 from .figures import (NOISE_METHODS, fig_2_5, fig_2_6, fig_2_7, fig_2_8, fig_2_9,
                       noise_robustness, scaling)
+from .rod import fig_3_4, table_3_1, table_3_2
 from .runner import backend as backend_context
 from .table21 import table_2_1
 from .table41 import table_4_1
@@ -68,6 +69,14 @@ EXPERIMENTS = {
     "quadrotor-discrete": _Spec(quadrotor_discrete, "discrete residual and "
                                 "errors-in-variables IOC on the 13-state discrete quadrotor",
                                 5, 1, ("residual", "eiv")),
+    "table-3.1": _Spec(table_3_1, "Kirchhoff rod, perfect observations, all four methods "
+                       "(Table 3.1)", 50, 1, ("mombaur", "abbeel", "ratliff", "residual"),
+                       ("rod",)),
+    "table-3.2": _Spec(table_3_2, "lab-like steel cable: Tables 3.2 and 3.3, gravity / "
+                       "noise / sparsity ablation, precision against markers", 3, 1,
+                       ("mombaur", "abbeel", "ratliff", "residual", "eiv"), ("rod",)),
+    "fig-3.4": _Spec(fig_3_4, "3-D plot: markers, reconstructed and predicted cable",
+                     1, 1, ("residual", "eiv"), ("rod",)),
 }
 
 
