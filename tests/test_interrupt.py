@@ -8,6 +8,7 @@ good.  Each test interrupts a solve that would otherwise run for minutes
 lands inside IPOPT.
 """
 
+import contextlib
 import os
 import signal
 import threading
@@ -21,45 +22,56 @@ from invoc.experiments.runner import run_units
 from invoc.experiments.store import ResultStore
 from invoc.systems import unicycle
 
-#: Tolerances IPOPT cannot reach: the solve runs for seconds (300 iterations)
-#: unless interrupted.
+#: Tolerances IPOPT cannot reach: on the default mesh the solve runs for
+#: thousands of iterations (many seconds) unless interrupted.
 ENDLESS = {"tol": 1e-300, "acceptable_iter": 0, "acceptable_tol": 1e-300,
            "constr_viol_tol": 1e-300, "dual_inf_tol": 1e-300, "compl_inf_tol": 1e-300,
-           "max_iter": 300}
-W, X0 = [1.0, 1.0, 1.0, 1.0], [1.0, -1.0, 0.5]
+           "max_iter": 3000}
+W, X0 = [1.0, 1.0, 1.0, 0.01], [3.0, -3.0, 2.5]
 
 
+@contextlib.contextmanager
 def _sigint_after(seconds):
+    """SIGINT to this process after ``seconds``, never after the block has ended.
+
+    A signal left pending would interrupt whatever test runs next.
+    """
     timer = threading.Timer(seconds, os.kill, (os.getpid(), signal.SIGINT))
     timer.start()
-    return timer
+    try:
+        yield
+    finally:
+        timer.cancel()
+        timer.join()
+        try:                 # a signal sent just before the cancel lands here
+            time.sleep(0.1)
+        except KeyboardInterrupt:
+            pass
 
 
 def _endless_solve(problem, **kwargs):
-    return invoc.solve_forward(problem, W, X0, intervals=10, degree=8, ipopt_options=ENDLESS,
+    return invoc.solve_forward(problem, W, X0, ipopt_options=ENDLESS,
                                **kwargs)
 
 
 def _build_endless(problem):
     """Build (and cache) the endless NLP, so that a later signal lands inside IPOPT."""
-    _sigint_after(0.3)
     try:
-        _endless_solve(problem, raise_on_failure=False)
-        time.sleep(1.0)         # a signal that came after the solve lands here
+        with _sigint_after(0.3):
+            _endless_solve(problem, raise_on_failure=False)
     except KeyboardInterrupt:
         pass
 
 
 def test_ctrl_c_inside_ipopt_raises_keyboard_interrupt():
     problem = unicycle()
-    invoc.solve_forward(problem, W, X0, intervals=10, degree=8)   # build outside the timing
+    _build_endless(problem)                     # build outside the timing
     start = time.perf_counter()
-    _sigint_after(0.5)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt), _sigint_after(0.5):
         _endless_solve(problem)
     assert time.perf_counter() - start < 30, "the solve must stop at the interrupt"
     # The handler is restored: the next solve works as usual.
-    assert invoc.solve_forward(problem, W, X0, intervals=10, degree=8).stats.success
+    assert invoc.solve_forward(problem, [1.0, 1.0, 1.0, 1.0], [1.0, -1.0, 0.5]).stats.success
 
 
 _PROBLEM = unicycle()
@@ -67,11 +79,10 @@ _PROBLEM = unicycle()
 
 def _endless_worker(unit):
     if unit["i"] == 1:
-        _endless_solve(_PROBLEM)              # prebuilt: the signal lands in IPOPT
+        with _sigint_after(0.5):
+            _endless_solve(_PROBLEM)          # prebuilt: the signal lands in IPOPT
     else:
-        invoc.solve_forward(_PROBLEM, W, X0, intervals=10, degree=8)
-    if unit["i"] == 0:
-        _sigint_after(0.5)
+        invoc.solve_forward(_PROBLEM, [1.0, 1.0, 1.0, 1.0], [1.0, -1.0, 0.5])
     return {"value": float(unit["i"])}
 
 
@@ -93,11 +104,10 @@ def _hashes(store):
 
 def test_ctrl_c_stops_a_fit():
     problem = unicycle()
-    exact = invoc.solve_forward(problem, [0.5, 0.8, 0.3, 0.6], [1.5, -2.0, 0.7])
-    options = {"intervals": 10, "degree": 8, "ipopt_options": ENDLESS}
+    exact = invoc.solve_forward(problem, W, X0)
+    options = {"ipopt_options": ENDLESS}
     _build_endless(problem)
-    _sigint_after(1.5)
     start = time.perf_counter()
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(KeyboardInterrupt), _sigint_after(1.0):
         invoc.fit(problem, exact, method="mombaur", max_evaluations=3, forward_options=options)
     assert time.perf_counter() - start < 30
