@@ -112,6 +112,7 @@ nav:
   - Results:
       - Gallery: gallery.md
       - Chapter 2 reproduced: results/README.md
+      - "Chapter 3: the Kirchhoff rod": results/chapter-3.md
       - "Chapter 4: walking paths": results/walking.md
   - Technical notes:
       - The residual method: residual.md
