@@ -3,8 +3,8 @@
 ``docs/gallery.md`` describes each reproduced table and figure with the
 published numbers and the command that regenerates it, and includes the
 tables themselves with lines of the form ``--8<-- "docs/results/NAME.md"``.
-At build time each such line is replaced by the file's text: its title line
-(``# ...``) becomes a bold paragraph, so that the gallery's headings stay its
+At build time each such line is replaced by the file's text: its headings
+(``# ...``) become bold paragraphs, so that the gallery's headings stay its
 own, and its relative links are rewritten to point into ``results/``. The
 tables are therefore shown as their experiments wrote them, never copied.
 
@@ -30,7 +30,9 @@ def results_text(name: str) -> str:
     if not path.is_file():
         raise FileNotFoundError(f"{GALLERY} includes docs/results/{name}, which does not exist")
     text = path.read_text()
-    text = re.sub(r"\A# (.+)$", r"**\1**", text.lstrip(), count=1, flags=re.M)
+    # Every heading of the included file becomes a bold paragraph: the
+    # gallery's headings (and its table of contents) stay its own.
+    text = re.sub(r"^#{1,6} (.+?)\s*#*$", r"**\1**", text.strip(), flags=re.M)
     return LINK.sub(r"\1results/\2", text).rstrip() + "\n"
 
 
