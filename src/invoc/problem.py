@@ -32,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from ._cache import LRUCache
-from ._validate import check_int, same_time
+from ._validate import as_float_array, check_channel_names, check_int, same_time
 
 __all__ = ["OptimalControlProblem"]
 
@@ -133,6 +133,19 @@ def as_column(expr: Any, what: str) -> ca.SX:
     return expr
 
 
+def _trace(fn: Callable, what: str, t, x, u):
+    """Call a user's ``fn(t, x, u)`` on CasADi symbols; its errors become ValueError."""
+    try:
+        return fn(t, x, u)
+    except Exception as exc:
+        # CasADi reports x[5] on a 3-vector as an assertion deep in slice.cpp.
+        detail = str(exc).strip().splitlines()[-1] if str(exc).strip() else ""
+        raise ValueError(f"{what}(t, x, u) raised {type(exc).__name__} while invoc traced it "
+                         f"with symbols t (scalar), x ({x.shape[0]} states: x[0]..x["
+                         f"{x.shape[0] - 1}]) and u ({u.shape[0]} inputs: u[0]..u["
+                         f"{u.shape[0] - 1}]): {detail}") from exc
+
+
 class OptimalControlProblem:
     """An optimal control problem with cost ``c^T phi(t, x, u)`` (eq. 1.1).
 
@@ -165,7 +178,11 @@ class OptimalControlProblem:
         method assume an unconstrained input.
     state_names, input_names, basis_names : sequence of str, optional
         Names used in files, tables and plots.  Defaults ``x1..xn``,
-        ``u1..um``, ``phi1..phik``.
+        ``u1..um``, ``phi1..phik``.  State and input names are column names
+        of observation files, so they must be distinct across states and
+        inputs, non-empty, without surrounding whitespace or control
+        characters, not ``t`` or ``trajectory`` and not starting with ``#``
+        (ValueError otherwise).
     name : str, optional
         A label for messages.
 
@@ -261,11 +278,11 @@ class OptimalControlProblem:
         t = ca.SX.sym("t")
         x = ca.SX.sym("x", self.n_states)
         u = ca.SX.sym("u", self.n_inputs)
-        f_expr = as_column(dynamics(t, x, u), "dynamics")
+        f_expr = as_column(_trace(dynamics, "dynamics", t, x, u), "dynamics")
         if f_expr.shape[0] != self.n_states:
             raise ValueError(f"dynamics returned {f_expr.shape[0]} components, "
                              f"expected n_states={self.n_states}")
-        phi_expr = as_column(basis(t, x, u), "basis")
+        phi_expr = as_column(_trace(basis, "basis", t, x, u), "basis")
         self.n_basis = int(phi_expr.shape[0])
         if isinstance(f_expr, ca.MX) or isinstance(phi_expr, ca.MX):
             raise ValueError("dynamics and basis must be built from the SX symbols they "
@@ -274,6 +291,7 @@ class OptimalControlProblem:
         self.state_names = self._names(state_names, "x", self.n_states, "state_names")
         self.input_names = self._names(input_names, "u", self.n_inputs, "input_names")
         self.basis_names = self._names(basis_names, "phi", self.n_basis, "basis_names")
+        check_channel_names(self.state_names, self.input_names)
         self.input_bounds = self._bounds(input_bounds)
 
         p = ca.SX.sym("p", self.n_states)
@@ -451,7 +469,7 @@ class OptimalControlProblem:
     # ------------------------------------------------------------- validation
     def check_weights(self, weights, arg: str = "weights") -> np.ndarray:
         """Return ``weights`` as a float array of length k, or raise ValueError."""
-        c = np.asarray(weights, dtype=float)
+        c = as_float_array(weights, arg)
         if c.ndim != 1 or c.shape[0] != self.n_basis:
             raise ValueError(f"{arg} must have length n_basis={self.n_basis}, "
                              f"got shape {c.shape}")
@@ -461,7 +479,7 @@ class OptimalControlProblem:
 
     def check_state(self, x, arg: str) -> np.ndarray:
         """Return ``x`` as a finite float array of length n, or raise ValueError."""
-        v = np.asarray(x, dtype=float)
+        v = as_float_array(x, arg)
         if v.ndim != 1 or v.shape[0] != self.n_states:
             raise ValueError(f"{arg} must have length n_states={self.n_states}, "
                              f"got shape {v.shape}")
@@ -530,7 +548,9 @@ class OptimalControlProblem:
     # ------------------------------------------------------ vectorized evaluation
     def _call_mapped(self, name: str, *columns: np.ndarray) -> list[np.ndarray]:
         n = columns[0].shape[1]
-        out = self.mapped(name, n).call([ca.DM(col) for col in columns])
+        # C-contiguous input takes CasADi's fast conversion path (a transposed
+        # view was 5-10 times slower: most of the time of a 1000-sample call).
+        out = self.mapped(name, n).call([ca.DM(np.ascontiguousarray(col)) for col in columns])
         return [np.asarray(o) for o in out]
 
     def _stack_args(self, t, x, u):

@@ -115,7 +115,7 @@ def jsonable(value):
 
 
 def write_json(path: str, payload: dict) -> None:
-    """Write JSON through a temporary file renamed into place (nothing on failure)."""
+    """Write JSON atomically (:func:`invoc._files.atomic_write`: nothing on failure)."""
     text = json.dumps(jsonable(payload), indent=2, allow_nan=False) + "\n"
     with atomic_write(path, "w") as fh:
         fh.write(text)

@@ -91,6 +91,7 @@ def run(args) -> int:
     from ..errors import ForwardSolveError
     from ..forward import OPTIONS as FORWARD_OPTIONS
     from ..metrics import feature_error, predict, trajectory_error
+    from .._validate import check_output_file
     from ._data import parse_per_channel, read_data, write_json
     from .problem_file import load_problem
 
@@ -98,12 +99,21 @@ def run(args) -> int:
         value = getattr(args, opt[2:])
         if value is not None and not value.lower().endswith(ext):
             raise ValueError(f"{opt} must end in {ext}, got {value!r}")
+        if value is not None:
+            check_output_file(value, opt)          # before the solves, not after them
     payload = _load_result(args.result)
     problem, info = load_problem(_problem_spec(args, payload))
-    recorded = (payload.get("problem") or {}).get("sha256")
+    rec = payload.get("problem") or {}
+    recorded = rec.get("sha256")
+    same_file = rec.get("path") is not None and os.path.abspath(rec["path"]) == info["path"]
     if recorded and recorded != info["sha256"]:
-        print(f"warning: {info['file']} has changed since the fit (sha256 differs from "
-              f"{args.result})", file=sys.stderr)
+        if same_file or args.problem is None:
+            print(f"warning: {info['file']} has changed since the fit (sha256 differs from "
+                  f"{args.result})", file=sys.stderr)
+        else:
+            recorded_file = rec.get("file") or rec.get("path")
+            print(f"note: using the problem file {info['file']}, not {recorded_file} "
+                  f"recorded in {args.result}", file=sys.stderr)
     weights = problem.check_weights(payload["weights"], f"{args.result}: weights")
     if list(payload["basis_names"]) != list(problem.basis_names):
         raise ValueError(f"{args.result} holds weights for the basis {payload['basis_names']}, "
@@ -131,6 +141,12 @@ def run(args) -> int:
             raise ValueError(f"{flag} does not apply to --forward-method "
                              f"{args.forward_method} (a collocation mesh option)")
         forward[key] = getattr(args, key)
+    if "intervals" in forward or "degree" in forward:
+        from ..forward import Mesh
+        try:             # before the table header is printed, not inside the first solve
+            Mesh.make(forward.get("intervals", 30), forward.get("degree", 8))
+        except ValueError as exc:
+            raise ValueError(f"--intervals/--degree: {exc}") from None
     rows, observations, predictions, labels = [], [], [], []
     failed = 0
     print(f"weights {np.array2string(weights, precision=6)} ({', '.join(problem.basis_names)})")

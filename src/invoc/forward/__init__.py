@@ -22,10 +22,17 @@ For a :class:`~invoc.discrete.DiscreteOptimalControlProblem` the methods are
 from __future__ import annotations
 
 import inspect
+import warnings
 from typing import TYPE_CHECKING
 
+import numpy as np
+
+from .._interrupt import interruptible
+from .._validate import check_ipopt_options, check_positive
 from ..discrete import DiscreteOptimalControlProblem, DiscreteTrajectory
+from ..errors import ForwardSolveError
 from ..trajectory import Trajectory
+from .checks import DYNAMICS_TOL, check_dynamics
 from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
 from .indirect import integrate_extremal, solve_indirect
 from .ddp import solve_ddp
@@ -64,8 +71,7 @@ def _collocation(problem, c, x0, xf, *, intervals=30, degree: int = 8, refine: b
         warm_start.check_problem(problem, "warm_start")
     if ipopt_options is not None and not isinstance(ipopt_options, dict):
         raise ValueError(f"ipopt_options must be a dict, got {type(ipopt_options).__name__}")
-    opts = dict(DEFAULT_IPOPT_OPTIONS)
-    opts.update(ipopt_options or {})
+    opts = check_ipopt_options(ipopt_options, DEFAULT_IPOPT_OPTIONS)
     mesh = Mesh.make(intervals, degree)
     traj = solve_collocation(problem, c, x0, xf, mesh=mesh, ipopt_options=opts,
                              warm_start=warm_start, raise_on_failure=raise_on_failure)
@@ -244,12 +250,29 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         ipopt_options : dict, optional
             ``"direct"``: passed to IPOPT.
 
+        Continuous-time methods (``"collocation"``, ``"indirect"``,
+        ``"riccati"``):
+
+        dynamics_tol : float
+            Tolerance of the post-solve check
+            (:func:`invoc.forward.checks.dynamics_defect`): on the pieces
+            between consecutive nodes of the returned trajectory, the integral
+            form of the dynamics is checked at quadrature points no solver
+            imposed, and the states may drift from a solution of
+            ``xdot = f`` (driven by the trajectory's own input) by at most
+            ``dynamics_tol`` of their size.  A solve that fails the check is a
+            failed solve, whatever the solver reported.  Default
+            :data:`~invoc.forward.checks.DYNAMICS_TOL` (6e-2); the defect is
+            recorded in ``stats.extra["dynamics_defect"]``.
+
         Every method:
 
         raise_on_failure : bool
-            If True (default) a solve that does not converge raises
-            :class:`~invoc.errors.ForwardSolveError`; if False the trajectory
-            is returned with ``stats.success == False``.
+            If True (default) a solve that does not converge, does not meet
+            the mesh tolerance of ``refine=True`` or fails the dynamics check
+            raises :class:`~invoc.errors.ForwardSolveError`; if False the
+            trajectory is returned with ``stats.success == False`` and the
+            reason in ``stats.status``.
 
     Returns
     -------
@@ -266,7 +289,10 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     TypeError
         An option the chosen method does not take.
     ForwardSolveError
-        The solver did not converge (unless ``raise_on_failure=False``).
+        The solver did not converge, or its solution fails the dynamics check
+        (unless ``raise_on_failure=False``).
+    KeyboardInterrupt
+        Ctrl-C during the solve (IPOPT would otherwise report it as a failure).
 
     Examples
     --------
@@ -278,6 +304,9 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     """
     if method is None:
         method = default_method(problem)
+    dynamics_tol = DYNAMICS_TOL
+    if method in METHODS and "dynamics_tol" in options:
+        dynamics_tol = check_positive(options.pop("dynamics_tol"), "dynamics_tol")
     check_forward_options(method, options)
     if method in DISCRETE_METHODS:
         if not isinstance(problem, DiscreteOptimalControlProblem):
@@ -290,4 +319,16 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
                          f"problem, got {method!r}")
     c = problem.check_weights(weights)
     x0, xf = problem.check_boundary(x0, xf)
-    return _SOLVERS[method](problem, c, x0, xf, **options)
+    if not np.any(c):
+        warnings.warn("all weights are zero: the cost is zero for every trajectory, so the "
+                      "solution returned is arbitrary (whatever the solver met first)",
+                      UserWarning, stacklevel=2)
+    raise_on_failure = options.get("raise_on_failure", True)
+    with interruptible():
+        traj = _SOLVERS[method](problem, c, x0, xf, **options)
+    s = traj.stats
+    if raise_on_failure and not s.success:
+        # Only refine=True gets here: the solvers raise on their own failures.
+        raise ForwardSolveError(f"{s.method}: {s.status}", status=s.status,
+                                iterations=s.iterations, method=s.method, trajectory=traj)
+    return check_dynamics(problem, traj, dynamics_tol, raise_on_failure)

@@ -50,6 +50,7 @@ from scipy.interpolate import PPoly
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
 from .._blas import apply_solver_threads
+from .._interrupt import solve_nlp
 from .._validate import check_int
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -404,9 +405,8 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
         args["x0"], args["lam_x0"] = raw.primal, raw.bound_multipliers
         args["lam_g0"] = raw.constraint_multipliers
     start = time.perf_counter()
-    sol = tr.solver(**args)
+    sol, st = solve_nlp(tr.solver, **args)
     wall = time.perf_counter() - start
-    st = tr.solver.stats()
     status = st.get("return_status", "unknown")
     success = bool(st.get("success", False))
     w = np.asarray(sol["x"]).ravel()

@@ -17,6 +17,7 @@ import casadi as ca
 import numpy as np
 
 from .._blas import apply_solver_threads
+from .._interrupt import solve_nlp
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats
 from .collocation import DEFAULT_IPOPT_OPTIONS
@@ -108,8 +109,7 @@ def solve_direct_discrete(problem, weights, x0, xf=None, *, initial_inputs=None,
     w0 = np.concatenate([xg.ravel(), ug.ravel()])
     pars = np.concatenate([c, problem.parameters.ravel()])
     apply_solver_threads()
-    sol = solver(x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, p=pars)
-    st = solver.stats()
+    sol, st = solve_nlp(solver, x0=w0, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0, p=pars)
     w = np.asarray(sol["x"]).ravel()
     x = w[:n * (T + 1)].reshape(T + 1, n)
     u = w[n * (T + 1):].reshape(T, m)

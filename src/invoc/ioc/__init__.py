@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from .._interrupt import interruptible
 from ..discrete import DiscreteOptimalControlProblem
 from ._observations import check_observations
 from .abbeel import fit_abbeel
@@ -104,4 +105,6 @@ def fit(problem: "OptimalControlProblem", observations, method: str = "residual"
     if method not in table:
         kind = " for a discrete-time problem" if table is DISCRETE_METHODS else ""
         raise ValueError(f"method must be one of {sorted(table)}{kind}, got {method!r}")
-    return table[method](problem, observations, **options)
+    # Ctrl-C stops the fit with KeyboardInterrupt, even where a solver swallowed it.
+    with interruptible():
+        return table[method](problem, observations, **options)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from .._validate import check_within_horizon
 from ..trajectory import Trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -16,7 +17,9 @@ __all__ = ["check_observations"]
 def check_observations(problem: "OptimalControlProblem", observations) -> list[Trajectory]:
     """Return ``observations`` as a non-empty list of trajectories matching ``problem``.
 
-    Raises ValueError naming the offending observation's index.
+    Raises ValueError naming the offending observation's index: wrong
+    dimensions, or samples outside the problem's horizon ``[t0, tf]`` (to
+    :data:`invoc._validate.HORIZON_RTOL` of its length).
     """
     if isinstance(observations, Trajectory) or hasattr(observations, "missing_channels"):
         observations = [observations]
@@ -36,9 +39,11 @@ def check_observations(problem: "OptimalControlProblem", observations) -> list[T
                 "noisy samples, or build a Trajectory with invoc.observe.from_samples")
         if not isinstance(obs, Trajectory):
             raise ValueError(f"observation {i} is a {type(obs).__name__}, not a Trajectory")
-        try:
-            obs.check_problem(problem, f"observation {i}")
-        except ValueError:
-            raise
+        obs.check_problem(problem, f"observation {i}")
+        # A trajectory on another interval would be fitted as if it were on
+        # this one: wrong weights for a time-varying problem, silently.  Part
+        # of the horizon is fine (the residual method fits cut-short
+        # observations); methods that need all of it check that themselves.
+        check_within_horizon(problem, obs, f"observation {i}")
         out.append(obs)
     return out

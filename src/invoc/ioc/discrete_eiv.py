@@ -33,6 +33,7 @@ import numpy as np
 
 from .._blas import apply_solver_threads
 from .._channels import channel_names
+from .._interrupt import solve_nlp
 from ..errors import IdentifiabilityWarning, IOCSolveError
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS
 from ._uncertainty import WeightCovariance, constrained_least_squares_covariance
@@ -243,8 +244,8 @@ def fit_discrete_eiv(problem, observations, *, noise_levels=None,
         lbx[:k] = np.maximum(lbx[:k], 0.0)
     apply_solver_threads()
     t_solve = time.perf_counter()
-    sol = solver(x0=np.concatenate(w0_parts), lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
-    st = solver.stats()
+    sol, st = solve_nlp(solver, x0=np.concatenate(w0_parts), lbx=lbx, ubx=ubx, lbg=0.0,
+                        ubg=0.0)
     success = bool(st.get("success", False))
     status = str(st.get("return_status"))
     wopt = np.asarray(sol["x"]).ravel()

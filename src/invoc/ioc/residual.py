@@ -58,6 +58,7 @@ import numpy as np
 
 from ..errors import ForwardSolveError, IdentifiabilityWarning, IOCSolveError
 from ..trajectory import Trajectory
+from .._validate import check_n_jobs
 from ._observations import check_observations
 from .._blas import single_blas_thread
 from .._validate import check_index, check_int, same_time
@@ -315,6 +316,7 @@ def reduced_forms(problem: "OptimalControlProblem", observations, *, solver: str
         raise ValueError(f"final_time must be one of {_FINAL_TIMES} or None, got "
                          f"{final_time!r}")
     degree = check_int(degree, "degree", 1)
+    n_jobs = check_n_jobs(n_jobs)
     refinements = check_int(refinements, "refinements", 0)
     points = max(degree, 2) if quadrature_points is None else check_int(
         quadrature_points, "quadrature_points", 1)
