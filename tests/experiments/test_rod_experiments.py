@@ -14,6 +14,11 @@ import pytest
 
 from invoc.experiments import run_experiment
 
+# Deselected from the default run (pyproject.toml: -m 'not slow'): on 2 cores the
+# quick table-3.1 run alone took over 7 minutes (the bi-level methods' shooting
+# solves). Run them with `python3 -m pytest -m slow`.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def cable(tmp_path_factory):
