@@ -26,6 +26,7 @@ from functools import lru_cache
 import numpy as np
 import pandas as pd
 
+from .._files import atomic_write
 from ..metrics import parameter_error
 from .runner import run_units, unit_seed
 from .store import ResultStore
@@ -112,6 +113,16 @@ def table31_worker(unit: dict) -> dict:
             "true_weights": [float(w) for w in c]}
 
 
+def _write_tables(out: str, name: str, df: pd.DataFrame, md: str) -> pd.DataFrame:
+    """Write ``name``.md and ``name``.csv (without tracebacks) atomically; keep md on df."""
+    with atomic_write(os.path.join(out, f"{name}.md"), "w") as fh:
+        fh.write(md)
+    with atomic_write(os.path.join(out, f"{name}.csv"), "w") as fh:
+        df.drop(columns=["traceback"], errors="ignore").to_csv(fh, index=False)
+    df.attrs["markdown"] = md
+    return df
+
+
 def _fmt(v, metric):
     if v is None or not np.isfinite(v):
         return "n/a"
@@ -155,12 +166,7 @@ def table_3_1(out: str, *, trials: int = 50, systems=None, methods=ROD_METHODS, 
     md = _method_table(df, methods, PUBLISHED_3_1, list(METRIC_LABELS),
                        f"Table 3.1 reproduced (elastic rod, {trials} trials): mean / median, "
                        "published mean in parentheses.")
-    with open(os.path.join(out, "table-3.1.md"), "w") as fh:
-        fh.write(md)
-    df.drop(columns=["traceback"], errors="ignore").to_csv(os.path.join(out, "table-3.1.csv"),
-                                                           index=False)
-    df.attrs["markdown"] = md
-    return df
+    return _write_tables(out, "table-3.1", df, md)
 
 
 # ----------------------------------------------------------------------------- Table 3.2
@@ -257,12 +263,7 @@ def table_3_2(out: str, *, trials: int = 3, systems=None, methods=None, jobs: in
         df = run_units("table-3.2", config, units, table32_worker, store=store, jobs=jobs,
                        progress=progress)
     md = _table32_markdown(df, methods, trials)
-    with open(os.path.join(out, "table-3.2.md"), "w") as fh:
-        fh.write(md)
-    df.drop(columns=["traceback"], errors="ignore").to_csv(os.path.join(out, "table-3.2.csv"),
-                                                           index=False)
-    df.attrs["markdown"] = md
-    return df
+    return _write_tables(out, "table-3.2", df, md)
 
 
 def _table32_markdown(df, methods, placements):
