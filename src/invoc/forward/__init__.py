@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._interrupt import interruptible
-from .._validate import check_ipopt_options, check_positive
+from .._validate import check_int, check_ipopt_options, check_positive
 from ..discrete import DiscreteOptimalControlProblem, DiscreteTrajectory
 from ..errors import ForwardSolveError
 from ..trajectory import Trajectory
@@ -64,7 +64,10 @@ DISCRETE_METHODS = ("ddp", "ilqr", "direct")
 def _collocation(problem, c, x0, xf, *, intervals=30, degree: int = 8, refine: bool = False,
                  refine_tol: float = 1e-7, max_refinements: int = 6,
                  warm_start: Trajectory | None = None, ipopt_options: dict | None = None,
+                 stall_iterations: int | None = None,
                  raise_on_failure: bool = True) -> Trajectory:
+    if stall_iterations is not None:
+        stall_iterations = check_int(stall_iterations, "stall_iterations", 1)
     if warm_start is not None:
         if not isinstance(warm_start, Trajectory):
             raise ValueError("warm_start must be a Trajectory")
@@ -74,7 +77,8 @@ def _collocation(problem, c, x0, xf, *, intervals=30, degree: int = 8, refine: b
     opts = check_ipopt_options(ipopt_options, DEFAULT_IPOPT_OPTIONS)
     mesh = Mesh.make(intervals, degree)
     traj = solve_collocation(problem, c, x0, xf, mesh=mesh, ipopt_options=opts,
-                             warm_start=warm_start, raise_on_failure=raise_on_failure)
+                             warm_start=warm_start, raise_on_failure=raise_on_failure,
+                             stall_iterations=stall_iterations)
     if refine:
         traj = refine_collocation(problem, c, x0, xf, traj, mesh=mesh, ipopt_options=opts,
                                   tol=refine_tol, max_refinements=max_refinements,
@@ -221,6 +225,13 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
             ``stats.warm_start``).
         ipopt_options : dict, optional
             Passed to IPOPT, on top of :data:`DEFAULT_IPOPT_OPTIONS`.
+        stall_iterations : int, optional
+            Stop IPOPT, and fail with status ``"Stalled (no progress)"``,
+            after that many consecutive iterations in which neither the
+            constraint violation halved nor the objective decreased
+            (relative 1e-9) against their best values so far.  Default:
+            never (IPOPT's own ``max_iter``).  The bi-level IOC methods use
+            it to give up early on a forward solve that cycles.
 
         ``"indirect"``: every collocation option (for the collocation solve
         that seeds the boundary value problem), and

@@ -52,6 +52,7 @@ from ..trajectory import SolverStats, Trajectory
 from .._blas import apply_solver_threads
 from .._interrupt import solve_nlp
 from .._validate import check_int
+from ._stall import STALL_STATUS, StallMonitor
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -261,7 +262,8 @@ def _lagrange_weights(nodes: np.ndarray, s: np.ndarray) -> np.ndarray:
 class _Transcription:
     """The LGR NLP of one problem on one mesh, built once and reused."""
 
-    def __init__(self, problem: "OptimalControlProblem", mesh: Mesh, ipopt_options: dict):
+    def __init__(self, problem: "OptimalControlProblem", mesh: Mesh, ipopt_options: dict,
+                 monitored: bool = False):
         start = time.perf_counter()
         n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
         self.mesh = mesh
@@ -293,6 +295,12 @@ class _Transcription:
         J = scale * ca.mtimes(ca.mtimes(c.T, Phi), ca.DM(grid.quad_w))
         nlp = {"x": ca.vertcat(*variables), "p": c, "f": J, "g": ca.vec(defect)}
         opts = {"expand": True, "print_time": False, "ipopt": dict(ipopt_options)}
+        nx = n * (Nc + 1) + m * Nc + (1 if self.free_tf else 0)
+        # The monitor is kept on the transcription: CasADi holds only a
+        # reference to the callback.
+        self.monitor = StallMonitor(nx, n * Nc) if monitored else None
+        if monitored:
+            opts["iteration_callback"] = self.monitor
         apply_solver_threads()
         try:
             self.solver = ca.nlpsol("lgr", "ipopt", nlp, opts)
@@ -380,22 +388,38 @@ class CollocationWarmStart:
     constraint_multipliers: np.ndarray
 
 
-def get_transcription(problem, mesh: Mesh, ipopt_options: dict) -> tuple["_Transcription", bool]:
-    """The cached NLP of ``problem`` on ``mesh`` and whether it was built by this call."""
+def get_transcription(problem, mesh: Mesh, ipopt_options: dict,
+                      monitored: bool = False) -> tuple["_Transcription", bool]:
+    """The cached NLP of ``problem`` on ``mesh`` and whether it was built by this call.
+
+    ``monitored``: the NLP with a :class:`StallMonitor` as IPOPT's iteration
+    callback (a separate cache entry: the callback costs a Python call per
+    iteration, which solves that never stop early should not pay).
+    """
     key = ("collocation", mesh, tuple(sorted((k, repr(v)) for k, v in ipopt_options.items())))
+    if monitored:
+        key = key + ("stall_monitor",)
     built = []
 
     def build():
         built.append(True)
-        return _Transcription(problem, mesh, ipopt_options)
+        return _Transcription(problem, mesh, ipopt_options, monitored)
     return problem.cache(key, build), bool(built)
 
 
 def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0: np.ndarray,
                       xf: np.ndarray | None, *, mesh: Mesh, ipopt_options: dict,
-                      warm_start: Trajectory | None, raise_on_failure: bool) -> Trajectory:
-    """Solve the forward problem by LGR collocation; see :func:`invoc.solve_forward`."""
-    tr, fresh = get_transcription(problem, mesh, ipopt_options)
+                      warm_start: Trajectory | None, raise_on_failure: bool,
+                      stall_iterations: int | None = None) -> Trajectory:
+    """Solve the forward problem by LGR collocation; see :func:`invoc.solve_forward`.
+
+    ``stall_iterations``: stop IPOPT after that many consecutive iterations
+    without progress (:class:`~invoc.forward._stall.StallMonitor`); the solve
+    then fails with status :data:`~invoc.forward._stall.STALL_STATUS`.
+    """
+    tr, fresh = get_transcription(problem, mesh, ipopt_options, stall_iterations is not None)
+    if tr.monitor is not None:
+        tr.monitor.reset(stall_iterations)
     lbx, ubx = tr.bounds(problem, x0, xf)
     args = {"x0": tr.guess(problem, x0, xf, warm_start), "p": weights,
             "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
@@ -409,6 +433,8 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
     wall = time.perf_counter() - start
     status = st.get("return_status", "unknown")
     success = bool(st.get("success", False))
+    if tr.monitor is not None and tr.monitor.stopped:
+        status = STALL_STATUS
     w = np.asarray(sol["x"]).ravel()
     lam_g = np.asarray(sol["lam_g"]).ravel()
     X, U, tf = tr.unpack(w)
@@ -430,7 +456,8 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
         objective=float(sol["f"]),
         extra={"mesh_intervals": tr.Ni, "degree": tr.d, "n_variables": tr.nx,
                "build_time": tr.build_time if fresh else 0.0, "cached": not fresh,
-               "warm_started": warm_start is not None, "free_final_time": tr.free_tf},
+               "warm_started": warm_start is not None, "free_final_time": tr.free_tf,
+               "longest_stall": tr.monitor.longest if tr.monitor is not None else None},
         warm_start=CollocationWarmStart(tr, w, np.asarray(sol["lam_x"]).ravel(), lam_g))
     traj = Trajectory.from_interpolants(t, X, u_nodes, p_nodes, x_pp, u_pp, p_pp,
                                         stats=stats, quad_points=tr.d + 1, breaks=grid.edges)

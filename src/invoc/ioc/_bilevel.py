@@ -33,9 +33,30 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
 
 __all__ = ["ForwardSolves", "ForwardFailure", "initial_guess", "finish_weights",
-           "check_forward_options", "WARM_STARTS"]
+           "check_forward_options", "check_stall", "WARM_STARTS", "STALL_FLOOR",
+           "STALL_FACTOR"]
 
 WARM_STARTS = ("observation", "previous", "none")
+
+#: ``forward_stall_iterations="adaptive"``: a forward solve stops after
+#: ``max(STALL_FLOOR, STALL_FACTOR * s)`` iterations without progress, ``s``
+#: the longest such run among the same fit's successful solves so far.
+#: Measured (Table 2.1, unicycle trial 38 under the improved protocol): the
+#: failing solves cycle without progress from their first iterations until
+#: IPOPT's ``max_iter`` (1000), while successful solves had runs of at most
+#: 439 iterations; most fits' successful solves have runs under 20.
+STALL_FLOOR = 200
+STALL_FACTOR = 2.0
+
+
+def check_stall(value) -> "int | str | None":
+    """Validate ``forward_stall_iterations``: None, ``"adaptive"`` or an int >= 1."""
+    if value is None or value == "adaptive":
+        return value
+    if isinstance(value, str):
+        raise ValueError(f"forward_stall_iterations must be None, 'adaptive' or an int >= 1, "
+                         f"got {value!r}")
+    return check_int(value, "forward_stall_iterations", 1)
 
 
 # solve_forward arguments that the bi-level machinery sets itself.
@@ -112,6 +133,14 @@ class ForwardSolves:
     problems : list of OptimalControlProblem, optional
         One problem per observation to solve instead of ``problem`` (Ratliff's
         loss-augmented problems); their weights have their own length.
+    stall : None, "adaptive" or int
+        When to give up on a forward solve that makes no progress (the
+        forward method's ``stall_iterations``; ignored by a method without
+        it): never (None), after that many iterations without progress, or
+        (``"adaptive"``) after ``max(STALL_FLOOR, STALL_FACTOR * s)`` of them,
+        ``s`` the longest run without progress of the successful solves so
+        far.  A solve stopped this way counts as failed (status
+        ``"Stalled (no progress)"``) and is retried like any other.
 
     Attributes
     ----------
@@ -125,7 +154,7 @@ class ForwardSolves:
 
     def __init__(self, problem: "OptimalControlProblem", observations: list[Trajectory],
                  forward_options: dict, warm_start: str = "observation",
-                 problems: list | None = None):
+                 problems: list | None = None, stall: "int | str | None" = None):
         if warm_start not in WARM_STARTS:
             raise ValueError(f"forward_warm_start must be one of {WARM_STARTS}, got "
                              f"{warm_start!r}")
@@ -136,6 +165,12 @@ class ForwardSolves:
         # retried from another.
         method = forward_options.get("method") or default_forward_method(problem)
         self.warm_mode = warm_start if "warm_start" in FORWARD_OPTIONS[method] else "none"
+        self.stall = check_stall(stall) if "stall_iterations" in FORWARD_OPTIONS[method] \
+            else None
+        self.longest_stall = 0          # over the successful solves
+        #: What each attempt was given: the initial guess (None: the solver's
+        #: neutral default) and the stall window, in order.
+        self.given: list[dict] = []
         self.problems = problems if problems is not None else [problem] * len(observations)
         self._last: list[Trajectory | None] = [None] * len(observations)
         self.n_solves = 0
@@ -161,6 +196,11 @@ class ForwardSolves:
         self.n_solves += 1
         start = time.perf_counter()
         guess = {} if self.warm_mode == "none" else {"warm_start": warm}
+        window = self._stall_window()
+        if window is not None:
+            guess["stall_iterations"] = window
+        self.given.append({"observation": i, "warm_start": warm if guess.get("warm_start")
+                           is not None else None, "stall_iterations": window})
         try:
             traj = solve_forward(self.problems[i], weights, obs.x0, xf, raise_on_failure=True,
                                  **guess, **self.forward_options)
@@ -170,11 +210,19 @@ class ForwardSolves:
                                                 str(exc.status or exc)))
             return None
         self.solve_time += time.perf_counter() - start
+        longest = (traj.stats.extra or {}).get("longest_stall") if traj.stats else None
+        if longest is not None:
+            self.longest_stall = max(self.longest_stall, int(longest))
         if not (np.all(np.isfinite(traj.x)) and np.all(np.isfinite(traj.u))):
             self.failures.append(ForwardFailure(iteration, i, np.array(weights, float),
                                                 "non-finite solution"))
             return None
         return traj
+
+    def _stall_window(self) -> int | None:
+        if self.stall == "adaptive":
+            return int(max(STALL_FLOOR, np.ceil(STALL_FACTOR * self.longest_stall)))
+        return self.stall
 
     def solve(self, weights: np.ndarray, i: int, iteration: int) -> Trajectory | None:
         """Solve for observation ``i``; None (and a recorded failure) if it fails.

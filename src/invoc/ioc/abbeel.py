@@ -98,7 +98,9 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
                variant: str = "max_margin", initial_weights=None, seed=0,
                tol: float = 1e-4, relative_margin: bool = True,
                max_iterations: int = 100, nonnegative: bool = True,
-               forward_warm_start: str = "observation", forward_options: dict | None = None,
+               forward_warm_start: str = "observation",
+               forward_stall_iterations: "int | str | None" = "adaptive",
+               forward_options: dict | None = None,
                solver_options: dict | None = None, normalization: str = "first",
                normalization_index: int = 0, margin_tol: float | None = None,
                warm_start: str | None = None) -> IOCResult:
@@ -135,6 +137,13 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
         alone: on a nonconvex forward problem (the unicycle) a start from
         the previous candidate's solution makes the local minimum found, and
         so the objective, depend on the path of the search.
+    forward_stall_iterations : None, "adaptive" or int
+        When a forward solve that makes no progress is given up (and counted
+        as failed, status ``"Stalled (no progress)"``): ``"adaptive"``
+        (default) after ``max(200, 2 s)`` consecutive IPOPT iterations
+        without progress, ``s`` the longest such run of this fit's successful
+        solves so far; an int: after that many; None: only at IPOPT's
+        ``max_iter``.  Collocation and indirect forward solves only.
     forward_options : dict, optional
         Passed to :func:`invoc.solve_forward`.
     solver_options : dict, optional
@@ -209,7 +218,8 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
     if scale == 0.0:
         raise ValueError("the observations' feature vector is zero; use relative_margin=False")
     eps = tol * scale
-    solves = ForwardSolves(problem, obs, fwd, warm_start=forward_warm_start)
+    solves = ForwardSolves(problem, obs, fwd, warm_start=forward_warm_start,
+                           stall=forward_stall_iterations)
 
     def forward_features(c, iteration):
         trajs = solves.solve_all(c, iteration)
@@ -293,7 +303,8 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
                  if not isinstance(seed, np.random.Generator) else "Generator",
                  "tol": tol, "relative_margin": relative_margin,
                  "max_iterations": max_iterations, "nonnegative": nonnegative,
-                 "forward_warm_start": forward_warm_start, "forward_options": fwd,
+                 "forward_warm_start": forward_warm_start,
+                 "forward_stall_iterations": forward_stall_iterations, "forward_options": fwd,
                  "solver_options": solver_options, "normalization": normalization},
         extra={"candidate_weights": np.asarray(cands), "feature_vectors": mus_arr,
                "observed_feature_vector": mu_star, "selected": best,

@@ -11,11 +11,24 @@ eq. (2.3):
     \\| [x^{c(i)}(t); u^{c(i)}(t)] - [x^{*(i)}(t); u^{*(i)}(t)] \\|^2 dt
 
 where ``(x^{c(i)}, u^{c(i)})`` solves the forward problem (1.1) with weights
-``c`` from observation i's boundary conditions.  The cost is invariant to a
-positive factor on ``c``, so the search space drops it: weight
-``normalization_index`` is held at its initial value and the others are searched as
-``c_j = c_fixed * exp(theta_j)``, which keeps them positive (a negative
-weight on a quadratic basis function makes the forward problem unbounded).
+``c`` from observation i's boundary conditions.
+
+Two parametrizations of the search:
+
+- ``"log"`` (default): the cost is invariant to a positive factor on ``c``,
+  so the search space drops it: weight ``normalization_index`` is held at its
+  initial value and the others are searched as ``c_j = c_fixed *
+  exp(theta_j)``, which keeps them positive (a negative weight on a
+  quadratic basis function makes the forward problem unbounded).
+- ``"weights"``: the dissertation's search, ``fminsearch`` over ``c`` itself
+  (all ``k`` components), from ``fminsearch``'s initial simplex: ``c_0`` and
+  ``k`` vertices that each increase one component by 5% (a zero component
+  is set to 0.00025).  A candidate with a negative component is solved like
+  any other (its forward problem usually fails, and the candidate counts as
+  ``inf``).  SciPy's Nelder-Mead with ``adaptive=False`` takes
+  ``fminsearch``'s steps (reflection 1, expansion 2, contraction 0.5,
+  shrink 0.5) and stops by the same rule (every vertex within ``xatol`` of
+  the best in every component and within ``fatol`` in value).
 """
 
 from __future__ import annotations
@@ -34,7 +47,23 @@ from .result import IOCResult
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
 
-__all__ = ["fit_mombaur"]
+__all__ = ["fit_mombaur", "PARAMETRIZATIONS", "fminsearch_simplex"]
+
+PARAMETRIZATIONS = ("log", "weights")
+
+
+def fminsearch_simplex(c0: np.ndarray, step: float = 0.05,
+                       zero_step: float = 0.00025) -> np.ndarray:
+    """MATLAB ``fminsearch``'s initial simplex around ``c0``: shape (d + 1, d).
+
+    Vertex 0 is ``c0``; vertex ``j + 1`` increases component ``j`` by the
+    factor ``1 + step``, or sets it to ``zero_step`` where it is zero.
+    """
+    c0 = np.asarray(c0, dtype=float)
+    simplex = np.tile(c0, (c0.size + 1, 1))
+    for j in range(c0.size):
+        simplex[j + 1, j] = (1.0 + step) * c0[j] if c0[j] != 0 else zero_step
+    return simplex
 
 
 def fit_mombaur(problem: "OptimalControlProblem", observations, *,
@@ -42,8 +71,10 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
                 normalization_index: int = 0, tol: float | None = None,
                 xatol: float | None = None, fatol: float | None = None,
                 max_iterations: int | None = None, max_evaluations: int | None = None,
-                simplex_step: float = 0.5, adaptive: bool = True,
-                forward_warm_start: str = "observation", forward_options: dict | None = None,
+                simplex_step: float | None = None, adaptive: bool = True,
+                parametrization: str = "log", forward_warm_start: str = "observation",
+                forward_stall_iterations: "int | str | None" = "adaptive",
+                forward_options: dict | None = None,
                 fixed_index: int | None = None, warm_start: str | None = None) -> IOCResult:
     """Learn weights by Nelder-Mead on the trajectory error (Mombaur et al.).
 
@@ -76,15 +107,24 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
         ``fatol`` of its trajectory error.  Default 1e-4 each.
     max_iterations, max_evaluations : int, optional
         Caps on Nelder-Mead iterations and objective evaluations; default
-        ``200 * (k - 1)`` each, as ``fminsearch``.
-    simplex_step : float
-        Edge of the initial simplex in ``theta``: each other vertex
-        multiplies one weight by ``exp(simplex_step)``.  Default 0.5.
+        ``200 * d`` each, as ``fminsearch``, with ``d`` the number of
+        searched components (``k - 1`` for ``"log"``, ``k`` for
+        ``"weights"``).
+    simplex_step : float, optional
+        The initial simplex.  ``"log"``: its edge in ``theta``, each other
+        vertex multiplies one weight by ``exp(simplex_step)`` (default 0.5).
+        ``"weights"``: the relative increase of one component per vertex
+        (default 0.05, ``fminsearch``'s).
     adaptive : bool
         Use the dimension-adapted Nelder-Mead coefficients of Gao and Han
         (SciPy's ``adaptive``; identical to the standard ones for a
         two-dimensional search).  Default True (measured:
-        ``docs/measured-choices.md``).
+        ``docs/measured-choices.md``); False gives the standard
+        coefficients 1, 2, 0.5, 0.5 of ``fminsearch``.
+    parametrization : {"log", "weights"}
+        Search over the log-weights with one weight held fixed (default),
+        or over the weights themselves as ``fminsearch`` did in the
+        dissertation (see the module docstring).
     forward_warm_start : {"observation", "previous", "none"}
         Initial guess of each forward solve: the observation itself
         (default), the last successful solution for the same observation,
@@ -93,6 +133,13 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
         alone: on a nonconvex forward problem (the unicycle) a start from
         the previous candidate's solution makes the local minimum found, and
         so the objective, depend on the path of the search.
+    forward_stall_iterations : None, "adaptive" or int
+        When a forward solve that makes no progress is given up (and counted
+        as failed, status ``"Stalled (no progress)"``): ``"adaptive"``
+        (default) after ``max(200, 2 s)`` consecutive IPOPT iterations
+        without progress, ``s`` the longest such run of this fit's successful
+        solves so far; an int: after that many; None: only at IPOPT's
+        ``max_iter``.  Collocation and indirect forward solves only.
     forward_options : dict, optional
         Passed to :func:`invoc.solve_forward` (``method``, ``intervals``,
         ``degree``, ``ipopt_options``...).
@@ -136,6 +183,9 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
     if k < 2:
         raise ValueError("Mombaur's method needs at least 2 basis functions (one is fixed "
                          "by the normalization)")
+    if parametrization not in PARAMETRIZATIONS:
+        raise ValueError(f"parametrization must be one of {PARAMETRIZATIONS}, got "
+                         f"{parametrization!r}")
     fixed_index = check_index(renamed_option("fixed_index", fixed_index, "normalization_index",
                                              normalization_index, 0, "fit_mombaur"),
                               "normalization_index", k)
@@ -144,18 +194,27 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
     default_tol = 1e-4 if tol is None else tol
     xatol = check_positive(default_tol if xatol is None else xatol, "xatol", allow_zero=True)
     fatol = check_positive(default_tol if fatol is None else fatol, "fatol", allow_zero=True)
-    simplex_step = check_positive(simplex_step, "simplex_step")
+    log_search = parametrization == "log"
+    simplex_step = check_positive((0.5 if log_search else 0.05) if simplex_step is None
+                                  else simplex_step, "simplex_step")
     normalization = check_normalization(normalization)
-    max_iterations = check_int(200 * (k - 1) if max_iterations is None else max_iterations,
+    dim = k - 1 if log_search else k
+    max_iterations = check_int(200 * dim if max_iterations is None else max_iterations,
                                "max_iterations", 1)
-    max_evaluations = check_int(200 * (k - 1) if max_evaluations is None
+    max_evaluations = check_int(200 * dim if max_evaluations is None
                                 else max_evaluations, "max_evaluations", 1)
     c0 = initial_guess(problem, initial_weights, seed, positive=True)
     others = np.array([j for j in range(k) if j != fixed_index])
     c_fixed = float(c0[fixed_index])
-    theta0 = np.log(c0[others] / c_fixed)
+    if log_search:
+        theta0 = np.log(c0[others] / c_fixed)
+        simplex = np.vstack([theta0, theta0 + simplex_step * np.eye(k - 1)])
+    else:
+        theta0 = c0.copy()
+        simplex = fminsearch_simplex(c0, simplex_step)
 
-    solves = ForwardSolves(problem, obs, fwd, warm_start=forward_warm_start)
+    solves = ForwardSolves(problem, obs, fwd, warm_start=forward_warm_start,
+                           stall=forward_stall_iterations)
     if problem.free_final_time:
         # Predictions end at their own optimal final time: compare in
         # normalized time (see _bilevel.on_observed_time).
@@ -166,6 +225,8 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
     state = {"iteration": 0}
 
     def weights_of(theta: np.ndarray) -> np.ndarray:
+        if not log_search:
+            return np.array(theta, dtype=float)
         c = np.empty(k)
         c[fixed_index] = c_fixed
         with np.errstate(over="ignore"):
@@ -174,10 +235,10 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
 
     def objective(theta: np.ndarray) -> float:
         c = weights_of(theta)
-        if not np.all(np.isfinite(c)) or np.any(c == 0):
+        if not np.all(np.isfinite(c)) or (log_search and np.any(c == 0)) or not np.any(c):
             # exp over/underflow: not a weight vector a forward solve can take.
             evaluations.append({"weights": c, "trajectory_error": np.inf,
-                                "status": "weights out of floating-point range",
+                                "status": "weights out of floating-point range or all zero",
                                 "n_forward_solves": solves.n_solves})
             return np.inf
         preds = solves.solve_all(c, state["iteration"])
@@ -199,7 +260,6 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
                         "trajectory_error": float(intermediate_result.fun),
                         "n_forward_solves": solves.n_solves})
 
-    simplex = np.vstack([theta0, theta0 + simplex_step * np.eye(k - 1)])
     res = minimize(objective, theta0, method="Nelder-Mead", callback=callback,
                    options={"xatol": xatol, "fatol": fatol, "maxiter": max_iterations,
                             "maxfev": max_evaluations, "initial_simplex": simplex,
@@ -233,8 +293,9 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
                  else "Generator", "normalization_index": fixed_index, "xatol": xatol,
                  "fatol": fatol, "max_iterations": max_iterations,
                  "max_evaluations": max_evaluations, "simplex_step": simplex_step,
-                 "adaptive": bool(adaptive),
-                 "forward_warm_start": forward_warm_start, "forward_options": fwd,
+                 "adaptive": bool(adaptive), "parametrization": parametrization,
+                 "initial_simplex": simplex, "forward_warm_start": forward_warm_start,
+                 "forward_stall_iterations": forward_stall_iterations, "forward_options": fwd,
                  "normalization": normalization},
         extra={"evaluations": evaluations, "scipy_message": str(res.message),
                "n_evaluations": int(res.nfev)})

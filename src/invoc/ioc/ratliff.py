@@ -16,7 +16,10 @@ problem (1.1) from observation i's boundary conditions with the loss
     L_i(x) = w_L \\int_{t_0}^{t_f} 1 - \\exp\\!\\big(-\\|x(t) - x^{*(i)}(t)\\|^2 / \\sigma^2\\big)\\, dt
 
 subtracted from the cost: 0 along the observed states and rising smoothly to
-``w_L (tf - t0)`` away from them, so that the learned cost must beat every
+``w_L (tf - t0)`` away from them (with ``loss_channels="state_input"`` the
+distance is that of ``[x; u]`` from ``[x*; u*]``, as the dissertation's
+"state-input trajectories"; ``w_L = 1 / (tf - t0)`` then makes the loss rise
+to 1, the scale the dissertation gives), so that the learned cost must beat every
 other trajectory by a margin that grows with its distance from the
 observation.  A subgradient (eq. 2.24) is ``lambda c + (1/M) sum_i (mu*_i -
 mu_i)`` with ``mu_i`` the feature vector of the loss-augmented solution; each
@@ -51,6 +54,7 @@ from .result import IOCResult
 __all__ = ["fit_ratliff", "loss_augmented_problem", "project_weights"]
 
 STEP_RULES = ("constant", "diminishing")
+LOSS_CHANNELS = ("state", "state_input")
 
 
 def project_weights(c: np.ndarray) -> np.ndarray:
@@ -71,7 +75,8 @@ def project_weights(c: np.ndarray) -> np.ndarray:
 
 
 def loss_augmented_problem(problem: OptimalControlProblem, observation: Trajectory, *,
-                           sigma: float = 1.0, samples: int = 201) -> OptimalControlProblem:
+                           sigma: float = 1.0, samples: int = 201,
+                           channels: str = "state") -> OptimalControlProblem:
     """The problem whose basis is ``problem``'s plus the loss feature of an observation.
 
     Parameters
@@ -85,6 +90,9 @@ def loss_augmented_problem(problem: OptimalControlProblem, observation: Trajecto
     samples : int
         Equally spaced times at which the observed states are taken from the
         observation's interpolant to build the B-spline ``x*(t)``.
+    channels : {"state", "state_input"}
+        The loss measures the distance of the state from the observed state
+        (default), or of ``[x; u]`` from ``[x*; u*]``.
 
     Returns
     -------
@@ -92,12 +100,18 @@ def loss_augmented_problem(problem: OptimalControlProblem, observation: Trajecto
         Same dynamics, horizon (fixed or free), terminal condition and input bounds; basis
         ``[phi(t, x, u); ell(t, x)]`` (``k + 1`` functions).
     """
+    if channels not in LOSS_CHANNELS:
+        raise ValueError(f"loss_channels must be one of {LOSS_CHANNELS}, got {channels!r}")
     # With a free final time the loss is defined up to the largest final
     # time; beyond the observation's end it measures the distance from the
     # observation's final state.
     end = problem.tf if problem.tf is not None else max(problem.tf_bounds[1], observation.tf)
     tg = np.linspace(problem.t0, end, int(samples))
-    xs = observation.state_at(np.clip(tg, observation.t0, observation.tf))   # (S, n)
+    inside = np.clip(tg, observation.t0, observation.tf)
+    xs = observation.state_at(inside)                                   # (S, n)
+    with_input = channels == "state_input"
+    if with_input:
+        xs = np.hstack([xs, observation.input_at(inside)])              # (S, n + m)
     # interpolant() wants the values flattened with the output index fastest,
     # which is the row-major order of (S, n).
     spline = ca.interpolant(f"xobs_{id(observation)}", "bspline", [tg], xs.ravel())
@@ -106,7 +120,7 @@ def loss_augmented_problem(problem: OptimalControlProblem, observation: Trajecto
     lb, ub = problem.input_bounds
 
     def basis(t, x, u):
-        d = x - spline(t)
+        d = (ca.vertcat(x, u) if with_input else x) - spline(t)
         return ca.vertcat(phi(t, x, u), 1.0 - ca.exp(-ca.sumsqr(d) * inv_s2))
 
     return OptimalControlProblem(
@@ -125,7 +139,9 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
                 step_rule: str = "diminishing", step_size: float | None = None,
                 max_iterations: int = 50, tol: float = 1e-4, loss_weight: float = 0.1,
                 loss_sigma: float = 1.0, loss_samples: int = 201,
-                step_reduction: float = 0.5, forward_warm_start: str = "observation",
+                loss_channels: str = "state", step_reduction: float = 0.5,
+                forward_warm_start: str = "observation",
+                forward_stall_iterations: "int | str | None" = "adaptive",
                 forward_options: dict | None = None, normalization: str = "first",
                 normalization_index: int = 0, warm_start: str | None = None) -> IOCResult:
     """Learn weights by maximum margin planning (Ratliff et al.), subgradient method.
@@ -164,6 +180,10 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
         ``sigma``, its width in state units.  Default 1.
     loss_samples : int
         Samples of the observed states in the loss's B-spline.  Default 201.
+    loss_channels : {"state", "state_input"}
+        What the loss compares with the observation: the state (default) or
+        state and input (the dissertation's wording; see the module
+        docstring).
     step_reduction : float
         When the loss-augmented forward solve fails at a candidate (also
         after its retry from the other initial guess), the weights
@@ -177,6 +197,13 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
         alone: on a nonconvex forward problem (the unicycle) a start from
         the previous candidate's solution makes the local minimum found, and
         so the objective, depend on the path of the search.
+    forward_stall_iterations : None, "adaptive" or int
+        When a forward solve that makes no progress is given up (and counted
+        as failed, status ``"Stalled (no progress)"``): ``"adaptive"``
+        (default) after ``max(200, 2 s)`` consecutive IPOPT iterations
+        without progress, ``s`` the longest such run of this fit's successful
+        solves so far; an int: after that many; None: only at IPOPT's
+        ``max_iter``.  Collocation and indirect forward solves only.
     forward_options : dict, optional
         Passed to :func:`invoc.solve_forward`.
     normalization : {"first", "unit"}
@@ -243,9 +270,13 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
     k = problem.n_basis
 
     mu_star = np.array([o.feature_vector(problem) for o in obs])          # (M, k)
-    augmented = [loss_augmented_problem(problem, o, sigma=loss_sigma, samples=loss_samples)
-                 for o in obs]
-    solves = ForwardSolves(problem, obs, fwd, warm_start=forward_warm_start, problems=augmented)
+    if loss_channels not in LOSS_CHANNELS:
+        raise ValueError(f"loss_channels must be one of {LOSS_CHANNELS}, got "
+                         f"{loss_channels!r}")
+    augmented = [loss_augmented_problem(problem, o, sigma=loss_sigma, samples=loss_samples,
+                                        channels=loss_channels) for o in obs]
+    solves = ForwardSolves(problem, obs, fwd, warm_start=forward_warm_start, problems=augmented,
+                           stall=forward_stall_iterations)
 
     def evaluate(c, iteration):
         """Loss-augmented solves: (subgradient, feature error, J, losses) or None."""
@@ -310,6 +341,8 @@ def fit_ratliff(problem: OptimalControlProblem, observations, *,
                  "regularization": lam, "step_rule": step_rule, "step_size": alpha,
                  "max_iterations": max_iterations, "tol": tol, "loss_weight": loss_weight,
                  "loss_sigma": loss_sigma, "loss_samples": loss_samples,
+                 "loss_channels": loss_channels,
                  "step_reduction": step_reduction, "forward_warm_start": forward_warm_start,
+                 "forward_stall_iterations": forward_stall_iterations,
                  "forward_options": fwd, "normalization": normalization},
         extra={"losses": losses, "objective": J})

@@ -1,0 +1,109 @@
+"""Recognising an IPOPT solve that has stopped making progress, and stopping it.
+
+A collocation solve that fails inside an IOC method's inner loop usually
+fails the same way: the barrier parameter is at its floor and the iterates
+cycle, the constraint violation and the objective going round in the same
+range for hundreds of iterations until ``max_iter``.  :class:`StallMonitor`
+is an IPOPT iteration callback (CasADi's ``iteration_callback``) that
+watches the iterates and asks IPOPT to stop (status ``User_Requested_Stop``)
+once ``window`` consecutive iterations brought no progress:
+
+- the constraint violation ``max |g|`` fell below half its best value so
+  far, or
+- the objective fell below its best value so far by more than
+  ``rtol * (1 + |best|)``,
+
+count as progress (either is what every accepted step of IPOPT's filter
+line search does while a solve converges).  With ``window=None`` the
+monitor only watches: it never stops a solve, and records the longest run
+without progress (``longest``) so that a window can be chosen from solves
+that succeed.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["StallMonitor", "STALL_STATUS"]
+
+#: The status a solve stopped by the monitor reports.
+STALL_STATUS = "Stalled (no progress)"
+
+
+class StallMonitor(ca.Callback):
+    """IPOPT iteration callback that stops a solve without progress.
+
+    Parameters
+    ----------
+    nx, ng : int
+        Sizes of the NLP's variables and constraints.
+    rtol : float
+        Relative objective decrease that counts as progress.
+
+    Attributes
+    ----------
+    window : int or None
+        Iterations without progress after which the solve stops; None:
+        never stop.  Set before each solve (:meth:`reset`).
+    stopped : bool
+        Whether the last solve was stopped by the monitor.
+    longest : int
+        The longest run of iterations without progress in the last solve.
+    """
+
+    def __init__(self, nx: int, ng: int, rtol: float = 1e-9):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.rtol = int(nx), int(ng), float(rtol)
+        self.window: int | None = None
+        self.reset(None)
+        self.construct("stall_monitor", {})
+
+    def reset(self, window: int | None) -> None:
+        self.window = window
+        self.stopped = False
+        self.longest = 0
+        self._run = 0
+        self._best_viol = np.inf
+        self._best_f = np.inf
+
+    # CasADi's Callback interface: the inputs are nlpsol's outputs.
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name == "f":
+            return ca.Sparsity.scalar()
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if name in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        f = float(arg[1])
+        g = np.asarray(arg[2]).ravel()
+        viol = float(np.max(np.abs(g))) if g.size else 0.0
+        progress = False
+        if viol < 0.5 * self._best_viol:
+            self._best_viol = viol
+            progress = True
+        if f < self._best_f - self.rtol * (1.0 + abs(self._best_f)):
+            self._best_f = f
+            progress = True
+        self._run = 0 if progress else self._run + 1
+        self.longest = max(self.longest, self._run)
+        if self.window is not None and self._run >= self.window:
+            self.stopped = True
+            return [1]
+        return [0]
