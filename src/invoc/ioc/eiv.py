@@ -367,13 +367,56 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         undetermined) and ``extra["start"]`` (which initialization was used).
     """
     start_time = time.perf_counter()
+    inputs = _check_inputs(problem, observations, normalization, normalization_index,
+                           normalization_value, transversality, final_time)
+    sigma = _noise_levels(problem, inputs.data, noise_levels)
+    # A solve that has not converged in 200 iterations is going astray (it
+    # converges in 5-40 from a good start); the next start is a better use of
+    # the time.
+    opts = check_ipopt_options(ipopt_options, dict(DEFAULT_IPOPT_OPTIONS, max_iter=200))
+    grids = _grids(problem, inputs, intervals, degree)
+    init = _initialization(problem, inputs, grids, sigma, initial_trajectories,
+                           input_regularization, raise_on_failure)
+    starts = _starts(problem, inputs, grids, init.fits, initial_weights, normalization_value)
+    solution = _solve(problem, inputs, grids, sigma, opts, init.fits, starts, nonnegative,
+                      normalization_value, raise_on_failure)
+    options = dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
+                   normalization=normalization, normalization_index=inputs.normalization_index,
+                   normalization_value=normalization_value,
+                   nonnegative=nonnegative, transversality=inputs.transversality,
+                   final_time=inputs.final_time)
+    return _build_result(problem, inputs, sigma, init, solution, options, start_time)
+
+
+# ---------------------------------------------------------------------------
+# The stages of fit_eiv: check the input, initialize, solve, build the result
+# ---------------------------------------------------------------------------
+
+@dataclass
+class _Inputs:
+    """The arguments of :func:`fit_eiv` checked, with their defaults resolved."""
+
+    data: list            # one _Data per observation
+    ends: list            # each observation's final time
+    normalization_index: int
+    final_time: str       # "fixed" or "free"
+    transversality: bool
+    end_mask: np.ndarray  # (n,) components with p_i(tf) = 0
+
+    @property
+    def free_final_time(self) -> bool:
+        return self.final_time == "free"
+
+
+def _check_inputs(problem, observations, normalization, normalization_index,
+                  normalization_value, transversality, final_time) -> _Inputs:
     if isinstance(observations, (list, tuple)):
         obs_list = list(observations)
     else:
         obs_list = [observations]
     if not obs_list:
         raise ValueError("observations is empty")
-    n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
+    n, k = problem.n_states, problem.n_basis
     if normalization != "first":
         raise ValueError(f"normalization must be 'first' for method='eiv', got "
                          f"{normalization!r}")
@@ -384,7 +427,6 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         final_time = "free" if problem.free_final_time else "fixed"
     if final_time not in ("fixed", "free"):
         raise ValueError(f"final_time must be 'fixed', 'free' or None, got {final_time!r}")
-    free_final_time = final_time == "free"
     free_end = problem.terminal_free
     if transversality is None:
         transversality = bool(free_end.any())
@@ -411,21 +453,39 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
             raise ValueError(f"observation {i} has samples outside the horizon "
                              f"[{problem.t0}, {problem.tf}]")
         ends.append(problem.tf)
-    sigma = _noise_levels(problem, data, noise_levels)
-    # A solve that has not converged in 200 iterations is going astray (it
-    # converges in 5-40 from a good start); the next start is a better use of
-    # the time.
-    opts = check_ipopt_options(ipopt_options, dict(DEFAULT_IPOPT_OPTIONS, max_iter=200))
+    return _Inputs(data, ends, normalization_index, final_time, transversality, end_mask)
+
+
+def _grids(problem, inputs: _Inputs, intervals, degree) -> list:
+    """The collocation grid of each observation (nodes near its samples)."""
     grids = []
-    for d, tf in zip(data, ends):
+    for d, tf in zip(inputs.data, inputs.ends):
         Ni = intervals if intervals is not None else int(np.clip(-(-len(d.t) // 4), 10, 200))
         grids.append(_grid(float(problem.t0), float(tf), Ni, int(degree)))
+    return grids
 
-    # (1) dynamics-constrained fit of each observation: completes the channels.
-    # It runs on a coarse mesh (about one interval per 12 samples): with the
-    # input free, a mesh as fine as the final one would interpolate the noise
-    # and give the residual method a wiggly start.
-    fits, n_values, init_failures, built = [], 0, [], []
+
+@dataclass
+class _Initialization:
+    """Stage (1): each observation's trajectory on its final grid."""
+
+    fits: list       # per observation: X at the nodes, U at the collocation points, U at the nodes
+    failures: list   # messages of initialization fits that did not converge
+    built: list      # per initialization NLP: whether it was built now (not cached)
+
+
+def _initialization(problem, inputs: _Inputs, grids, sigma, initial_trajectories,
+                    input_regularization, raise_on_failure) -> _Initialization:
+    """Stage (1): the given trajectories, or a dynamics-constrained fit of each observation.
+
+    The fit completes the unmeasured channels.  It runs on a coarse mesh
+    (about one interval per 12 samples): with the input free, a mesh as fine
+    as the final one would interpolate the noise and give the residual method
+    a wiggly start.
+    """
+    n, m = problem.n_states, problem.n_inputs
+    data = inputs.data
+    fits, init_failures, built = [], [], []
     if initial_trajectories is not None:
         guesses = (list(initial_trajectories)
                    if isinstance(initial_trajectories, (list, tuple)) else [initial_trajectories])
@@ -439,10 +499,8 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
             tr.check_problem(problem, f"initial_trajectories[{i}]")
             fits.append((tr.state_at(grid.t_nodes), tr.input_at(grid.t_colloc),
                          tr.input_at(grid.t_nodes)))
+        return _Initialization(fits, init_failures, built)
     for i, (grid, d) in enumerate(zip(grids, data)):
-        if initial_trajectories is not None:
-            n_values += d.values.size
-            continue
         coarse = _grid(float(problem.t0), float(grid.t_nodes[-1]),
                        int(np.clip(len(d.t) // 12, 4, 50)), grid.d)
 
@@ -470,45 +528,76 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         X, U, _ = blk.unpack(np.asarray(sol["x"]).ravel(), n, m)
         x_pp, u_pp = coarse.piecewise(X, "state"), coarse.piecewise(U, "radau")
         fits.append((x_pp(grid.t_nodes), u_pp(grid.t_colloc), u_pp(grid.t_nodes)))
-        n_values += blk.n_values
+    return _Initialization(fits, init_failures, built)
 
-    # (2) starting weights and costates: the residual method's on the fits,
-    # then, if the solve from it fails, unit weights with zero costates.
+
+def _starts(problem, inputs: _Inputs, grids, fits, initial_weights,
+            normalization_value) -> list:
+    """Stage (2): starting weights and costates, in the order they are tried.
+
+    The residual method's on the fits, then, if the solve from it fails,
+    unit weights with zero costates.  Each start is ``(kind, c0, P0s)``.
+    """
+    n, k = problem.n_states, problem.n_basis
     zeros = [np.zeros((g.Nc + 1, n)) for g in grids]
     unit = np.ones(k) * normalization_value
     if initial_weights is not None:
-        starts = [("given weights", problem.check_weights(initial_weights, "initial_weights"),
-                   zeros)]
-    else:
-        starts = []
-        try:
-            from .residual import fit_residual
-            trajs = [Trajectory(g.t_nodes, X, Un) for g, (X, _, Un) in zip(grids, fits)]
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", IdentifiabilityWarning)
-                res = fit_residual(problem, trajs, normalization="first",
-                                   normalization_index=normalization_index,
-                                   normalization_value=normalization_value,
-                                   transversality=bool(end_mask.any()),
-                                   final_time=final_time)
-            if not np.all(np.isfinite(res.weights)):
-                raise IOCSolveError("non-finite starting weights")
-            starts.append(("residual", np.asarray(res.weights, float),
-                           [cs.costate_at(g.t_nodes) for g, cs in zip(grids, res.costates)]))
-            fallback = "fallback (unit weights, zero costates): the solve from the residual " \
-                       "start did not converge"
-        except Exception as exc:
-            fallback = f"fallback (unit weights, zero costates): residual start failed: {exc}"
-        starts.append((fallback, unit, zeros))
+        return [("given weights", problem.check_weights(initial_weights, "initial_weights"),
+                 zeros)]
+    starts = []
+    try:
+        from .residual import fit_residual
+        trajs = [Trajectory(g.t_nodes, X, Un) for g, (X, _, Un) in zip(grids, fits)]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", IdentifiabilityWarning)
+            res = fit_residual(problem, trajs, normalization="first",
+                               normalization_index=inputs.normalization_index,
+                               normalization_value=normalization_value,
+                               transversality=bool(inputs.end_mask.any()),
+                               final_time=inputs.final_time)
+        if not np.all(np.isfinite(res.weights)):
+            raise IOCSolveError("non-finite starting weights")
+        starts.append(("residual", np.asarray(res.weights, float),
+                       [cs.costate_at(g.t_nodes) for g, cs in zip(grids, res.costates)]))
+        fallback = "fallback (unit weights, zero costates): the solve from the residual " \
+                   "start did not converge"
+    except Exception as exc:
+        fallback = f"fallback (unit weights, zero costates): residual start failed: {exc}"
+    starts.append((fallback, unit, zeros))
+    return starts
 
-    # (3) the full errors-in-variables problem, built once per structure
-    # (meshes, sample times, channels, conditions, IPOPT options) and cached
-    # on the problem with the data as parameters, solved from each start in
-    # turn until one converges.
+
+@dataclass
+class _Solution:
+    """Stage (3): the full problem's best solution and what produced it."""
+
+    success: bool
+    sol: dict        # IPOPT's solution (x, f, ...)
+    stats: dict      # IPOPT's stats
+    start: str       # kind of the start it came from
+    c0: np.ndarray   # the starting weights
+    tried: list      # one line per start tried
+    blocks: list     # the _Block of each observation
+    jac: object      # Function (w, params) -> Jacobians of misfit and constraints
+    pvals: np.ndarray
+    cached: bool     # whether the NLP came from the problem's cache
+
+
+def _solve(problem, inputs: _Inputs, grids, sigma, opts, fits, starts, nonnegative,
+           normalization_value, raise_on_failure) -> _Solution:
+    """Stage (3): the full errors-in-variables problem, from each start in turn.
+
+    Built once per structure (meshes, sample times, channels, conditions,
+    IPOPT options) and cached on the problem with the data as parameters,
+    solved from each start until one converges at the noise level.
+    """
+    k = problem.n_basis
+    data, end_mask, index = inputs.data, inputs.end_mask, inputs.normalization_index
+
     def build_full():
         c = ca.MX.sym("c", k)
         blocks = [_Block(problem, g, d, c, transversality=end_mask,
-                         free_final_time=free_final_time, optimality=True, input_reg=0.0)
+                         free_final_time=inputs.free_final_time, optimality=True, input_reg=0.0)
                   for g, d in zip(grids, data)]
         J = sum(b.sq for b in blocks) / sum(b.n_values for b in blocks)
         g_all = ca.vertcat(*[b.g for b in blocks])
@@ -527,20 +616,20 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         return blocks, w, params, g_all, solver, jac
 
     full_key = ("eiv", tuple(_structure_key(g, d) for g, d in zip(grids, data)),
-                tuple(bool(v) for v in end_mask), bool(free_final_time), _options_key(opts))
+                tuple(bool(v) for v in end_mask), bool(inputs.free_final_time),
+                _options_key(opts))
     (blocks, w, params, g_all, solver, jac), fresh = _cached_solver(problem, full_key,
                                                                     build_full)
-    built.append(fresh)
     pvals = np.concatenate([_Block.param_values(d, sigma) for d in data])
     lbx = np.full(w.shape[0], -np.inf)
     ubx = np.full(w.shape[0], np.inf)
     if nonnegative:
         lbx[:k] = 0.0
-    lbx[normalization_index] = ubx[normalization_index] = normalization_value
+    lbx[index] = ubx[index] = normalization_value
     tried, best = [], None
     for start_kind, c0, P0s in starts:
         c0 = np.maximum(c0, 0.0) if nonnegative else np.asarray(c0, float).copy()
-        c0[normalization_index] = normalization_value
+        c0[index] = normalization_value
         w0 = np.concatenate([c0] + [np.concatenate([X.ravel(), U.ravel(), P.ravel()])
                                     for (X, U, _), P in zip(fits, P0s)])
         sol, st = solve_nlp(solver, x0=w0, p=pvals, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
@@ -554,15 +643,24 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         if ok and float(sol["f"]) <= ACCEPT_FIT:
             break
     success, sol, st, start_kind, c0 = best
+    if not success and raise_on_failure:
+        raise IOCSolveError(f"errors-in-variables IOC did not converge from any start: IPOPT "
+                            f"status {st.get('return_status', 'unknown')!r}; tried "
+                            f"{'; '.join(tried)}")
+    return _Solution(success, sol, st, start_kind, c0, tried, blocks, jac, pvals, not fresh)
+
+
+def _build_result(problem, inputs: _Inputs, sigma, init: _Initialization, solution: _Solution,
+                  options: dict, start_time: float) -> IOCResult:
+    """The estimated trajectories, their misfit, the weights' covariance and diagnostics."""
+    n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
+    index = inputs.normalization_index
+    sol, st, success = solution.sol, solution.stats, solution.success
     status = st.get("return_status", "unknown")
     wopt = np.asarray(sol["x"]).ravel()
     weights = wopt[:k].copy()
-    if not success and raise_on_failure:
-        raise IOCSolveError(f"errors-in-variables IOC did not converge from any start: IPOPT "
-                            f"status {status!r}; tried {'; '.join(tried)}")
-
     trajectories, per_obs, off = [], [], k
-    for b, d in zip(blocks, data):
+    for b, d in zip(solution.blocks, inputs.data):
         size = b.size(n, m)
         X, U, P = b.unpack(wopt[off: off + size], n, m)
         off += size
@@ -579,19 +677,19 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         per_obs.append(float(np.sum(((model - d.values) / sigma[d.channels]) ** 2)
                              / b.n_values))
     gof = float(sol["f"])
-    fixed = [normalization_index]
-    if nonnegative:    # a weight at its bound 0 is held there, like the normalized one
-        fixed += [j for j in range(k) if j != normalization_index and weights[j] <= 1e-9]
+    fixed = [index]
+    if options["nonnegative"]:    # a weight at its bound 0 is held there, like the normalized one
+        fixed += [j for j in range(k) if j != index and weights[j] <= 1e-9]
     try:
-        Jr, Jg = jac(wopt, pvals)
+        Jr, Jg = solution.jac(wopt, solution.pvals)
         unc = constrained_least_squares_covariance(_csc(Jr), _csc(Jg), fixed, range(k))
     except RuntimeError as exc:
         unc = WeightCovariance(np.full((k, k), np.nan), np.full(k, np.nan),
                                f"the Jacobians could not be evaluated: {exc}")
-    diag = _identifiability(problem, trajectories, normalization_index, normalization_value,
-                            bool(end_mask.any()), final_time)
+    diag = _identifiability(problem, trajectories, index, options["normalization_value"],
+                            bool(inputs.end_mask.any()), inputs.final_time)
     names = channel_names(n, m)
-    measured = sorted({int(ch) for d in data for ch in d.channels})
+    measured = sorted({int(ch) for d in inputs.data for ch in d.channels})
     return IOCResult(
         weights=weights, method="eiv", success=success,
         message=f"IPOPT: {status}", normalization="first",
@@ -603,16 +701,13 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         trajectories=trajectories,
         noise_levels={names[j]: float(sigma[j]) for j in measured},
         goodness_of_fit=gof, standard_errors=unc.standard_errors, covariance=unc.covariance,
-        options=dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
-                     normalization=normalization, normalization_index=normalization_index,
-                     normalization_value=normalization_value,
-                     nonnegative=nonnegative, transversality=transversality,
-                     final_time=final_time),
-        extra={"normalization_detail": f"c[{normalization_index}] = {normalization_value:g}",
-               "start": start_kind, "initial_weights": c0, "starts_tried": tried,
-               "solver_cached": not built[-1],
-               "initialization_solvers_cached": int(sum(not b for b in built[:-1])),
-               "initialization_failures": init_failures,
+        options=options,
+        extra={"normalization_detail": f"c[{index}] = {options['normalization_value']:g}",
+               "start": solution.start, "initial_weights": solution.c0,
+               "starts_tried": solution.tried,
+               "solver_cached": solution.cached,
+               "initialization_solvers_cached": int(sum(not b for b in init.built)),
+               "initialization_failures": init.failures,
                "standard_errors_message": unc.message})
 
 
