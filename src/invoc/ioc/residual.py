@@ -52,6 +52,7 @@ from __future__ import annotations
 import time
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -501,9 +502,63 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     (True, 0)
     """
     start = time.perf_counter()
+    normalization, normalization_index, rtol = _check_normalization(
+        problem, normalization, normalization_index, normalization_value, identifiability_rtol)
+    reductions, settings = reduced_forms(
+        problem, observations, solver=solver, transversality=transversality,
+        final_time=final_time, hamiltonian_weight=hamiltonian_weight, degree=degree,
+        quadrature_points=quadrature_points, mesh=mesh, n_jobs=n_jobs, costates=costates,
+        refinements=refinements, solve_ivp_kwargs=solve_ivp_kwargs, client=client)
+    reduction_time = time.perf_counter() - start
+    obs_list = check_observations(problem, observations)
+    pooled = _pool(reductions, problem.n_basis, normalization, normalization_index,
+                   normalization_value, rtol)
+    message = _identifiability_message(problem, pooled, normalization, normalization_index,
+                                       rtol)
+    costate_trajs = (_costate_trajectories(obs_list, reductions, pooled.norm.weights,
+                                           settings["points"]) if costates else None)
+    extra: dict[str, Any] = {
+        "H": pooled.H, "H_per_observation": pooled.Hi, "R": pooled.R,
+        "reduced_eigenvalues": pooled.norm.reduced_eigenvalues,
+        "normalization_detail": pooled.norm.detail, "transversality": settings["transversality"],
+        "solver": solver, "workers": settings["workers"], "reduction_time": reduction_time,
+        "reduction_cpu_time": settings["cpu_time"], "reduction_busy_time": settings["busy_time"],
+    }
+    if solver == "riccati":
+        extra["riccati_stats"] = [r.stats for r in reductions]
+    options = {
+        "solver": solver, "normalization": normalization,
+        "normalization_index": int(normalization_index),
+        "normalization_value": float(normalization_value), "transversality": transversality,
+        "final_time": settings["final_time"], "hamiltonian_weight": float(hamiltonian_weight),
+        "degree": settings["degree"], "quadrature_points": settings["points"],
+        "mesh": settings["mesh"], "n_jobs": n_jobs, "costates": bool(costates),
+        "backend": "local" if client is None else "dask",
+        "refinements": settings["refinements"],
+        "identifiability_rtol": rtol, "solve_ivp_kwargs": solve_ivp_kwargs,
+    }
+    norm = pooled.norm
+    return IOCResult(
+        weights=norm.weights, method="residual", success=True, message=message,
+        normalization=normalization, residual=pooled.residual, residual_measure="residual",
+        residual_per_observation=pooled.per_observation,
+        costates=costate_trajs, eigenvalues=norm.eigenvalues, condition=norm.condition,
+        unidentified=list(norm.unidentified), n_forward_solves=0,
+        n_failed_forward_solves=0, n_iterations=0, history=[],
+        elapsed=time.perf_counter() - start, basis_names=tuple(problem.basis_names),
+        options=options, extra=extra)
+
+
+# ---------------------------------------------------------------------------
+# The stages of fit_residual after the reductions: pool, normalize, diagnose
+# ---------------------------------------------------------------------------
+
+def _check_normalization(problem, normalization, normalization_index, normalization_value,
+                         identifiability_rtol):
+    """The normalization arguments, checked: ``(normalization, index, rtol)``."""
     if normalization == "fixed":
         warnings.warn("fit_residual: normalization='fixed' is deprecated, use 'first'",
-                      DeprecationWarning, stacklevel=3)
+                      DeprecationWarning, stacklevel=4)
         normalization = "first"
     if normalization not in NORMALIZATIONS:
         raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
@@ -519,14 +574,24 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     rtol = float(identifiability_rtol)
     if not (np.isfinite(rtol) and 0 < rtol < 1):
         raise ValueError(f"identifiability_rtol must be in (0, 1), got {identifiability_rtol!r}")
+    return normalization, normalization_index, rtol
 
-    reductions, settings = reduced_forms(
-        problem, observations, solver=solver, transversality=transversality,
-        final_time=final_time, hamiltonian_weight=hamiltonian_weight, degree=degree,
-        quadrature_points=quadrature_points, mesh=mesh, n_jobs=n_jobs, costates=costates,
-        refinements=refinements, solve_ivp_kwargs=solve_ivp_kwargs, client=client)
-    reduction_time = time.perf_counter() - start
-    obs_list = check_observations(problem, observations)
+
+@dataclass
+class _Pooled:
+    """The observations' reduced forms pooled and normalized."""
+
+    Hi: np.ndarray               # (M, k, k) per observation
+    H: np.ndarray                # (k, k) their sum
+    R: np.ndarray                # (k, k) with R^T R = H
+    norm: Any                    # the normalized weights (normalize_reduced_form)
+    per_observation: np.ndarray  # (M,) c^T H_i c
+    residual: float              # c^T H c
+
+
+def _pool(reductions, k, normalization, normalization_index, normalization_value,
+          rtol) -> _Pooled:
+    """The weights minimizing ``c^T H c`` under the normalization."""
     Ri = np.stack([r.R for r in reductions])                      # (M, k, k)
     Hi = np.einsum("mji,mjl->mil", Ri, Ri)
     H = Hi.sum(axis=0)
@@ -537,10 +602,14 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
     R = np.linalg.qr(Ri.reshape(-1, k), mode="r") if Ri.shape[0] > 1 else Ri[0]
     norm = normalize_reduced_form(R, normalization, normalization_index, normalization_value,
                                   rtol)
-    c = norm.weights
-    per_obs = np.sum(np.einsum("mjk,k->mj", Ri, c) ** 2, axis=1)
-    residual = float(per_obs.sum())
+    per_obs = np.sum(np.einsum("mjk,k->mj", Ri, norm.weights) ** 2, axis=1)
+    return _Pooled(Hi, H, R, norm, per_obs, float(per_obs.sum()))
 
+
+def _identifiability_message(problem, pooled: _Pooled, normalization, normalization_index,
+                             rtol) -> str:
+    """The result's message; warns when some weight combination is not determined."""
+    norm, R = pooled.norm, pooled.R
     message = "weights minimize the residual of the necessary conditions"
     if norm.unidentified:
         combos = "; ".join(describe_direction(v, problem.basis_names)
@@ -564,48 +633,22 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
             "(minimum norm along the undetermined directions). Typical causes: a constant "
             "feature under a fixed final time (try final_time='free' if the final time "
             "was chosen by the agent), collinear basis functions, or observations that "
-            "never excite a feature."), stacklevel=3)  # the caller of invoc.fit
+            "never excite a feature."), stacklevel=4)  # the caller of invoc.fit
+    return message
 
-    costate_trajs = None
-    if costates:
-        costate_trajs = []
-        for obs, red in zip(obs_list, reductions):
-            interp = red.costate_interpolant(c)
-            p = np.asarray(interp(obs.t))
-            breaks = np.asarray(getattr(red, "breaks", obs.breaks), float)
-            breaks = np.union1d(breaks, obs.breaks)
-            costate_trajs.append(Trajectory.from_interpolants(
-                obs.t, obs.x, obs.u, p, obs.state_interpolant, obs.input_interpolant, interp,
-                quad_points=max(obs.quad_points, settings["points"]), breaks=breaks))
 
-    extra: dict[str, Any] = {
-        "H": H, "H_per_observation": Hi, "R": R, "reduced_eigenvalues": norm.reduced_eigenvalues,
-        "normalization_detail": norm.detail, "transversality": settings["transversality"],
-        "solver": solver, "workers": settings["workers"], "reduction_time": reduction_time,
-        "reduction_cpu_time": settings["cpu_time"], "reduction_busy_time": settings["busy_time"],
-    }
-    if solver == "riccati":
-        extra["riccati_stats"] = [r.stats for r in reductions]
-    options = {
-        "solver": solver, "normalization": normalization,
-        "normalization_index": int(normalization_index),
-        "normalization_value": float(normalization_value), "transversality": transversality,
-        "final_time": settings["final_time"], "hamiltonian_weight": float(hamiltonian_weight),
-        "degree": settings["degree"], "quadrature_points": settings["points"],
-        "mesh": settings["mesh"], "n_jobs": n_jobs, "costates": bool(costates),
-        "backend": "local" if client is None else "dask",
-        "refinements": settings["refinements"],
-        "identifiability_rtol": rtol, "solve_ivp_kwargs": solve_ivp_kwargs,
-    }
-    return IOCResult(
-        weights=c, method="residual", success=True, message=message,
-        normalization=normalization, residual=residual, residual_measure="residual",
-        residual_per_observation=per_obs,
-        costates=costate_trajs, eigenvalues=norm.eigenvalues, condition=norm.condition,
-        unidentified=list(norm.unidentified), n_forward_solves=0,
-        n_failed_forward_solves=0, n_iterations=0, history=[],
-        elapsed=time.perf_counter() - start, basis_names=tuple(problem.basis_names),
-        options=options, extra=extra)
+def _costate_trajectories(obs_list, reductions, weights, points) -> list:
+    """Each observation with the costate recovered for ``weights``."""
+    out = []
+    for obs, red in zip(obs_list, reductions):
+        interp = red.costate_interpolant(weights)
+        p = np.asarray(interp(obs.t))
+        breaks = np.asarray(getattr(red, "breaks", obs.breaks), float)
+        breaks = np.union1d(breaks, obs.breaks)
+        out.append(Trajectory.from_interpolants(
+            obs.t, obs.x, obs.u, p, obs.state_interpolant, obs.input_interpolant, interp,
+            quad_points=max(obs.quad_points, points), breaks=breaks))
+    return out
 
 
 def plot_spectrum(result: IOCResult, ax=None):
