@@ -18,7 +18,7 @@ __all__ = ["check_times", "check_values", "check_int", "check_index", "check_pos
            "check_options", "check_horizon", "same_time", "HORIZON_RTOL", "renamed_option",
            "SOLVE_IVP_RESERVED", "as_float_array", "check_n_jobs", "check_within_horizon",
            "check_channel_names", "RESERVED_NAMES", "check_ipopt_options", "check_output_file",
-           "check_output_folder"]
+           "check_output_folder", "check_normalization_value"]
 
 
 def as_float_array(values, arg: str) -> np.ndarray:
@@ -118,6 +118,17 @@ def check_index(value, arg: str, size: int) -> int:
             or not 0 <= value < size):
         raise ValueError(f"{arg} must be an integer in [0, {size}), got {value!r}")
     return int(value)
+
+
+def check_normalization_value(value, arg: str = "normalization_value") -> float:
+    """``value`` as a finite nonzero float: the value a normalization fixes a weight to."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = float("nan")
+    if not np.isfinite(v) or v == 0.0:
+        raise ValueError(f"{arg} must be finite and nonzero, got {value!r}")
+    return v
 
 
 def check_positive(value, arg: str, allow_zero: bool = False) -> float:

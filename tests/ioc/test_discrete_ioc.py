@@ -139,6 +139,21 @@ def test_bad_observations_are_named():
         invoc.fit(problem, [traj], method="mombaur")
 
 
+@pytest.mark.parametrize("method", ["residual", "eiv"])
+def test_both_discrete_methods_check_their_shared_arguments_up_front(method):
+    # One preamble (check_discrete_arguments): the same message from both
+    # methods, before any reduction or NLP is built.
+    problem = _unicycle(T=10, terminal="fixed")
+    demo = DiscreteTrajectory(np.zeros((11, 3)), np.zeros((10, 2)), dt=0.1)
+    for kwargs, msg in [({"normalization_index": 4}, r"normalization_index must be an integer in \[0, 4\)"),
+                        ({"normalization_index": True}, "normalization_index"),
+                        ({"normalization_value": 0.0}, "normalization_value must be finite and nonzero"),
+                        ({"normalization_value": "one"}, "normalization_value"),
+                        ({"transversality": True}, "cannot be imposed on a fixed final state")]:
+        with pytest.raises(ValueError, match=msg):
+            invoc.fit(problem, [demo], method=method, **kwargs)
+
+
 def test_batched_reduction_matches_per_observation_twin():
     """The stage QRs batched over observations = the per-observation sweep (1e-9), both
     transversality settings, noisy (non-optimal) data so that the residual is not zero."""

@@ -37,7 +37,7 @@ from .._interrupt import solve_nlp
 from ..errors import IdentifiabilityWarning, IOCSolveError
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS
 from ._uncertainty import WeightCovariance, constrained_least_squares_covariance
-from .discrete_residual import check_discrete_observations, fit_discrete_residual
+from .discrete_residual import check_discrete_arguments, fit_discrete_residual
 from .eiv import estimate_noise_levels
 from .result import IOCResult
 
@@ -164,21 +164,10 @@ def fit_discrete_eiv(problem, observations, *, noise_levels=None,
     from ..discrete import DiscreteTrajectory
 
     start = time.perf_counter()
-    obs_list = check_discrete_observations(problem, observations)
+    obs_list, normalization_index, value, transversality = check_discrete_arguments(
+        problem, observations, normalization_index, normalization_value, transversality,
+        per_observation=False)
     n, m, k, T = problem.n_states, problem.n_inputs, problem.n_basis, problem.horizon
-    if (isinstance(normalization_index, bool)
-            or not isinstance(normalization_index, (int, np.integer))
-            or not 0 <= normalization_index < k):
-        raise ValueError(f"normalization_index must be an integer in [0, {k}), got "
-                         f"{normalization_index!r}")
-    value = float(normalization_value)
-    if not np.isfinite(value) or value == 0:
-        raise ValueError(f"normalization_value must be finite and nonzero, got "
-                         f"{normalization_value!r}")
-    if transversality is None:
-        transversality = problem.terminal == "free"
-    if transversality and problem.terminal == "fixed":
-        raise ValueError("transversality cannot be imposed on a fixed final state")
     sigma = _sigma(problem, obs_list, noise_levels)
     sx, su = sigma[:n], sigma[n:]
 

@@ -43,12 +43,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import IdentifiabilityWarning, IOCSolveError
+from .._validate import check_index, check_normalization_value
 from .normalize import NORMALIZATIONS, describe_direction, normalize_reduced_form
 from .result import IOCResult
 from .residual import IDENTIFIABILITY_RTOL
 
 __all__ = ["fit_discrete_residual", "reduce_discrete", "reduce_discrete_batch", "DiscreteReduction",
-           "check_discrete_observations"]
+           "check_discrete_observations", "check_discrete_arguments"]
 
 
 def check_discrete_observations(problem, observations) -> list:
@@ -67,6 +68,36 @@ def check_discrete_observations(problem, observations) -> list:
                              "and u (T, m))")
         obs.check_problem(problem, f"observation {i}")
     return list(observations)
+
+
+def check_discrete_arguments(problem, observations, normalization_index, normalization_value,
+                             transversality, per_observation: bool = True):
+    """The arguments both discrete methods take, checked before any work.
+
+    Returns ``(observations, normalization_index, normalization_value,
+    transversality)``: the observations as a list, the index and value of the
+    fixed weight, and whether ``lambda_T = c^T d phi_T/dx`` is imposed, per
+    observation (a list) or, with ``per_observation=False``, for all (a bool;
+    a sequence is then refused).
+    """
+    obs_list = check_discrete_observations(problem, observations)
+    M = len(obs_list)
+    normalization_index = check_index(normalization_index, "normalization_index",
+                                      problem.n_basis)
+    value = check_normalization_value(normalization_value)
+    if transversality is None:
+        trans = [problem.terminal == "free"] * M
+    elif isinstance(transversality, (bool, np.bool_)):
+        trans = [bool(transversality)] * M
+    elif not per_observation:
+        raise ValueError(f"transversality must be None or a bool, got {transversality!r}")
+    else:
+        trans = [bool(t) for t in transversality]
+        if len(trans) != M:
+            raise ValueError(f"transversality has {len(trans)} entries for {M} observations")
+    if any(trans) and problem.terminal == "fixed":
+        raise ValueError("transversality cannot be imposed on a fixed final state")
+    return obs_list, normalization_index, value, (trans if per_observation else trans[0])
 
 
 @dataclass
@@ -264,18 +295,9 @@ def fit_discrete_residual(problem, observations, *, normalization: str = "first"
         normalization = "first"
     if normalization not in NORMALIZATIONS:
         raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
-    obs_list = check_discrete_observations(problem, observations)
+    obs_list, normalization_index, _, trans = check_discrete_arguments(
+        problem, observations, normalization_index, normalization_value, transversality)
     M, k = len(obs_list), problem.n_basis
-    if transversality is None:
-        trans = [problem.terminal == "free"] * M
-    elif isinstance(transversality, (bool, np.bool_)):
-        trans = [bool(transversality)] * M
-    else:
-        trans = [bool(t) for t in transversality]
-        if len(trans) != M:
-            raise ValueError(f"transversality has {len(trans)} entries for {M} observations")
-    if any(trans) and problem.terminal == "fixed":
-        raise ValueError("transversality cannot be imposed on a fixed final state")
     reductions = [None] * M
     for flag in (True, False):    # one batch per transversality setting
         idx = [i for i in range(M) if trans[i] == flag]

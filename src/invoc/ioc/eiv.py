@@ -60,7 +60,8 @@ from ..errors import IdentifiabilityWarning, IOCSolveError
 from .._blas import apply_solver_threads
 from .._channels import channel_names
 from .._interrupt import solve_nlp
-from .._validate import HORIZON_RTOL, check_index, check_ipopt_options
+from .._validate import (HORIZON_RTOL, check_index, check_ipopt_options,
+                         check_normalization_value)
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
 from ..trajectory import SolverStats, Trajectory
 from ._uncertainty import WeightCovariance, constrained_least_squares_covariance
@@ -421,8 +422,7 @@ def _check_inputs(problem, observations, normalization, normalization_index,
         raise ValueError(f"normalization must be 'first' for method='eiv', got "
                          f"{normalization!r}")
     normalization_index = check_index(normalization_index, "normalization_index", k)
-    if not np.isfinite(normalization_value) or normalization_value == 0:
-        raise ValueError(f"normalization_value must be finite and nonzero, got {normalization_value}")
+    check_normalization_value(normalization_value)
     if final_time is None:
         final_time = "free" if problem.free_final_time else "fixed"
     if final_time not in ("fixed", "free"):

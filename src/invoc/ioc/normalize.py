@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import check_index
+from .._validate import check_index, check_normalization_value
 
 __all__ = ["NORMALIZATIONS", "NormalizedWeights", "normalize_reduced_form", "factor_of",
            "describe_direction"]
@@ -184,9 +184,7 @@ def normalize_reduced_form(R: np.ndarray, normalization: str = "first", index: i
     if normalization not in NORMALIZATIONS:
         raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
     index = check_index(index, "normalization_index", k)
-    value = float(value)
-    if not np.isfinite(value) or value == 0.0:
-        raise ValueError(f"normalization_value must be finite and nonzero, got {value!r}")
+    value = check_normalization_value(value)
     if not np.all(np.isfinite(R)):
         raise ValueError("the reduced form is not finite")
     _, sv, Vt = np.linalg.svd(R, full_matrices=True)

@@ -62,7 +62,7 @@ from ..trajectory import Trajectory
 from .._validate import check_n_jobs
 from ._observations import check_observations
 from .._blas import single_blas_thread
-from .._validate import check_index, check_int, same_time
+from .._validate import check_index, check_int, check_normalization_value, same_time
 from ._residual_blocks import BlockEvaluator
 from .normalize import NORMALIZATIONS, describe_direction, normalize_reduced_form
 from .result import IOCResult
@@ -564,13 +564,7 @@ def _check_normalization(problem, normalization, normalization_index, normalizat
         raise ValueError(f"normalization must be one of {NORMALIZATIONS}, got {normalization!r}")
     k = problem.n_basis
     normalization_index = check_index(normalization_index, "normalization_index", k)
-    try:
-        value = float(normalization_value)
-    except (TypeError, ValueError):
-        value = float("nan")
-    if not np.isfinite(value) or value == 0.0:
-        raise ValueError(f"normalization_value must be finite and nonzero, got "
-                         f"{normalization_value!r}")
+    check_normalization_value(normalization_value)
     rtol = float(identifiability_rtol)
     if not (np.isfinite(rtol) and 0 < rtol < 1):
         raise ValueError(f"identifiability_rtol must be in (0, 1), got {identifiability_rtol!r}")
