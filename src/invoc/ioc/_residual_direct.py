@@ -272,7 +272,52 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
         observation index, which the caller adds).
     """
     n, m, k = evaluator.n, evaluator.m, evaluator.k
-    d, q = degree, points
+    quad = _quadrature(breaks, degree, points)
+    abar, bbar, phi, f = _blocks_at(evaluator, obs, quad.tq, hamiltonian_weight)
+    A, b = _residual_rows(quad, abar, bbar, phi, f, n, m, k, hamiltonian_weight)
+    At = np.ascontiguousarray(A.transpose(0, 2, 1))          # (Ni, blk, rows q)
+    factor = _CondensedCholesky(At @ A, quad.d, n, transversality)
+    G = At @ b                                               # (Ni, blk, k)
+    nodes, r = _costate_map(quad, factor, A, At, b, G, n, k, refinements)
+    if form == "schur":
+        Hcc = b.reshape(-1, k).T @ b.reshape(-1, k)
+        local = nodes.reshape(-1, n * k)[quad.idx].reshape(quad.Ni, (quad.d + 1) * n, k)
+        H = Hcc + np.einsum("ibk,ibl->kl", G, local)
+        R = factor_of(0.5 * (H + H.T))
+    else:
+        # H = sum_j w_j r_j^T r_j = R^T R.  J(c, P) is stationary in P at the
+        # computed minimizer, so errors in P enter H only to second order,
+        # while the Schur formula Hcc - G^T K^-1 G subtracts two O(|Abar|^2)
+        # quantities to get one that vanishes for exact data.  The triangular
+        # factor R (QR of the weighted residual rows) keeps c^T H c = |R c|^2
+        # nonnegative and lets the weights be solved from R, at its condition
+        # number rather than its square.
+        R = _triangular_factor(r.reshape(-1, k), k)
+    return DirectReduction(R=R, costate_map=nodes, breaks=np.asarray(breaks, float),
+                           degree=quad.d)
+
+
+# ---------------------------------------------------------------------------
+# The stages of reduce_direct: quadrature, blocks, residual rows, costate map
+# ---------------------------------------------------------------------------
+
+@dataclass
+class _Quadrature:
+    """The costate mesh's quadrature nodes and node-basis tables."""
+
+    d: int              # costate polynomial degree
+    q: int              # Gauss-Legendre points per interval
+    Ni: int             # intervals
+    L: np.ndarray       # (q, d+1) node basis at the points, local node order
+    D: np.ndarray       # (q, d+1) its derivative in the reference variable
+    half: np.ndarray    # (Ni,) half-lengths of the intervals
+    tq: np.ndarray      # (Ni q,) quadrature times
+    sw: np.ndarray      # (Ni q, 1, 1) square roots of the quadrature weights
+    order: np.ndarray   # (d+1,) local node order
+    idx: np.ndarray     # (Ni, d+1) global node of each interval's local node
+
+
+def _quadrature(breaks: np.ndarray, d: int, q: int) -> _Quadrature:
     Ni = breaks.shape[0] - 1
     xi, wq, _, L, D = reference_tables(d, q)
     # Local node order: the interval's two end nodes first, then its
@@ -283,7 +328,12 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     half = 0.5 * np.diff(breaks)                             # (Ni,)
     tq = ((breaks[:-1] + half)[:, None] + half[:, None] * xi[None, :]).ravel()
     sw = np.sqrt(half[:, None] * wq[None, :]).reshape(-1, 1, 1)   # sqrt(quadrature weight)
+    idx = np.arange(Ni)[:, None] * d + order[None, :]
+    return _Quadrature(d, q, Ni, L, D, half, tq, sw, order, idx)
 
+
+def _blocks_at(evaluator: BlockEvaluator, obs, tq: np.ndarray, hamiltonian_weight):
+    """``Abar, Bbar`` (and ``phi, f`` for the Hamiltonian row) at ``tq``, checked finite."""
     hamiltonian = hamiltonian_weight is not None
     abar, bbar, phi, f = evaluator(tq, obs.state_at(tq), obs.input_at(tq),
                                    hamiltonian=hamiltonian)
@@ -291,14 +341,21 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     _check_finite(tq, bbar, "df/dx, df/du")
     if hamiltonian and not (np.isfinite(phi).all() and np.isfinite(f).all()):
         raise ValueError("phi or f is not finite along the observation")
+    return abar, bbar, phi, f
 
-    # The weighted residual rows of every quadrature node, interval by
-    # interval: r_i = A_i P_i + b_i c with P_i the interval's d + 1 node
-    # values (node-major) and rows (component of [costate equation;
-    # stationarity; Hamiltonian], quadrature node j).  A_i's column (a, y) is
-    # sqrt(w_j) (L_a(xi_j) Bbar + s D_a(xi_j) Cbar) e_y.  Everything below is
-    # a batched product of these small dense blocks.
-    P = tq.shape[0]
+
+def _residual_rows(quad: _Quadrature, abar, bbar, phi, f, n: int, m: int, k: int,
+                   hamiltonian_weight):
+    """The weighted residual rows ``r_i = A_i P_i + b_i c`` of every interval.
+
+    ``P_i`` are the interval's d + 1 node values (node-major) and the rows
+    (component of [costate equation; stationarity; Hamiltonian], quadrature
+    node j).  A_i's column (a, y) is sqrt(w_j) (L_a(xi_j) Bbar + s D_a(xi_j)
+    Cbar) e_y.  Everything after is a batched product of these small dense
+    blocks.  Returns ``A (Ni, rows q, (d+1) n)`` and ``b (Ni, rows q, k)``.
+    """
+    d, q, Ni, L, D, half, sw = quad.d, quad.q, quad.Ni, quad.L, quad.D, quad.half, quad.sw
+    hamiltonian = hamiltonian_weight is not None
     rows = n + m + hamiltonian
     B = np.empty((Ni, rows, q, n))
     b = np.empty((Ni, rows, q, k))
@@ -318,14 +375,17 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     sd = (sw.reshape(Ni, q) / half[:, None])[:, :, None] * D[None]   # sqrt(w) s D_a
     for y in range(n):   # p-dot enters row y (the costate equation) of component y only
         A[:, y, :, :, y] += sd
-    A = A.reshape(Ni, rows * q, blk)
-    At = np.ascontiguousarray(A.transpose(0, 2, 1))          # (Ni, blk, rows q)
-    b = b.reshape(Ni, rows * q, k)
-    factor = _CondensedCholesky(At @ A, d, n, transversality)
-    G = At @ b                                               # (Ni, blk, k)
-    nodes = -factor.solve(G)                                 # (n_nodes, n, k)
+    return A.reshape(Ni, rows * q, blk), b.reshape(Ni, rows * q, k)
 
-    idx = np.arange(Ni)[:, None] * d + order[None, :]
+
+def _costate_map(quad: _Quadrature, factor, A, At, b, G, n: int, k: int, refinements: int):
+    """The costate at the nodes for each unit weight vector, and its residual rows.
+
+    Returns ``nodes (n_nodes, n, k)`` and the weighted residual ``r (Ni, rows
+    q, k)`` of the costate ``nodes @ e`` for each unit weight vector ``e``.
+    """
+    Ni, blk, idx = quad.Ni, (quad.d + 1) * n, quad.idx
+    nodes = -factor.solve(G)                                 # (n_nodes, n, k)
 
     def residuals(cm):
         # The weighted residual at every quadrature node for each unit weight
@@ -341,21 +401,7 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
         # recovers the accuracy that forming K = A^T A loses.
         nodes -= factor.solve(At @ r)
         r = residuals(nodes)
-    if form == "schur":
-        Hcc = b.reshape(-1, k).T @ b.reshape(-1, k)
-        local = nodes.reshape(-1, n * k)[idx].reshape(Ni, blk, k)
-        H = Hcc + np.einsum("ibk,ibl->kl", G, local)
-        R = factor_of(0.5 * (H + H.T))
-    else:
-        # H = sum_j w_j r_j^T r_j = R^T R.  J(c, P) is stationary in P at the
-        # computed minimizer, so errors in P enter H only to second order,
-        # while the Schur formula Hcc - G^T K^-1 G subtracts two O(|Abar|^2)
-        # quantities to get one that vanishes for exact data.  The triangular
-        # factor R (QR of the weighted residual rows) keeps c^T H c = |R c|^2
-        # nonnegative and lets the weights be solved from R, at its condition
-        # number rather than its square.
-        R = _triangular_factor(r.reshape(-1, k), k)
-    return DirectReduction(R=R, costate_map=nodes, breaks=np.asarray(breaks, float), degree=d)
+    return nodes, r
 
 
 def _tiled(L: np.ndarray, count: int) -> np.ndarray:
