@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -188,6 +189,36 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
     """
     start = time.perf_counter()
     obs, fwd = prepare(problem, observations, forward_options)
+    args = _check_arguments(problem, variant, tol, margin_tol, forward_warm_start, warm_start,
+                            normalization_index, max_iterations, normalization, solver_options)
+    c0 = initial_guess(problem, initial_weights, seed, positive=False)
+    c0 = c0 / np.linalg.norm(c0)
+    search = _Search.start(problem, obs, fwd, c0, args, relative_margin)
+    _iterate(search, args, nonnegative)
+    return _build_result(problem, search, args, start, c0, seed, relative_margin, nonnegative,
+                         fwd)
+
+
+# ---------------------------------------------------------------------------
+# The stages of fit_abbeel: check the arguments, start, iterate, build the result
+# ---------------------------------------------------------------------------
+
+@dataclass
+class _Arguments:
+    """The options of :func:`fit_abbeel`, checked, deprecated spellings resolved."""
+
+    variant: str
+    tol: float
+    forward_warm_start: str
+    normalization_index: int
+    max_iterations: int
+    normalization: str
+    solver_options: dict
+
+
+def _check_arguments(problem, variant, tol, margin_tol, forward_warm_start, warm_start,
+                     normalization_index, max_iterations, normalization,
+                     solver_options) -> _Arguments:
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     tol = check_positive(renamed_option("margin_tol", margin_tol, "tol", tol, 1e-4,
@@ -200,102 +231,135 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
     normalization = check_normalization(normalization)
     if solver_options is not None and not isinstance(solver_options, dict):
         raise ValueError("solver_options must be a dict of cvxpy solve() arguments")
-    solver_options = dict(solver_options or {})
-    c0 = initial_guess(problem, initial_weights, seed, positive=False)
-    c0 = c0 / np.linalg.norm(c0)
+    return _Arguments(variant, tol, forward_warm_start, normalization_index, max_iterations,
+                      normalization, dict(solver_options or {}))
 
-    mu_star = np.mean([o.feature_vector(problem) for o in obs], axis=0)
-    scale = float(np.linalg.norm(mu_star)) if relative_margin else 1.0
-    if scale == 0.0:
-        raise ValueError("the observations' feature vector is zero; use relative_margin=False")
-    eps = tol * scale
-    solves = ForwardSolves(problem, obs, fwd, warm_start=forward_warm_start)
 
-    def forward_features(c, iteration):
-        trajs = solves.solve_all(c, iteration)
+@dataclass
+class _Search:
+    """The state of the search: candidates, their feature vectors, the record."""
+
+    problem: object
+    mu_star: np.ndarray          # (k,) the observations' averaged feature vector
+    eps: float                   # the margin threshold applied
+    solves: ForwardSolves
+    cands: list                  # c^(i) with a forward solution, unit norm
+    mus: list                    # their averaged feature vectors
+    history: list
+    mu_bar: np.ndarray           # the projection variant's current projection
+    margins: list = field(default_factory=list)
+    statuses: list = field(default_factory=list)
+    success: bool = False
+    message: str = ""
+    iteration: int = 0
+
+    @classmethod
+    def start(cls, problem, obs, fwd, c0, args: _Arguments, relative_margin) -> "_Search":
+        """``mu*``, the threshold, and the forward solution for ``c0``."""
+        mu_star = np.mean([o.feature_vector(problem) for o in obs], axis=0)
+        scale = float(np.linalg.norm(mu_star)) if relative_margin else 1.0
+        if scale == 0.0:
+            raise ValueError("the observations' feature vector is zero; use "
+                             "relative_margin=False")
+        solves = ForwardSolves(problem, obs, fwd, warm_start=args.forward_warm_start)
+        search = cls(problem, mu_star, args.tol * scale, solves, [], [], [], None)
+        mu0 = search.features(c0, 0)
+        if mu0 is None:
+            raise IOCSolveError(f"the forward solve for the initial weights {c0} failed: "
+                                f"{solves.failures[-1].status}")
+        search.cands, search.mus = [c0], [mu0]
+        search.history = [{"iteration": 0, "weights": c0, "margin": np.nan,
+                           "feature_error": float(np.sum((mu0 - mu_star) ** 2)),
+                           "n_forward_solves": solves.n_solves}]
+        search.mu_bar = mu0.copy()
+        search.message = f"reached max_iterations={args.max_iterations}"
+        return search
+
+    def features(self, c, iteration):
+        """The forward feature vector of ``c`` averaged over the observations (None: failed)."""
+        trajs = self.solves.solve_all(c, iteration)
         if trajs is None:
             return None
-        return np.mean([tr.feature_vector(problem) for tr in trajs], axis=0)
+        return np.mean([tr.feature_vector(self.problem) for tr in trajs], axis=0)
 
-    mu0 = forward_features(c0, 0)
-    if mu0 is None:
-        raise IOCSolveError(f"the forward solve for the initial weights {c0} failed: "
-                            f"{solves.failures[-1].status}")
-    cands, mus = [c0], [mu0]
-    history = [{"iteration": 0, "weights": c0, "margin": np.nan,
-                "feature_error": float(np.sum((mu0 - mu_star) ** 2)),
-                "n_forward_solves": solves.n_solves}]
-    margins: list[float] = []
-    statuses: list[str] = []
-    mu_bar = mu0.copy()
-    success, message = False, f"reached max_iterations={max_iterations}"
-    iteration = 0
-    for iteration in range(1, max_iterations + 1):
-        if variant == "max_margin":
-            c, margin, status = _max_margin(mu_star, np.asarray(mus), nonnegative,
-                                            solver_options)
+
+def _iterate(search: _Search, args: _Arguments, nonnegative: bool) -> None:
+    """Cone programs (or projections) and forward solves until the margin is small."""
+    mu_star, solves = search.mu_star, search.solves
+    for iteration in range(1, args.max_iterations + 1):
+        search.iteration = iteration
+        if args.variant == "max_margin":
+            c, margin, status = _max_margin(mu_star, np.asarray(search.mus), nonnegative,
+                                            args.solver_options)
             if not np.isfinite(margin):
-                message = f"the max-margin cone program failed: status {status!r}"
-                history.append({"iteration": iteration, "weights": c, "margin": np.nan,
-                                "feature_error": np.nan, "n_forward_solves": solves.n_solves})
+                search.message = f"the max-margin cone program failed: status {status!r}"
+                search.history.append({"iteration": iteration, "weights": c,
+                                       "margin": np.nan, "feature_error": np.nan,
+                                       "n_forward_solves": solves.n_solves})
                 break
         else:
-            margin = float(np.linalg.norm(mu_star - mu_bar))
-            c = mu_bar - mu_star
+            margin = float(np.linalg.norm(mu_star - search.mu_bar))
+            c = search.mu_bar - mu_star
             if nonnegative:
                 c = np.maximum(c, 0.0)
             norm = np.linalg.norm(c)
             c = c / norm if norm > 0 else c
-        margins.append(margin)
+        search.margins.append(margin)
         rec = {"iteration": iteration, "weights": c, "margin": margin,
                "feature_error": np.nan, "n_forward_solves": solves.n_solves}
-        if variant == "max_margin":
-            statuses.append(status)
-        history.append(rec)
-        if margin <= eps:
-            success = True
-            message = (f"margin {margin:.3g} <= epsilon {eps:.3g} after {iteration} "
-                       "iterations")
+        if args.variant == "max_margin":
+            search.statuses.append(status)
+        search.history.append(rec)
+        if margin <= search.eps:
+            search.success = True
+            search.message = (f"margin {margin:.3g} <= epsilon {search.eps:.3g} after "
+                              f"{iteration} iterations")
             break
         if not np.any(c > 0) or np.linalg.norm(c) < 1e-12:
             # The projection variant with c >= 0: mu_bar - mu* has no positive
             # component, so no admissible cost pushes the features toward mu*.
-            message = ("no nonnegative weights separate the observation from the "
-                       f"candidates (margin {margin:.3g}); stopped")
+            search.message = ("no nonnegative weights separate the observation from the "
+                              f"candidates (margin {margin:.3g}); stopped")
             break
-        mu = forward_features(c, iteration)
+        mu = search.features(c, iteration)
         rec["n_forward_solves"] = solves.n_solves
         if mu is None:
-            message = (f"the forward solve for c^({iteration}) failed "
-                       f"({solves.failures[-1].status}); stopped, since the next cone "
-                       "program would return the same weights")
+            search.message = (f"the forward solve for c^({iteration}) failed "
+                              f"({solves.failures[-1].status}); stopped, since the next cone "
+                              "program would return the same weights")
             break
         rec["feature_error"] = float(np.sum((mu - mu_star) ** 2))
-        cands.append(c)
-        mus.append(mu)
-        if variant == "projection":
-            d = mu - mu_bar
+        search.cands.append(c)
+        search.mus.append(mu)
+        if args.variant == "projection":
+            d = mu - search.mu_bar
             dd = float(d @ d)
             if dd > 0:
                 # Eq. (2.8), with the step clipped to [0, 1] so mu_bar stays
                 # in the convex hull of the feature vectors.
-                step = float(np.clip(d @ (mu_star - mu_bar) / dd, 0.0, 1.0))
-                mu_bar = mu_bar + step * d
-    mus_arr = np.asarray(mus)
-    dist = np.sum((mus_arr - mu_star[None, :]) ** 2, axis=1)
+                step = float(np.clip(d @ (mu_star - search.mu_bar) / dd, 0.0, 1.0))
+                search.mu_bar = search.mu_bar + step * d
+
+
+def _build_result(problem, search: _Search, args: _Arguments, start, c0, seed,
+                  relative_margin, nonnegative, fwd) -> IOCResult:
+    """The candidate whose feature vector is closest to ``mu*``, with the record."""
+    mus_arr = np.asarray(search.mus)
+    dist = np.sum((mus_arr - search.mu_star[None, :]) ** 2, axis=1)
     best = int(np.argmin(dist))
     return bilevel_result(
-        "abbeel", problem, cands[best], solves, start, success=success, message=message,
-        residual=float(dist[best]), residual_measure="feature_error", history=history,
-        progress="margin", n_iterations=iteration, normalization=normalization,
-        normalization_index=normalization_index,
-        options={"variant": variant, "initial_weights": c0, "seed": seed
+        "abbeel", problem, search.cands[best], search.solves, start, success=search.success,
+        message=search.message, residual=float(dist[best]), residual_measure="feature_error",
+        history=search.history, progress="margin", n_iterations=search.iteration,
+        normalization=args.normalization, normalization_index=args.normalization_index,
+        options={"variant": args.variant, "initial_weights": c0, "seed": seed
                  if not isinstance(seed, np.random.Generator) else "Generator",
-                 "tol": tol, "relative_margin": relative_margin,
-                 "max_iterations": max_iterations, "nonnegative": nonnegative,
-                 "forward_warm_start": forward_warm_start, "forward_options": fwd,
-                 "solver_options": solver_options, "normalization": normalization},
-        extra={"candidate_weights": np.asarray(cands), "feature_vectors": mus_arr,
-               "observed_feature_vector": mu_star, "selected": best,
-               "margins": np.asarray(margins), "epsilon": eps,
-               "cone_program_status": statuses})
+                 "tol": args.tol, "relative_margin": relative_margin,
+                 "max_iterations": args.max_iterations, "nonnegative": nonnegative,
+                 "forward_warm_start": args.forward_warm_start, "forward_options": fwd,
+                 "solver_options": args.solver_options, "normalization": args.normalization},
+        extra={"candidate_weights": np.asarray(search.cands), "feature_vectors": mus_arr,
+               "observed_feature_vector": search.mu_star, "selected": best,
+               "margins": np.asarray(search.margins), "epsilon": search.eps,
+               "cone_program_status": search.statuses})
+
