@@ -389,6 +389,24 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     max_nodes = check_int(max_nodes, "max_nodes", 2)
     bvp_opts = check_options(solve_bvp_kwargs, _RESERVED_BVP, "solve_bvp_kwargs")
     seed = renamed_option("seed", seed, "warm_start", warm_start, None, "solve_indirect")
+    seed = _checked_seed(problem, c, x0, xf, seed)
+    bvp = _boundary_value_problem(problem, c, x0, xf, seed)
+    start = time.perf_counter()
+    try:
+        sol = solve_bvp(bvp.fun, bvp.bc, bvp.mesh, bvp.y0, p=bvp.params, fun_jac=bvp.fun_jac,
+                        bc_jac=bvp.bc_jac, tol=tol, max_nodes=int(max_nodes), **bvp_opts)
+    except InputEliminationError as exc:
+        return _elimination_failure(seed, exc, time.perf_counter() - start, raise_on_failure)
+    wall = time.perf_counter() - start
+    return _build_trajectory(problem, c, x0, xf, seed, bvp, sol, wall, tol, raise_on_failure)
+
+
+# ----------------------------------------------------------------------------------
+# The stages of solve_indirect: the seed, the scaled BVP, the result
+# ----------------------------------------------------------------------------------
+
+def _checked_seed(problem, c, x0, xf, seed) -> Trajectory:
+    """The initial guess: the given one, checked, or a default collocation solve."""
     if seed is None:
         seed = solve_collocation(problem, c, x0, xf, mesh=Mesh.make(),
                                  ipopt_options=dict(DEFAULT_IPOPT_OPTIONS), warm_start=None,
@@ -399,7 +417,25 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
     if seed.costate is None:
         raise ValueError("warm_start must carry a costate (e.g. a collocation solution)")
     check_horizon(problem, seed, "warm_start")
+    return seed
 
+
+@dataclass
+class _ScaledBVP:
+    """``solve_bvp``'s arguments for the scaled state-costate system ``y / d``."""
+
+    fun: object
+    fun_jac: object
+    bc: object
+    bc_jac: object
+    mesh: np.ndarray      # initial mesh (in s in [0, 1] for a free final time)
+    y0: np.ndarray        # (2n, N) the seed, scaled
+    params: np.ndarray | None   # [T] for a free final time
+    d: np.ndarray         # (2n,) the scales
+
+
+def _boundary_value_problem(problem, c, x0, xf, seed: Trajectory) -> _ScaledBVP:
+    """Pontryagin's BVP for ``y = [x; p]``, scaled, with its Jacobians."""
     n = problem.n_states
     t0 = problem.t0
     free_tf = problem.free_final_time
@@ -521,24 +557,27 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
             jp[-1, 0] = Ht / h_scale
             return ja, jb, jp
         params = np.array([T_seed])
+    return _ScaledBVP(fun, fun_jac, bc, bc_jac, mesh, y_seed / d[:, None], params, d)
 
-    start = time.perf_counter()
-    try:
-        sol = solve_bvp(fun, bc, mesh, y_seed / d[:, None], p=params, fun_jac=fun_jac,
-                        bc_jac=bc_jac, tol=tol, max_nodes=int(max_nodes), **bvp_opts)
-    except InputEliminationError as exc:
-        wall = time.perf_counter() - start
-        status = f"input elimination failed: {exc}"
-        if raise_on_failure:
-            raise ForwardSolveError(f"indirect method failed: {status}", status=status,
-                                    method="indirect", trajectory=None) from exc
-        traj = seed.resample(seed.t)
-        traj.stats = SolverStats(method="indirect", success=False, status=status,
-                                 iterations=None, wall_time=wall, objective=None,
-                                 extra={"nodes": len(seed.t), "failed_in": "H_u = 0"})
-        return traj
-    wall = time.perf_counter() - start
 
+def _elimination_failure(seed: Trajectory, exc, wall: float, raise_on_failure: bool):
+    """``H_u = 0`` had no admissible solution along an iterate: no trajectory to return."""
+    status = f"input elimination failed: {exc}"
+    if raise_on_failure:
+        raise ForwardSolveError(f"indirect method failed: {status}", status=status,
+                                method="indirect", trajectory=None) from exc
+    traj = seed.resample(seed.t)
+    traj.stats = SolverStats(method="indirect", success=False, status=status,
+                             iterations=None, wall_time=wall, objective=None,
+                             extra={"nodes": len(seed.t), "failed_in": "H_u = 0"})
+    return traj
+
+
+def _build_trajectory(problem, c, x0, xf, seed: Trajectory, bvp: _ScaledBVP, sol, wall: float,
+                      tol: float, raise_on_failure: bool) -> Trajectory:
+    """The solution's Trajectory with its stats, or the failure raised or flagged."""
+    free_tf = problem.free_final_time
+    fixed = problem.terminal_fixed
     status = str(sol.message)
     success = bool(sol.success)
     T_sol = float(sol.p[0]) if free_tf else None
@@ -548,7 +587,7 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
                   f"{problem.tf_bounds} (the free-time condition H(tf) = 0 has no root "
                   "inside them near the seed)")
     try:
-        traj, min_eig = _bvp_trajectory(problem, c, sol, d, seed, T_sol)
+        traj, min_eig = _bvp_trajectory(problem, c, sol, bvp.d, seed, T_sol)
     except InputEliminationError as exc:
         # Only reachable when solve_bvp stopped on a failure, at an iterate
         # where H_u = 0 has no admissible solution.
@@ -562,7 +601,7 @@ def solve_indirect(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         extra = {"nodes": int(sol.x.shape[0]),
                  "max_rms_residual": float(np.max(sol.rms_residuals)),
                  "bc_residual": float(np.max(np.abs(bc_res))), "min_eig_Huu": min_eig,
-                 "bvp_status": int(sol.status), "tol": tol, "scales": d}
+                 "bvp_status": int(sol.status), "tol": tol, "scales": bvp.d}
         if free_tf:
             H_end = float(problem.hamiltonian(traj.tf, traj.xf, traj.u[-1], traj.costate[-1], c))
             extra.update(tf=T_sol, hamiltonian_tf=H_end)
