@@ -1,0 +1,121 @@
+"""The two protocols of the chapter-2 comparison: the dissertation's, and ours.
+
+A :class:`Protocol` says everything about how Table 2.1 runs the methods
+that is a choice rather than the method itself: the options each IOC
+method gets, how the predictions behind the feature and trajectory errors
+are solved, and how the elastica's true weights are drawn.  The experiments
+take one explicitly (``protocol=``); nothing here is a global switch.
+
+``DISSERTATION`` follows the text of chapter 2 (seed, sections 2.1 and 2.3):
+
+- Mombaur: MATLAB ``fminsearch`` over ``c`` itself (standard Nelder-Mead
+  coefficients 1, 2, 0.5, 0.5; ``fminsearch``'s initial simplex, each
+  component of ``c_0`` increased by 5%; ``TolX = TolFun = 1e-4``) from a
+  random ``c_0``;
+- Abbeel and Ng: the max-margin QP without ``c >= 0``, from a random
+  ``c^(0)`` (figure 2.2's RANDOMVECTOR);
+- Ratliff: the loss measured on state and input and scaled so that it rises
+  to 1 away from the observation ("increase gradually to 1", around eq.
+  2.17): ``w_L = 1 / (tf - t0)`` on the time integral;
+- every forward solve of the bi-level methods, and every prediction, from a
+  neutral initial guess (the collocation solver's default: a straight line
+  between the boundary conditions, inputs zero), never from the observation;
+  predictions by collocation alone (no refinement by the indirect method);
+  the LQR by the Riccati solution, which takes no initial guess;
+- the elastica's true weights: each component uniform on [0, 1], then the
+  vector divided by its first component.
+
+``IMPROVED`` is the library's defaults: each of its departures is listed,
+with the measurement that justified it, in ``docs/results/README.md``.
+
+Both keep the residual method's ``p(tf) = 0`` for free-end problems (our
+addition: the dissertation's problem 2.34 leaves ``z(tf)`` free).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+__all__ = ["Protocol", "DISSERTATION", "IMPROVED", "PROTOCOLS", "get_protocol"]
+
+#: How predictions are solved under the improved protocol: the most exact
+#: forward method for each system, warm-started from the observation, so that
+#: the trajectory and feature errors measure the learned weights and not the
+#: forward solver's discretization or a local minimum.
+_IMPROVED_PREDICTIONS = {"lqr": {"method": "riccati"}, "walkthrough": {"method": "riccati"},
+                         "unicycle": {"method": "indirect"},
+                         "elastica": {"method": "indirect"}}
+#: The dissertation's predictions: a collocation solve from the neutral guess.
+_DISSERTATION_PREDICTIONS = {"lqr": {"method": "riccati"},
+                             "walkthrough": {"method": "riccati"},
+                             "unicycle": {"method": "collocation", "warm_start": None},
+                             "elastica": {"method": "collocation", "warm_start": None}}
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """How the chapter-2 experiments run the methods.
+
+    Attributes
+    ----------
+    name : str
+    method_options : dict
+        Options of :func:`invoc.fit` by method (on top of the seed and the
+        quick-mode caps).
+    prediction_options : dict
+        ``forward_options`` of :func:`invoc.metrics.predict` by system.  A
+        ``warm_start`` key set to None means a neutral initial guess (the
+        observation is the default warm start of ``predict``).
+    elastica_weights : {"first_one", "divide_by_first"}
+        How :func:`invoc.systems.elastica_trial` draws the true weights.
+    ratliff_loss_per_horizon : bool
+        Set Ratliff's ``loss_weight`` to ``1 / (tf - t0)`` of the problem,
+        so that the loss rises to 1.
+    """
+
+    name: str
+    method_options: dict = field(default_factory=dict)
+    prediction_options: dict = field(default_factory=dict)
+    elastica_weights: str = "first_one"
+    ratliff_loss_per_horizon: bool = False
+
+    def options(self, method: str, problem) -> dict:
+        """The protocol's options of ``method`` on ``problem``."""
+        opts = dict(self.method_options.get(method, {}))
+        if method == "ratliff" and self.ratliff_loss_per_horizon:
+            if problem.tf is None:
+                raise ValueError("the per-horizon Ratliff loss needs a fixed final time")
+            opts["loss_weight"] = 1.0 / (problem.tf - problem.t0)
+        return opts
+
+    def predictions(self, system: str) -> dict:
+        """``forward_options`` of the predictions on ``system``."""
+        return dict(self.prediction_options[system])
+
+
+DISSERTATION = Protocol(
+    name="dissertation",
+    method_options={
+        "mombaur": {"parametrization": "weights", "adaptive": False, "simplex_step": 0.05,
+                    "tol": 1e-4, "forward_warm_start": "none"},
+        "abbeel": {"nonnegative": False, "forward_warm_start": "none"},
+        "ratliff": {"loss_channels": "state_input", "forward_warm_start": "none"},
+    },
+    prediction_options=_DISSERTATION_PREDICTIONS,
+    elastica_weights="divide_by_first",
+    ratliff_loss_per_horizon=True)
+
+IMPROVED = Protocol(name="improved", prediction_options=_IMPROVED_PREDICTIONS)
+
+PROTOCOLS = {p.name: p for p in (DISSERTATION, IMPROVED)}
+
+
+def get_protocol(protocol: "str | Protocol") -> Protocol:
+    """A :class:`Protocol` from its name (or itself)."""
+    if isinstance(protocol, Protocol):
+        return protocol
+    try:
+        return PROTOCOLS[protocol]
+    except KeyError:
+        raise ValueError(f"protocol must be one of {tuple(PROTOCOLS)}, got {protocol!r}"
+                         ) from None
