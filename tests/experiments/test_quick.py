@@ -14,19 +14,27 @@ import pytest
 from invoc.experiments import run_experiment
 
 
-@pytest.fixture(scope="module")
-def table(tmp_path_factory):
+@pytest.fixture(scope="module", params=["dissertation", "improved"])
+def table(request, tmp_path_factory):
     out = str(tmp_path_factory.mktemp("table"))
-    return out, run_experiment("table-2.1", out=out, quick=True, progress=False)
+    return out, run_experiment("table-2.1", out=out, quick=True, progress=False,
+                               protocol=request.param)
 
 
 def test_table_2_1_quick(table):
     out, df = table
-    for name in ("table-2.1.md", "table-2.1.csv", "results.sqlite"):
+    protocol = df["protocol"].iloc[0]
+    for name in ("table-2.1.md", "table-2.1.csv", f"table-2.1-{protocol}.md",
+                 f"table-2.1-{protocol}.csv", "results.sqlite"):
         assert os.path.exists(os.path.join(out, name))
+    assert (df["protocol"] == protocol).all()
     assert (df["status"] == "ok").all(), df.loc[df["status"] != "ok", "reason"].tolist()
-    md = open(os.path.join(out, "table-2.1.md")).read()
+    md = open(os.path.join(out, f"table-2.1-{protocol}.md")).read()
     assert "(6.35e-08)" in md and "| Elastica | trajectory error |" in md
+    both = open(os.path.join(out, "table-2.1.md")).read()
+    assert f"Mombaur, {protocol}" in both and "Mombaur, published" in both
+    assert "| 6.35e-08 |" in both       # the residual method's published LQR parameter error
+    assert (df["cpu_time"] > 0).all()
     res = df[df["method"] == "residual"]
     assert (res["forward_problems"] == 0).all()
     assert res["parameter_error"].max() < 1e-12

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-HELP = "rerun an experiment of chapter 2 (Table 2.1, figures 2.5-2.9, scaling)"
+HELP = ("rerun an experiment of the dissertation: chapter 2 (Table 2.1, figures 2.5-2.9, "
+        "scaling, noise), the rod (chapter 3), walking (chapter 4), the quadrotor "
+        "(chapter 5) and the discrete-time problems (appendix C); see --list")
 
 
 def add_parser(sub):
@@ -24,6 +26,9 @@ def add_parser(sub):
                         "--backend dask starts a LocalCluster of --jobs workers")
     p.add_argument("--seed", type=int, default=0, help="experiment seed")
     p.add_argument("--out", default=None, help="output folder (default results/NAME)")
+    p.add_argument("--protocol", choices=("dissertation", "improved"), default=None,
+                   help="table-2.1 only: the dissertation's protocol (default) or our "
+                        "improved settings (docs/results/README.md lists both)")
     p.add_argument("--quick", action="store_true",
                    help="few trials and coarse sweeps (every experiment in minutes)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -50,7 +55,8 @@ def run(args) -> int:
     result = run_experiment(args.name, out=out, trials=args.trials, systems=args.systems,
                             methods=args.methods, jobs=args.jobs, seed=args.seed,
                             quick=args.quick, progress=not args.no_progress,
-                            backend=args.backend, scheduler=args.scheduler)
+                            backend=args.backend, scheduler=args.scheduler,
+                            protocol=args.protocol)
     md = result.attrs.get("markdown")
     if md:
         print(md)

@@ -1,7 +1,8 @@
-"""The experiments of chapters 2, 3 and 5, runnable (chapter 2: resumable).
+"""The experiments of chapters 2 to 5 and appendix C, runnable and resumable.
 
 Each experiment is a function ``(out, *, trials, systems, methods, jobs,
-seed, quick, progress) -> pandas.DataFrame`` (one row per unit) that writes
+seed, quick, progress) -> pandas.DataFrame`` (one row per unit; Table 2.1
+also takes ``protocol``) that writes
 its tables and figures to ``out`` and keeps every finished unit in
 ``out/results.sqlite``, so an interrupted run resumes where it stopped.
 Run them from the command line: ``invoc experiment --list``.
@@ -36,11 +37,13 @@ class _Spec:
     methods: tuple = METHODS
     systems: tuple = SYSTEMS
     default_methods: tuple | None = None   # when not all of ``methods`` run by default
+    protocols: bool = False   # takes protocol= (invoc.experiments.protocols)
 
 
 EXPERIMENTS = {
     "table-2.1": _Spec(table_2_1, "perfect observations, known basis, all methods "
-                       "(Table 2.1)", 50, 2),
+                       "(Table 2.1), under the dissertation's or our improved protocol", 50, 2,
+                       protocols=True),
     "fig-2.5": _Spec(fig_2_5, "walk-through: three LQR trajectories and each "
                      "method's learned weights and predictions", 1, 1),
     "fig-2.6": _Spec(fig_2_6, "convergence histories of the iterative methods "
@@ -83,8 +86,13 @@ EXPERIMENTS = {
 def run_experiment(name: str, *, out: str, trials: int | None = None, systems=None,
                    methods=None, jobs: int = 1, seed: int = 0, quick: bool = False,
                    progress: bool = True, backend: str = "local",
-                   scheduler: str | None = None, client=None) -> pd.DataFrame:
+                   scheduler: str | None = None, client=None,
+                   protocol: str | None = None) -> pd.DataFrame:
     """Run (or resume) experiment ``name``; see :data:`EXPERIMENTS`.
+
+    ``protocol``: ``"dissertation"`` (the default where an experiment takes
+    one) or ``"improved"``, for the experiments that take one (Table 2.1;
+    :mod:`invoc.experiments.protocols`); a ValueError for the others.
 
     ``backend="dask"`` runs the units on a Dask cluster: the scheduler at
     ``scheduler`` (an address such as ``tcp://10.0.0.5:8786``), an existing
@@ -105,6 +113,13 @@ def run_experiment(name: str, *, out: str, trials: int | None = None, systems=No
             raise ValueError(f"unknown method {m!r} for {name}; choose from {spec.methods}")
     if trials is None:
         trials = spec.quick_trials if quick else spec.trials
+    extra = {}
+    if protocol is not None:
+        if not spec.protocols:
+            raise ValueError(f"experiment {name!r} takes no protocol (only "
+                             f"{sorted(n for n, s in EXPERIMENTS.items() if s.protocols)} do)")
+        from .protocols import get_protocol
+        extra["protocol"] = get_protocol(protocol).name
     with backend_context(backend, scheduler=scheduler, jobs=jobs, client=client):
         return spec.run(out, trials=trials, systems=systems, methods=methods, jobs=jobs,
-                        seed=seed, quick=quick, progress=progress)
+                        seed=seed, quick=quick, progress=progress, **extra)

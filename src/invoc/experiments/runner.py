@@ -113,7 +113,9 @@ def unit_seed(seed: int, *indices: int) -> list[int]:
 
 
 def _run_one(worker: Callable[[dict], dict], unit: dict) -> dict:
-    start = time.perf_counter()
+    # Wall time and CPU time of this process (its solver threads included):
+    # on a loaded machine the CPU time is the honest measure of the work.
+    start, cpu = time.perf_counter(), time.process_time()
     try:
         # An interrupt stops the run and stores nothing for this unit; it is
         # never recorded as a failure (CasADi would turn it into one).
@@ -124,6 +126,7 @@ def _run_one(worker: Callable[[dict], dict], unit: dict) -> dict:
         record = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}",
                   "traceback": traceback.format_exc(limit=5)}
     record.setdefault("elapsed", time.perf_counter() - start)
+    record.setdefault("cpu_time", time.process_time() - cpu)
     return {**unit, **record}
 
 

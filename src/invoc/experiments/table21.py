@@ -5,6 +5,11 @@ Each trial draws a system instance and one perfect observation (section
 of forward problems solved, the parameter error (unit-norm convention of the
 reference notes), the feature error and the trajectory error of the forward
 prediction from the observation's own boundary conditions.
+
+The run follows one :class:`~invoc.experiments.protocols.Protocol`: the
+dissertation's (default) or our improved settings.  Both protocols' units
+can share one output folder; ``table-2.1.md`` there shows every protocol
+run into it side by side with the published means.
 """
 
 from __future__ import annotations
@@ -14,11 +19,14 @@ import os
 import numpy as np
 import pandas as pd
 
-from .common import LABELS, METHODS, SYSTEM_LABELS, SYSTEMS, draw_trial, fit_and_evaluate
+from .common import (LABELS, METHODS, SYSTEM_LABELS, SYSTEMS, draw_trial, fit_and_evaluate,
+                     write_csv, write_text)
+from .protocols import PROTOCOLS, get_protocol
 from .runner import run_units
 from .store import ResultStore
 
-__all__ = ["table_2_1", "PUBLISHED", "METRICS", "summarize", "markdown_table"]
+__all__ = ["table_2_1", "PUBLISHED", "METRICS", "summarize", "markdown_table",
+           "markdown_protocols"]
 
 METRICS = ("computation", "forward_problems", "parameter_error", "feature_error",
            "trajectory_error")
@@ -45,15 +53,27 @@ _PUB_ORDER = ("mombaur", "abbeel", "ratliff", "residual")
 
 
 def table_worker(unit: dict) -> dict:
-    trial, obs = draw_trial(unit["system"], unit["seed"], unit["trial"])
-    return fit_and_evaluate(trial.problem, [obs], unit["method"], trial.weights,
+    protocol = get_protocol(unit.get("protocol", "improved"))
+    system, method = unit["system"], unit["method"]
+    trial, obs = draw_trial(system, unit["seed"], unit["trial"], protocol.elastica_weights)
+    return fit_and_evaluate(trial.problem, [obs], method, trial.weights,
                             quick=unit["quick"], seed=unit["seed"] * 100003 + unit["trial"],
-                            system=unit["system"])
+                            system=system, options=protocol.options(method, trial.problem),
+                            prediction_options=protocol.predictions(system))
 
 
-def table_units(trials, systems, methods, seed, quick):
-    return [{"key": f"{s}/{m}/{i}", "system": s, "method": m, "trial": i, "seed": seed,
-             "quick": quick} for s in systems for i in range(trials) for m in methods]
+#: Methods in the order their units are started: the slowest first, so that
+#: with several workers the long units do not all end up at the tail of the
+#: run (the order does not change any unit's result: each draws its random
+#: numbers from its own indices).
+_START_ORDER = ("mombaur", "ratliff", "abbeel", "residual")
+
+
+def table_units(trials, systems, methods, seed, quick, protocol: str = "improved"):
+    order = sorted(methods, key=lambda m: _START_ORDER.index(m) if m in _START_ORDER else 0)
+    return [{"key": f"{protocol}/{s}/{m}/{i}", "system": s, "method": m, "trial": i,
+             "seed": seed, "quick": quick, "protocol": protocol}
+            for m in order for s in systems for i in range(trials)]
 
 
 def summarize(df: pd.DataFrame) -> pd.DataFrame:
@@ -105,27 +125,91 @@ def markdown_table(summary: pd.DataFrame, methods) -> str:
     return "\n".join(lines)
 
 
-def table_2_1(out: str, *, trials: int = 50, systems=SYSTEMS, methods=METHODS, jobs: int = 1,
-              seed: int = 0, quick: bool = False, progress: bool = True) -> pd.DataFrame:
-    """Reproduce Table 2.1; writes ``table-2.1.md`` and ``table-2.1.csv`` to ``out``.
+def markdown_protocols(summaries: dict, methods) -> str:
+    """Both protocols side by side: per method, each protocol's mean / median, then the
+    published mean.
 
-    Returns one row per (system, trial, method) with the metrics.  The
-    Markdown table shows, per cell, our mean / median and, in parentheses,
-    the dissertation's published mean.
+    ``summaries``: :func:`summarize` frames by protocol name, in column order.
     """
+    names = list(summaries)
+    head = ["system", "metric"]
+    for m in methods:
+        head += [f"{LABELS[m]}, {p}" for p in names] + [f"{LABELS[m]}, published"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    systems = list(dict.fromkeys(s for summ in summaries.values() for s in summ["system"]))
+    for system in systems:
+        subs = {p: summ[summ["system"] == system].set_index("method")
+                for p, summ in summaries.items()}
+        for metric in METRICS:
+            cells = []
+            for m in methods:
+                for p in names:
+                    if m not in subs[p].index:
+                        cells.append("")
+                        continue
+                    r = subs[p].loc[m]
+                    fail = (f", {int(r['failed'])} failed" if metric == "computation"
+                            and r["failed"] else "")
+                    cells.append(f"{_fmt(r[f'{metric}_mean'], metric)} / "
+                                 f"{_fmt(r[f'{metric}_median'], metric)}{fail}")
+                pub = PUBLISHED.get(system, {}).get(metric)
+                cells.append("" if pub is None else _fmt(pub[_PUB_ORDER.index(m)], metric))
+            lines.append(f"| {SYSTEM_LABELS.get(system, system)} | {METRIC_LABELS[metric]} | "
+                         + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def table_2_1(out: str, *, trials: int = 50, systems=SYSTEMS, methods=METHODS, jobs: int = 1,
+              seed: int = 0, quick: bool = False, progress: bool = True,
+              protocol: str = "dissertation") -> pd.DataFrame:
+    """Reproduce Table 2.1 under ``protocol``; write its tables to ``out``.
+
+    Parameters
+    ----------
+    protocol : {"dissertation", "improved"}
+        See :mod:`invoc.experiments.protocols`.  Default: the dissertation's.
+
+    Returns one row per (system, trial, method) with the metrics.  Writes
+    ``table-2.1-PROTOCOL.md`` and ``table-2.1-PROTOCOL.csv`` (per cell our
+    mean / median and, in parentheses, the dissertation's published mean),
+    and ``table-2.1.md``: every protocol whose CSV is in ``out``, side by
+    side with the published means (:func:`markdown_protocols`), with their
+    summaries in ``table-2.1.csv`` (column ``protocol``).
+    """
+    protocol = get_protocol(protocol).name
     os.makedirs(out, exist_ok=True)
-    units = table_units(trials, systems, methods, seed, quick)
+    units = table_units(trials, systems, methods, seed, quick, protocol)
     config = {"trials": trials, "systems": list(systems), "methods": list(methods),
-              "seed": seed, "quick": quick}
+              "seed": seed, "quick": quick, "protocol": protocol}
     with ResultStore(os.path.join(out, "results.sqlite")) as store:
         df = run_units("table-2.1", config, units, table_worker, store=store, jobs=jobs,
                        progress=progress)
+    # Rows in the table's order (system, trial, method), whatever the start order.
+    df = df.sort_values(["system", "trial", "method"], key=_table_order).reset_index(drop=True)
     summary = summarize(df)
-    md = ("Table 2.1 reproduced: mean / median over trials (published mean in parentheses).\n\n"
-          + markdown_table(summary, list(methods)) + "\n")
-    with open(os.path.join(out, "table-2.1.md"), "w") as fh:
-        fh.write(md)
-    summary.to_csv(os.path.join(out, "table-2.1.csv"), index=False)
+    md = (f"Table 2.1 reproduced under the {protocol} protocol: mean / median over trials "
+          "(published mean in parentheses).\n\n" + markdown_table(summary, list(methods)) + "\n")
+    artifacts = [write_text(os.path.join(out, f"table-2.1-{protocol}.md"), md),
+                 write_csv(os.path.join(out, f"table-2.1-{protocol}.csv"), summary)]
+    summaries = {}
+    for name in PROTOCOLS:
+        path = os.path.join(out, f"table-2.1-{name}.csv")
+        if os.path.exists(path):
+            summaries[name] = summary if name == protocol else pd.read_csv(path)
+    both = ("Table 2.1 reproduced: mean / median over trials under each protocol "
+            f"({', '.join(summaries)}), and the published mean.\n\n"
+            + markdown_protocols(summaries, list(methods)) + "\n")
+    artifacts.append(write_text(os.path.join(out, "table-2.1.md"), both))
+    artifacts.append(write_csv(os.path.join(out, "table-2.1.csv"), pd.concat(
+        [summ.assign(protocol=name) for name, summ in summaries.items()], ignore_index=True)))
     df.attrs["summary"] = summary
     df.attrs["markdown"] = md
+    df.attrs["artifacts"] = artifacts
     return df
+
+
+def _table_order(col: pd.Series) -> pd.Series:
+    order = {"system": SYSTEMS, "method": METHODS}.get(col.name)
+    if order is None:
+        return col
+    return col.map(lambda v: order.index(v) if v in order else len(order))

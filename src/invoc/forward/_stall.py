@@ -91,14 +91,15 @@ class StallMonitor(ca.Callback):
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        f = float(arg[1])
+        f = float(np.asarray(arg[1]).ravel()[0])
         g = np.asarray(arg[2]).ravel()
         viol = float(np.max(np.abs(g))) if g.size else 0.0
         progress = False
         if viol < 0.5 * self._best_viol:
             self._best_viol = viol
             progress = True
-        if f < self._best_f - self.rtol * (1.0 + abs(self._best_f)):
+        if not np.isfinite(self._best_f) or \
+                f < self._best_f - self.rtol * (1.0 + abs(self._best_f)):
             self._best_f = f
             progress = True
         self._run = 0 if progress else self._run + 1

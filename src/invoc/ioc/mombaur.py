@@ -40,6 +40,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..metrics import TrajectoryErrorEvaluator, on_observed_time, trajectory_error
+from ..errors import IOCSolveError
 from .._validate import check_index, check_int, check_positive, renamed_option
 from ._bilevel import ForwardSolves, bilevel_result, check_normalization, initial_guess, prepare
 from .result import IOCResult
@@ -162,6 +163,11 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
         and the cumulative ``n_forward_solves``), ``failures`` and the SciPy
         message.
 
+    Raises
+    ------
+    IOCSolveError
+        The forward solves of every vertex of the initial simplex failed.
+
     Notes
     -----
     Each objective evaluation is ``M`` forward solves.  A forward solve that
@@ -249,6 +255,15 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
         evaluations.append({"weights": c, "trajectory_error": value,
                             "status": "ok" if preds is not None else "forward solve failed",
                             "n_forward_solves": solves.n_solves})
+        if len(evaluations) == len(simplex) and not any(
+                np.isfinite(e["trajectory_error"]) for e in evaluations):
+            # Nelder-Mead cannot order a simplex of infinities: it would only
+            # shrink it, spending every remaining evaluation on failing solves.
+            raise IOCSolveError(
+                f"the forward solves of every vertex of the initial simplex failed "
+                f"({solves.n_failed} failed solves, last status "
+                f"{solves.failures[-1].status if solves.failures else 'n/a'}); no search "
+                "is possible from these weights")
         return value
 
     history: list[dict] = []

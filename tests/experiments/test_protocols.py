@@ -1,0 +1,136 @@
+"""The two protocols of Table 2.1 (invoc.experiments.protocols), held to what they promise.
+
+Under the dissertation's protocol the bi-level methods' forward solves and
+the predictions start from the solver's neutral guess, never from the
+observation; Mombaur's search is fminsearch's (5% simplex, standard
+Nelder-Mead coefficients, checked against the coefficients' own formulas);
+a unit whose forward solves all fail stops and is recorded as failed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import invoc.forward
+import invoc.ioc._bilevel as bilevel
+from invoc import fit
+from invoc.experiments.common import fit_and_evaluate
+from invoc.experiments.protocols import DISSERTATION, IMPROVED, get_protocol
+from invoc.experiments.runner import run_units
+from invoc.experiments.store import ResultStore
+from invoc.ioc.mombaur import fminsearch_simplex
+from invoc.systems import TRIAL_GENERATORS, double_integrator, perfect_observation, unicycle_trial
+
+CAPS = {"mombaur": {"max_evaluations": 6}, "abbeel": {"max_iterations": 2},
+        "ratliff": {"max_iterations": 2}}
+
+
+@pytest.fixture(scope="module")
+def unicycle():
+    trial = unicycle_trial(np.random.default_rng(3))
+    return trial, perfect_observation(trial)
+
+
+def _spy(monkeypatch, module, calls):
+    real = module.solve_forward
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs.get("warm_start"))
+        return real(*args, **kwargs)
+    monkeypatch.setattr(module, "solve_forward", spy)
+
+
+@pytest.mark.parametrize("method", ["mombaur", "abbeel", "ratliff"])
+def test_dissertation_forward_solves_get_nothing_from_the_observation(monkeypatch, unicycle,
+                                                                      method):
+    trial, obs = unicycle
+    inner, outer = [], []
+    _spy(monkeypatch, bilevel, inner)           # the method's forward solves
+    _spy(monkeypatch, invoc.forward, outer)     # the predictions (metrics.predict)
+    opts = {**DISSERTATION.options(method, trial.problem), **CAPS[method], "seed": 1}
+    fit_and_evaluate(trial.problem, [obs], method, trial.weights, quick=True, seed=1,
+                     system="unicycle", options=opts,
+                     prediction_options=DISSERTATION.predictions("unicycle"))
+    assert inner and all(w is None for w in inner), method
+    assert outer and all(w is None for w in outer), method
+    # The improved protocol does warm-start from the observation: the spies see it.
+    inner.clear()
+    fit(trial.problem, [obs], method=method, seed=1, **CAPS[method])
+    assert inner[0] is obs
+
+
+def test_dissertation_draws_the_elastica_weights_as_the_text_says():
+    ours = TRIAL_GENERATORS["elastica"](np.random.default_rng(5))
+    text = TRIAL_GENERATORS["elastica"](np.random.default_rng(5), weight_draw="divide_by_first")
+    raw = np.random.default_rng(5).uniform(0.0, 1.0, 5)     # the same first draws
+    np.testing.assert_allclose(text.weights, raw / raw[0], rtol=1e-15)
+    np.testing.assert_allclose(ours.weights, np.r_[1.0, raw[1:]], rtol=1e-15)
+    assert get_protocol("dissertation").elastica_weights == "divide_by_first"
+    assert IMPROVED.elastica_weights == "first_one"
+
+
+def test_dissertation_ratliff_loss_rises_to_one_on_state_and_input(unicycle):
+    trial, _ = unicycle
+    opts = DISSERTATION.options("ratliff", trial.problem)
+    assert opts["loss_channels"] == "state_input"
+    assert opts["loss_weight"] * (trial.problem.tf - trial.problem.t0) == pytest.approx(1.0)
+
+
+def test_dissertation_mombaur_is_fminsearch():
+    """5% simplex around c0, then standard Nelder-Mead steps (rho 1, chi 2, psi 0.5).
+
+    With three searched weights SciPy's adaptive coefficients (chi = 5/3,
+    psi = 7/12) differ from the standard ones, so the check can fail.
+    """
+    problem = double_integrator()
+    c_true = np.array([1.0, 0.5, 2.0])
+    obs = invoc.solve_forward(problem, c_true, [1.0, 0.0], method="riccati")
+    c0 = np.array([1.0, 1.0, 1.0])
+    opts = DISSERTATION.options("mombaur", problem)
+    res = fit(problem, [obs], method="mombaur", initial_weights=c0, max_evaluations=8, **opts)
+    ev = res.extra["evaluations"]
+    simplex = np.array([e["weights"] for e in ev[:4]])
+    np.testing.assert_allclose(simplex, fminsearch_simplex(c0), rtol=0, atol=0)
+    np.testing.assert_allclose(simplex[1:] - c0, 0.05 * np.eye(3), atol=1e-15)
+    assert fminsearch_simplex([0.0, 2.0])[1, 0] == 0.00025
+    f = np.array([e["trajectory_error"] for e in ev[:4]])
+    order = np.argsort(f, kind="stable")
+    x, f = simplex[order], f[order]
+    xbar = x[:-1].mean(axis=0)
+    xr = 2 * xbar - x[-1]                             # reflection, rho = 1
+    np.testing.assert_allclose(ev[4]["weights"], xr, rtol=1e-14)
+    fr = ev[4]["trajectory_error"]
+    if fr < f[0]:
+        expected = 3 * xbar - 2 * x[-1]               # expansion, chi = 2
+    elif fr < f[-2]:
+        pytest.skip("reflection accepted: the next point is a new iteration's")
+    elif fr < f[-1]:
+        expected = 1.5 * xbar - 0.5 * x[-1]           # outside contraction, psi = 0.5
+    else:
+        expected = 0.5 * xbar + 0.5 * x[-1]           # inside contraction
+    np.testing.assert_allclose(ev[5]["weights"], expected, rtol=1e-14)
+    assert res.options["adaptive"] is False and res.options["parametrization"] == "weights"
+
+
+def _failing_unit(unit):
+    # Every forward solve fails: IPOPT may take 2 iterations.
+    problem = double_integrator()
+    obs = invoc.solve_forward(problem, [1.0, 0.5, 2.0], [1.0, 0.0], method="riccati")
+    res = fit(problem, [obs], method="mombaur", seed=0,
+              forward_options={"method": "collocation", "ipopt_options": {"max_iter": 2}})
+    return {"weights": res.weights.tolist()}
+
+
+def test_unit_whose_forward_solves_all_fail_stops_and_is_recorded_failed(tmp_path):
+    with ResultStore(tmp_path / "s.sqlite") as store:
+        df = run_units("failing", {}, [{"key": "u"}], _failing_unit, store=store,
+                       progress=False)
+    row = df.iloc[0]
+    assert row["status"] == "failed"
+    # The search stops after the initial simplex (3 vertices, one solve each)
+    # instead of spending its 400 evaluations on failing solves.
+    assert "IOCSolveError" in row["reason"] and "initial simplex" in row["reason"]
+    assert "(3 failed solves" in row["reason"]
+    assert "Maximum_Iterations_Exceeded" in row["reason"]
+    assert row["cpu_time"] >= 0 and row["elapsed"] >= 0

@@ -1,0 +1,68 @@
+"""Early recognition of a stalled IPOPT solve (invoc.forward._stall, ``stall_iterations``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from invoc import solve_forward
+from invoc.errors import ForwardSolveError
+from invoc.forward._stall import STALL_STATUS, StallMonitor
+from invoc.systems import unicycle
+
+
+def _feed(monitor, pairs):
+    """Feed (objective, constraint violation) iterates; return the stop flags."""
+    flags = []
+    for f, viol in pairs:
+        arg = [np.zeros(monitor.nx), np.array([f]), np.full(monitor.ng, viol)]
+        flags.append(monitor.eval(arg)[0])
+    return flags
+
+
+def test_monitor_stops_after_window_iterations_without_progress():
+    m = StallMonitor(2, 3)
+    m.reset(3)
+    # Progress (violation halves, then objective drops), then a cycle going nowhere.
+    pairs = [(10.0, 1.0), (10.0, 0.4), (9.0, 0.4), (9.5, 0.3), (9.2, 0.35), (9.4, 0.3),
+             (9.1, 0.3)]
+    assert _feed(m, pairs) == [0, 0, 0, 0, 0, 1, 1]
+    assert m.stopped and m.longest == 4
+    m.reset(None)                                   # watching only: never stops
+    assert _feed(m, pairs) == [0] * len(pairs) and not m.stopped and m.longest == 4
+
+
+def test_monitor_counts_a_small_objective_decrease_as_no_progress():
+    m = StallMonitor(1, 1, rtol=1e-6)
+    m.reset(2)
+    assert _feed(m, [(1.0, 0.0), (1.0 - 1e-9, 0.0), (1.0 - 2e-9, 0.0)]) == [0, 0, 1]
+
+
+@pytest.fixture(scope="module")
+def case():
+    problem = unicycle(4.0)
+    return problem, np.array([1.0, 0.5, 0.8, 0.3]), np.array([1.0, -1.0, 0.5])
+
+
+def test_watching_solve_is_bit_identical_to_a_plain_one(case):
+    problem, c, x0 = case
+    plain = solve_forward(problem, c, x0, intervals=10, degree=4)
+    watched = solve_forward(problem, c, x0, intervals=10, degree=4, stall_iterations=10**6)
+    assert watched.stats.iterations == plain.stats.iterations
+    np.testing.assert_array_equal(watched.x, plain.x)
+    np.testing.assert_array_equal(watched.u, plain.u)
+    assert watched.stats.extra["longest_stall"] >= 0
+
+
+def test_a_solve_stopped_for_stalling_fails_with_its_status(case):
+    problem, c, x0 = case
+    # A window of one iteration stops the first iteration without progress.
+    watched = solve_forward(problem, c, x0, intervals=10, degree=4, stall_iterations=10**6)
+    assert watched.stats.extra["longest_stall"] >= 1, "the case needs a step without progress"
+    with pytest.raises(ForwardSolveError, match="Stalled"):
+        solve_forward(problem, c, x0, intervals=10, degree=4, stall_iterations=1)
+    tr = solve_forward(problem, c, x0, intervals=10, degree=4, stall_iterations=1,
+                       raise_on_failure=False)
+    assert tr.stats.status == STALL_STATUS and not tr.stats.success
+    with pytest.raises(ValueError, match="stall_iterations"):
+        solve_forward(problem, c, x0, stall_iterations=0)
