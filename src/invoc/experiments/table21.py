@@ -26,7 +26,7 @@ from .runner import run_units
 from .store import ResultStore
 
 __all__ = ["table_2_1", "PUBLISHED", "METRICS", "summarize", "markdown_table",
-           "markdown_protocols"]
+           "markdown_protocols", "write_side_by_side"]
 
 METRICS = ("computation", "forward_problems", "parameter_error", "feature_error",
            "trajectory_error")
@@ -191,21 +191,35 @@ def table_2_1(out: str, *, trials: int = 50, systems=SYSTEMS, methods=METHODS, j
           "(published mean in parentheses).\n\n" + markdown_table(summary, list(methods)) + "\n")
     artifacts = [write_text(os.path.join(out, f"table-2.1-{protocol}.md"), md),
                  write_csv(os.path.join(out, f"table-2.1-{protocol}.csv"), summary)]
-    summaries = {}
-    for name in PROTOCOLS:
-        path = os.path.join(out, f"table-2.1-{name}.csv")
-        if os.path.exists(path):
-            summaries[name] = summary if name == protocol else pd.read_csv(path)
-    both = ("Table 2.1 reproduced: mean / median over trials under each protocol "
-            f"({', '.join(summaries)}), and the published mean.\n\n"
-            + markdown_protocols(summaries, list(methods)) + "\n")
-    artifacts.append(write_text(os.path.join(out, "table-2.1.md"), both))
-    artifacts.append(write_csv(os.path.join(out, "table-2.1.csv"), pd.concat(
-        [summ.assign(protocol=name) for name, summ in summaries.items()], ignore_index=True)))
+    artifacts += write_side_by_side(out, list(methods), {protocol: summary})
     df.attrs["summary"] = summary
     df.attrs["markdown"] = md
     df.attrs["artifacts"] = artifacts
     return df
+
+
+def write_side_by_side(out: str, methods, summaries: dict | None = None) -> list[str]:
+    """Write ``out/table-2.1.md`` and ``.csv``: every protocol run into ``out``.
+
+    The protocols are those whose ``table-2.1-PROTOCOL.csv`` is in ``out``
+    (``summaries`` overrides or adds frames by protocol name), in the order
+    of :data:`~invoc.experiments.protocols.PROTOCOLS`.  Returns the paths.
+    """
+    summaries = dict(summaries or {})
+    found = {}
+    for name in PROTOCOLS:
+        path = os.path.join(out, f"table-2.1-{name}.csv")
+        if name in summaries:
+            found[name] = summaries[name]
+        elif os.path.exists(path):
+            found[name] = pd.read_csv(path)
+    both = ("Table 2.1 reproduced: mean / median over trials under each protocol "
+            f"({', '.join(found)}), and the published mean.\n\n"
+            + markdown_protocols(found, list(methods)) + "\n")
+    frame = pd.concat([summ.assign(protocol=name) for name, summ in found.items()],
+                      ignore_index=True)
+    return [write_text(os.path.join(out, "table-2.1.md"), both),
+            write_csv(os.path.join(out, "table-2.1.csv"), frame)]
 
 
 def _table_order(col: pd.Series) -> pd.Series:
