@@ -62,9 +62,10 @@ def table_worker(unit: dict) -> dict:
                             prediction_options=protocol.predictions(system))
 
 
-#: Methods in the order their units are started: the slowest first, so that
-#: with several workers the long units do not all end up at the tail of the
-#: run (the order does not change any unit's result: each draws its random
+#: Within a trial, methods in the order their units are started: the slowest
+#: first.  Trials are started in order, so that the finished units of an
+#: interrupted run are whole trials (the first trials of each system, every
+#: method); the order changes no unit's result (each draws its random
 #: numbers from its own indices).
 _START_ORDER = ("mombaur", "ratliff", "abbeel", "residual")
 
@@ -73,7 +74,7 @@ def table_units(trials, systems, methods, seed, quick, protocol: str = "improved
     order = sorted(methods, key=lambda m: _START_ORDER.index(m) if m in _START_ORDER else 0)
     return [{"key": f"{protocol}/{s}/{m}/{i}", "system": s, "method": m, "trial": i,
              "seed": seed, "quick": quick, "protocol": protocol}
-            for m in order for s in systems for i in range(trials)]
+            for i in range(trials) for s in systems for m in order]
 
 
 def summarize(df: pd.DataFrame) -> pd.DataFrame:
