@@ -114,11 +114,11 @@ def test_dissertation_mombaur_is_fminsearch():
 
 
 def _failing_unit(unit):
-    # Every forward solve fails: IPOPT may take 2 iterations.
+    # Every forward solve fails: IPOPT may take no iteration.
     problem = double_integrator()
     obs = invoc.solve_forward(problem, [1.0, 0.5, 2.0], [1.0, 0.0], method="riccati")
     res = fit(problem, [obs], method="mombaur", seed=0,
-              forward_options={"method": "collocation", "ipopt_options": {"max_iter": 2}})
+              forward_options={"method": "collocation", "ipopt_options": {"max_iter": 0}})
     return {"weights": res.weights.tolist()}
 
 
