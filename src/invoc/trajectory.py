@@ -11,8 +11,6 @@ polynomials, or Hermite interpolants of matching order).
 
 from __future__ import annotations
 
-import csv
-import io
 import os
 import warnings
 from dataclasses import dataclass, field
@@ -22,7 +20,7 @@ import numpy as np
 from scipy.interpolate import make_interp_spline
 
 from ._channels import channel_names, costate_names
-from ._files import atomic_write
+from ._datafile import FORMATS, ObservationFileError, read_trajectory, write_table
 from ._validate import HORIZON_RTOL, check_times, check_values
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -322,99 +320,56 @@ class Trajectory:
         return float(c @ self.feature_vector(problem, points))
 
     # ---------------------------------------------------------------- files
-    def _columns(self, state_names=None, input_names=None):
-        n, m = self.n_states, self.n_inputs
-        default = channel_names(n, m)
-        xs = list(state_names) if state_names else list(default[:n])
-        us = list(input_names) if input_names else list(default[n:])
-        ps = list(costate_names(n)) if self._p is not None else []
-        return ["t"] + xs + us + ps
-
     def save(self, path: str | os.PathLike, *, state_names=None, input_names=None) -> None:
-        """Write the samples to ``.npz`` (no pickle) or ``.csv`` (header ``t, x1.., u1..``).
+        """Write the samples to ``.npz`` (no pickle) or ``.csv``, in the observation files' layout.
 
-        The file is written to a temporary name and moved into place, so an
-        interrupted write never leaves a half-written file.
+        Columns ``t``, the states ``x1..xn`` (or ``state_names``), the inputs
+        ``u1..um`` (or ``input_names``) and, with a costate, ``p1..pn``: the
+        layout of :mod:`invoc.observe.io`, so the file is also an observation
+        file.  The file is written to a temporary name and moved into place,
+        so an interrupted write never leaves a half-written file.
         """
         path = os.fspath(path)
         ext = os.path.splitext(path)[1].lower()
-        if ext not in (".npz", ".csv"):
+        if ext not in FORMATS:
             raise ValueError(f"path must end in .npz or .csv, got {path!r}")
-        if ext == ".npz":
-            arrays = {"t": self._t, "x": self._x, "u": self._u}
-            if self._p is not None:
-                arrays["costate"] = self._p
-            with atomic_write(path, "wb") as fh:
-                np.savez(fh, **arrays)
-        else:
-            cols = [self._t[:, None], self._x, self._u]
-            if self._p is not None:
-                cols.append(self._p)
-            data = np.hstack(cols)
-            buf = io.StringIO()
-            writer = csv.writer(buf, lineterminator="\n")
-            writer.writerow(self._columns(state_names, input_names))
-            writer.writerows([[repr(float(v)) for v in row] for row in data])
-            with atomic_write(path, "w") as fh:
-                fh.write(buf.getvalue())
+        n, m = self.n_states, self.n_inputs
+        for arg, given, size in (("state_names", state_names, n), ("input_names", input_names, m)):
+            if given and len(given) != size:
+                raise ValueError(f"{arg} has {len(given)} names for {size} channels")
+        default = channel_names(n, m)
+        channels = list(default)
+        names = (list(state_names) if state_names else list(default[:n])) \
+            + (list(input_names) if input_names else list(default[n:]))
+        values = [self._x, self._u]
+        if self._p is not None:
+            values.append(self._p)
+            channels += costate_names(n)
+            names += costate_names(n)
+        write_table(path, [(self._t, np.hstack(values))], channels, names)
 
     @classmethod
     def load(cls, path: str | os.PathLike, n_states: int | None = None) -> "Trajectory":
-        """Read a trajectory written by :meth:`save`.
+        """Read a trajectory written by :meth:`save` (or any complete observation file).
 
-        For ``.csv`` files the columns are recognised by the header: ``t``,
-        then states, inputs and optional ``p1..pn`` costate columns.  The
-        number of states is taken from ``n_states`` or, when absent, from the
-        ``x``/``u`` column-name prefixes.
+        The columns are recognised by their names: ``t``, states ``x1..xn``,
+        inputs ``u1..um`` and optional costates ``p1..pn``, in any order.  A
+        CSV header of other names (``save(state_names=...)``) is read by
+        position: ``t``, ``n_states`` states, then the inputs.  Files written
+        by earlier versions of :meth:`save` (NPZ arrays ``t, x, u, costate``)
+        are read too.
+
+        Raises
+        ------
+        invoc.observe.ObservationFileError
+            (a ``ValueError``) naming the file, and the line and column where
+            there is one.
         """
-        path = os.fspath(path)
-        ext = os.path.splitext(path)[1].lower()
-        if ext == ".npz":
-            from ._npz import load_npz_arrays
-            data = load_npz_arrays(path)        # NpzError (a ValueError) names the cause
-            missing = {"t", "x", "u"} - set(data)
-            if missing:
-                raise ValueError(f"{path}: missing arrays {sorted(missing)}")
-            try:
-                return cls(data["t"], data["x"], data["u"], costate=data.get("costate"))
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"{path}: {exc}") from None
-        if ext != ".csv":
-            raise ValueError(f"path must end in .npz or .csv, got {path!r}")
+        t, x, u, p = read_trajectory(path, n_states)
         try:
-            with open(path, encoding="utf-8") as fh:   # universal newlines, as the readers
-                reader = csv.reader(fh)
-                rows = list(reader)
-        except csv.Error as exc:
-            raise ValueError(f"{path}, line {reader.line_num}: malformed CSV: {exc}") from None
-        except UnicodeDecodeError as exc:
-            raise ValueError(f"{path}: not a UTF-8 text file ({exc.reason})") from None
-        if not rows:
-            raise ValueError(f"{path}: empty file")
-        header = [h.strip() for h in rows[0]]
-        if not header or header[0] != "t":
-            raise ValueError(f"{path}, line 1: first column must be 't', got {header[:1]}")
-        values = np.empty((len(rows) - 1, len(header)))
-        for i, row in enumerate(rows[1:], start=2):
-            if len(row) != len(header):
-                raise ValueError(f"{path}, line {i}: {len(row)} fields, expected {len(header)}")
-            for j, cell in enumerate(row):
-                try:
-                    values[i - 2, j] = float(cell)
-                except ValueError:
-                    raise ValueError(f"{path}, line {i}, column {header[j]!r}: "
-                                     f"not a number: {cell!r}") from None
-        pcols = [j for j, h in enumerate(header) if h.startswith("p") and h[1:].isdigit()]
-        rest = [j for j in range(1, len(header)) if j not in pcols]
-        if n_states is None:
-            n_states = sum(1 for j in rest if header[j].startswith("x"))
-        x = values[:, rest[:n_states]]
-        u = values[:, rest[n_states:]]
-        p = values[:, pcols] if pcols else None
-        try:
-            return cls(values[:, 0], x, u, costate=p)
+            return cls(t, x, u, costate=p)
         except ValueError as exc:
-            raise ValueError(f"{path}: {exc}") from None
+            raise ObservationFileError(path, str(exc)) from None
 
 
 def gauss_legendre_nodes(breaks: np.ndarray, points: int) -> tuple[np.ndarray, np.ndarray]:

@@ -394,7 +394,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         and boundary conditions.
     solver : {"direct", "riccati"}
         How each observation's costate is eliminated (module docstring).
-        ``"direct"`` is about a hundred times faster and as accurate.
+        Default ``"direct"`` (measured: ``docs/measured-choices.md``).
     normalization : {"first", "unit", "nonnegative"}
         ``"first"`` (default): ``weights[normalization_index] ==
         normalization_value``.  ``"unit"``: unit Euclidean norm (smallest
@@ -445,8 +445,7 @@ def fit_residual(problem: "OptimalControlProblem", observations, *, solver: str 
         False unless you need them: each is a ``(3 N, n, k)`` array).
     refinements : int
         Correction steps of the direct solver's costate by the corrected
-        semi-normal equations (default 1; 0 is ~25% faster, 2 gains the
-        costate about three more digits, the weights nothing).
+        semi-normal equations (default 1; measured: ``docs/measured-choices.md``).
     identifiability_rtol : float
         Relative eigenvalue threshold of the identifiability test
         (:mod:`invoc.ioc.normalize`).

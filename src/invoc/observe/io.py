@@ -18,16 +18,23 @@ A header row, then one row per sample::
   problem is given.  A file with every channel of the problem is read as
   complete observations; a file with only some is read as partial
   :class:`~invoc.Samples`.
+- Costate columns ``p1..pn`` (optional): a solver's costate, as
+  :meth:`invoc.Trajectory.save` writes it; :meth:`invoc.Trajectory.load`
+  reads them, the observation readers here skip them (a costate is not a
+  measurement).
 - Blank lines and lines starting with ``#`` are ignored.
 
 NPZ layout
 ----------
 Arrays ``t (N,)``, ``values (N, c)``, ``channels (c,)`` (strings, canonical
-names ``x1..``, ``u1..``) and optionally ``trajectory (N,)`` (integer or string
-labels) and ``comment`` (a string, ignored); or the layout of
-:meth:`invoc.Trajectory.save` (``t``, ``x``, ``u``, optionally ``costate``,
-which is ignored).  Files are read with
+names ``x1..``, ``u1..``, costates ``p1..``) and optionally ``trajectory (N,)``
+(integer or string labels) and ``comment`` (a string, ignored); or the layout
+that :meth:`invoc.Trajectory.save` wrote before it used this one (``t``,
+``x``, ``u``, optionally ``costate``).  Files are read with
 ``allow_pickle=False``: object arrays are refused.
+
+One reader and one writer (``invoc._datafile``) serve these functions and
+:meth:`invoc.Trajectory.save` / :meth:`~invoc.Trajectory.load`.
 
 Validation
 ----------
@@ -42,19 +49,16 @@ place, so a failure leaves no output file (and an existing one untouched).
 
 from __future__ import annotations
 
-import csv
-import io
 import os
-import zipfile
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._files import atomic_write
-from .._npz import NpzError, load_npz_arrays
+from .._datafile import (ObservationFileError, check_count, format_of, is_complete,
+                         is_costate, read_groups, wrap_error, write_table)
 from ..trajectory import Trajectory
-from .samples import Samples, channel_names, from_samples, parse_channel
+from .samples import Samples, channel_names, from_samples
 from .splines import MIN_SAMPLES_INTERPOLATION, MIN_SAMPLES_SMOOTHING, smoothing_spec
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -63,356 +67,15 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["ObservationFileError", "read_samples", "read_observations",
            "write_observations"]
 
-_FORMATS = (".csv", ".npz")
-
-
-class ObservationFileError(ValueError):
-    """An observation file failed validation.
-
-    Attributes
-    ----------
-    path : str
-        The file.
-    line : int or None
-        CSV: the 1-based line number in the file.
-    row : int or None
-        NPZ: the 0-based sample (row) index.
-    column : str or None
-        The column (CSV header name, or NPZ array / channel name).
-    reason : str
-        What is wrong.
-    """
-
-    def __init__(self, path, reason: str, *, line: int | None = None,
-                 row: int | None = None, column: str | None = None):
-        self.path = os.fspath(path)
-        self.line, self.row, self.column, self.reason = line, row, column, reason
-        where = [self.path]
-        if line is not None:
-            where.append(f"line {line}")
-        if row is not None:
-            where.append(f"row {row}")
-        if column is not None:
-            where.append(f"column {column!r}")
-        super().__init__(", ".join(where) + ": " + reason)
-
-
-class _Group:
-    """The rows of one observation while reading: label, first line, samples."""
-
-    def __init__(self, label: str, line: int):
-        self.label = label
-        self.line = line
-        self.t: list[float] = []
-        self.t_lines: list[int] = []
-        self.rows: list[list[float]] = []
-
-
-# ------------------------------------------------------------------ helpers
-def _format_of(path: str) -> str:
-    ext = os.path.splitext(path)[1].lower()
-    if ext not in _FORMATS:
-        raise ValueError(f"path must end in .csv or .npz, got {path!r}")
-    return ext
-
-
-def _column_map(problem: "OptimalControlProblem | None") -> dict[str, str]:
-    """Header name -> canonical channel, for the names a problem accepts."""
-    if problem is None:
-        return {}
-    canon = channel_names(problem.n_states, problem.n_inputs)
-    mapping = {c: c for c in canon}
-    for c, name in zip(canon, tuple(problem.state_names) + tuple(problem.input_names)):
-        mapping[name] = c
-    return mapping
-
-
-def _canonical(name: str, problem, mapping, path, line) -> str:
-    if problem is not None:
-        if name in mapping:
-            return mapping[name]
-        expected = ", ".join(["t"] + list(problem.state_names) + list(problem.input_names))
-        raise ObservationFileError(
-            path, f"extra column {name!r}: not a channel of the problem (expected "
-            f"{expected}, optionally trajectory)", line=line, column=name)
-    try:
-        parse_channel(name)
-    except ValueError:
-        raise ObservationFileError(
-            path, f"extra column {name!r}: channels are named x1..xn and u1..um (pass "
-            "the problem to use its own names)", line=line, column=name) from None
-    return name
-
-
-def _is_complete(channels: Sequence[str], problem) -> bool:
-    if problem is not None:
-        return set(channels) == set(channel_names(problem.n_states, problem.n_inputs))
-    xs = sorted(parse_channel(c)[1] for c in channels if c.startswith("x"))
-    us = sorted(parse_channel(c)[1] for c in channels if c.startswith("u"))
-    return bool(xs) and bool(us) and xs == list(range(len(xs))) and us == list(range(len(us)))
-
-
-def _number(cell: str, path, line, column) -> float:
-    text = cell.strip()
-    if text == "":
-        raise ObservationFileError(path, "empty cell", line=line, column=column)
-    try:
-        v = float(text)
-    except ValueError:
-        raise ObservationFileError(path, f"not a number: {text!r}", line=line,
-                                   column=column) from None
-    if not np.isfinite(v):
-        raise ObservationFileError(path, f"not a finite number: {text!r}", line=line,
-                                   column=column)
-    return v
-
-
-def _check_group_times(g: _Group, path, npz: bool):
-    """Times strictly increasing within a group (``t_lines``: CSV lines or NPZ rows)."""
-    t = np.asarray(g.t)
-    steps = np.diff(t)
-    bad = np.flatnonzero(steps <= 0)
-    if not bad.size:
-        return
-    t = [float(v) for v in t]
-    i = int(bad[0]) + 1
-    unit = "row" if npz else "line"
-    prev = g.t_lines[i - 1]
-    where = f"trajectory {g.label!r}" if g.label is not None else "the file"
-    if steps[i - 1] == 0:
-        reason = f"duplicate time stamp t={t[i]!r} within {where} (also at {unit} {prev})"
-    else:
-        reason = (f"time t={t[i]!r} is not increasing within {where} (previous "
-                  f"t={t[i - 1]!r} at {unit} {prev})")
-    if npz:
-        raise ObservationFileError(path, reason, row=g.t_lines[i], column="t")
-    raise ObservationFileError(path, reason, line=g.t_lines[i], column="t")
-
-
-def _check_count(g: _Group, path, min_samples: int, npz: bool):
-    if len(g.t) < min_samples:
-        where = f"trajectory {g.label!r}" if g.label is not None else "the file"
-        reason = (f"{where} has {len(g.t)} sample(s), too few for a cubic spline "
-                  f"(at least {min_samples} needed)")
-        if npz:
-            raise ObservationFileError(path, reason, row=g.line, column="t")
-        raise ObservationFileError(path, reason, line=g.line, column="t")
-
-
-# ---------------------------------------------------------------------- CSV
-def _csv_rows(reader, path):
-    """The rows of a ``csv.reader``, its ``csv.Error`` as ObservationFileError with the line."""
-    while True:
-        try:
-            row = next(reader)
-        except StopIteration:
-            return
-        except csv.Error as exc:
-            raise ObservationFileError(path, f"malformed CSV: {exc}",
-                                       line=reader.line_num) from None
-        yield row
-
-
-def _read_csv(path: str, problem) -> tuple[list[_Group], tuple[str, ...]]:
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            text = fh.read()
-    except FileNotFoundError:
-        raise ObservationFileError(path, "no such file") from None
-    except IsADirectoryError:
-        raise ObservationFileError(path, "is a folder, not a file") from None
-    except OSError as exc:
-        raise ObservationFileError(path, f"cannot be read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise ObservationFileError(path, f"not a UTF-8 text file ({exc.reason} at byte "
-                                   f"{exc.start})") from None
-    # Universal newlines: CR-only (old Mac) and CRLF files read like LF files.
-    reader = csv.reader(io.StringIO(text, newline=None))
-    header = None
-    header_line = None
-    groups: dict[str, _Group] = {}
-    order: list[_Group] = []
-    mapping = _column_map(problem)
-    channels: tuple[str, ...] = ()
-    for row in _csv_rows(reader, path):
-        line = reader.line_num
-        if not row or all(c.strip() == "" for c in row) or row[0].lstrip().startswith("#"):
-            continue
-        if header is None:
-            header = [c.strip() for c in row]
-            header_line = line
-            for j, name in enumerate(header):
-                if name == "":
-                    raise ObservationFileError(path, f"empty column name (column {j + 1})",
-                                               line=line, column=f"#{j + 1}")
-                if header.index(name) != j:
-                    raise ObservationFileError(path, f"column {name!r} appears twice",
-                                               line=line, column=name)
-            if "t" not in header:
-                raise ObservationFileError(path, "missing column 't' (the sample times)",
-                                           line=line, column="t")
-            chan_cols = [j for j, h in enumerate(header) if h not in ("t", "trajectory")]
-            if not chan_cols:
-                raise ObservationFileError(path, "no channel columns (x1..xn, u1..um)",
-                                           line=line)
-            canon = [_canonical(header[j], problem, mapping, path, line) for j in chan_cols]
-            dup = {c for c in canon if canon.count(c) > 1}
-            if dup:
-                c = sorted(dup)[0]
-                names = [header[j] for j, k in zip(chan_cols, canon) if k == c]
-                raise ObservationFileError(path, f"columns {names} are the same channel "
-                                           f"{c!r}", line=line, column=names[-1])
-            channels = tuple(canon)
-            t_col = header.index("t")
-            traj_col = header.index("trajectory") if "trajectory" in header else None
-            continue
-        if len(row) < len(header):
-            missing = header[len(row)]
-            raise ObservationFileError(path, f"{len(row)} fields, expected {len(header)}: "
-                                       f"missing column {missing!r}", line=line,
-                                       column=missing)
-        if len(row) > len(header):
-            if all(c.strip() == "" for c in row[len(header):]):
-                row = row[:len(header)]
-            else:
-                raise ObservationFileError(
-                    path, f"{len(row)} fields, expected {len(header)}: extra column "
-                    f"{len(header) + 1} has no header", line=line,
-                    column=f"#{len(header) + 1}")
-        label = None
-        if traj_col is not None:
-            label = row[traj_col].strip()
-            if label == "":
-                raise ObservationFileError(path, "empty trajectory label", line=line,
-                                           column="trajectory")
-        g = groups.get(label)
-        if g is None:
-            g = groups[label] = _Group(label, line)
-            order.append(g)
-        g.t.append(_number(row[t_col], path, line, "t"))
-        g.t_lines.append(line)
-        g.rows.append([_number(row[j], path, line, header[j]) for j in chan_cols])
-    if header is None:
-        raise ObservationFileError(path, "empty file: no header row", line=1)
-    if not order:
-        raise ObservationFileError(path, "no data rows after the header",
-                                   line=header_line)
-    for g in order:
-        _check_group_times(g, path, False)
-    return order, channels
-
-
-# ---------------------------------------------------------------------- NPZ
-def _read_npz(path: str, problem) -> tuple[list[_Group], tuple[str, ...]]:
-    try:
-        arrays = load_npz_arrays(path)
-    except NpzError as exc:
-        raise ObservationFileError(path, exc.reason, column=exc.member) from None
-    keys = set(arrays)
-    if {"x", "u"} <= keys and "values" not in keys:
-        allowed = {"t", "x", "u", "costate", "trajectory", "comment"}
-        layout = "trajectory"
-    else:
-        allowed = {"t", "values", "channels", "trajectory", "comment"}
-        layout = "samples"
-    for k in sorted(keys - allowed):
-        raise ObservationFileError(path, f"extra array {k!r} (expected "
-                                   f"{sorted(allowed)})", column=k)
-    required = {"t", "x", "u"} if layout == "trajectory" else {"t", "values", "channels"}
-    for k in sorted(required - keys):
-        raise ObservationFileError(path, f"missing array {k!r}", column=k)
-
-    t = arrays["t"]
-    if t.ndim != 1 or t.shape[0] == 0:
-        raise ObservationFileError(path, f"must be a non-empty 1-D array, got shape "
-                                   f"{t.shape}", column="t")
-    N = t.shape[0]
-    if layout == "trajectory":
-        blocks = []
-        for k in ("x", "u"):
-            a = arrays[k]
-            if a.ndim == 1:
-                a = a[:, None]
-            if a.ndim != 2 or a.shape[0] != N:
-                raise ObservationFileError(path, f"must have shape (N, .) with N={N}, "
-                                           f"got {arrays[k].shape}", column=k)
-            blocks.append(a)
-        channels = channel_names(blocks[0].shape[1], blocks[1].shape[1])
-        values = np.hstack(blocks)
-        value_cols = [f"x[:, {i}]" for i in range(blocks[0].shape[1])] + \
-                     [f"u[:, {i}]" for i in range(blocks[1].shape[1])]
-    else:
-        ch = arrays["channels"]
-        if ch.ndim != 1 or ch.dtype.kind not in "US":
-            raise ObservationFileError(path, f"must be a 1-D array of strings, got dtype "
-                                       f"{ch.dtype} shape {ch.shape}", column="channels")
-        names = [c.decode() if isinstance(c, bytes) else str(c) for c in ch.tolist()]
-        mapping = _column_map(problem)
-        channels = tuple(_canonical(c, problem, mapping, path, None) for c in names)
-        for j, c in enumerate(channels):
-            if channels.index(c) != j:
-                raise ObservationFileError(path, f"channel {c!r} appears twice",
-                                           column="channels")
-        values = arrays["values"]
-        if values.ndim == 1:
-            values = values[:, None]
-        if values.ndim != 2 or values.shape != (N, len(channels)):
-            raise ObservationFileError(path, f"must have shape (N, c) = ({N}, "
-                                       f"{len(channels)}), got {arrays['values'].shape}",
-                                       column="values")
-        value_cols = list(channels)
-    for name, a in (("t", t), ("values", values)):
-        if a.dtype.kind not in "iuf":
-            raise ObservationFileError(path, f"must be numeric, got dtype {a.dtype}",
-                                       column=name)
-    t = t.astype(float)
-    values = values.astype(float)
-    bad_t = ~np.isfinite(t)
-    if np.any(bad_t):
-        i = int(np.argmax(bad_t))
-        raise ObservationFileError(path, f"not a finite number: {float(t[i])!r}", row=i,
-                                   column="t")
-    bad = ~np.isfinite(values)
-    if np.any(bad):
-        i, j = np.argwhere(bad)[0]
-        raise ObservationFileError(path, f"not a finite number: {float(values[i, j])!r}",
-                                   row=int(i), column=value_cols[j])
-    labels = arrays.get("trajectory")
-    if labels is not None:
-        if labels.shape != (N,) or labels.dtype.kind not in "iuUS":
-            raise ObservationFileError(path, f"must be integer or string labels of shape "
-                                       f"({N},), got dtype {labels.dtype} shape "
-                                       f"{labels.shape}", column="trajectory")
-        labels = [lb.decode() if isinstance(lb, bytes) else str(lb)
-                  for lb in labels.tolist()]
-    groups: dict = {}
-    order: list[_Group] = []
-    for i in range(N):
-        label = None if labels is None else labels[i]
-        g = groups.get(label)
-        if g is None:
-            g = groups[label] = _Group(label, i)
-            order.append(g)
-        g.t.append(float(t[i]))
-        g.t_lines.append(i)
-        g.rows.append(values[i])
-    for g in order:
-        _check_group_times(g, path, True)
-    return order, channels
-
-
-def _read_groups(path, problem):
-    path = os.fspath(path)
-    if _format_of(path) == ".csv":
-        return path, False, *_read_csv(path, problem)
-    return path, True, *_read_npz(path, problem)
-
-
-def _wrap(path, g: _Group, npz: bool, exc: Exception) -> ObservationFileError:
-    where = f"trajectory {g.label!r}: " if g.label is not None else ""
-    if npz:
-        return ObservationFileError(path, where + str(exc), row=g.line, column="t")
-    return ObservationFileError(path, where + str(exc), line=g.line, column="t")
+def _measured(path, groups, channels):
+    """The groups' samples without costate columns: ``[(group, t, values)]``, channels."""
+    keep = [j for j, c in enumerate(channels) if not is_costate(c)]
+    if not keep:
+        raise ObservationFileError(path, "no channel columns (x1..xn, u1..um), only "
+                                   "costates", column=channels[0])
+    channels = tuple(channels[j] for j in keep)
+    return [(g, np.asarray(g.t), np.asarray(g.rows, dtype=float).reshape(len(g.t), -1)[:, keep])
+            for g in groups], channels
 
 
 # ------------------------------------------------------------------- public
@@ -446,11 +109,12 @@ def read_samples(path: str | os.PathLike, problem: "OptimalControlProblem | None
     ValueError
         The path does not end in ``.csv`` or ``.npz``.
     """
-    path, npz, groups, channels = _read_groups(path, problem)
+    path, npz, groups, channels = read_groups(path, problem)
+    rows, channels = _measured(path, groups, channels)
     out = []
-    for g in groups:
-        _check_count(g, path, min_samples, npz)
-        out.append(Samples(np.asarray(g.t), np.asarray(g.rows, dtype=float), channels))
+    for g, t, values in rows:
+        check_count(g, path, min_samples, npz)
+        out.append(Samples(t, values, channels))
     labels = [g.label for g in groups]
     return (out, labels) if return_labels else out
 
@@ -492,8 +156,9 @@ def read_observations(path: str | os.PathLike,
         column.
     """
 
-    path, npz, groups, channels = _read_groups(path, problem)
-    complete = _is_complete(channels, problem)
+    path, npz, groups, channels = read_groups(path, problem)
+    rows, channels = _measured(path, groups, channels)
+    complete = is_complete(channels, problem)
     if not complete:
         min_samples = MIN_SAMPLES_INTERPOLATION
     else:
@@ -501,9 +166,9 @@ def read_observations(path: str | os.PathLike,
         min_samples = (MIN_SAMPLES_INTERPOLATION if all(s == 0 for s in spec)
                        else MIN_SAMPLES_SMOOTHING)
     out = []
-    for g in groups:
-        _check_count(g, path, min_samples, npz)
-        samples = Samples(np.asarray(g.t), np.asarray(g.rows, dtype=float), channels)
+    for g, t, values in rows:
+        check_count(g, path, min_samples, npz)
+        samples = Samples(t, values, channels)
         if not complete:
             if problem is not None:
                 samples.check_problem(problem)
@@ -517,7 +182,7 @@ def read_observations(path: str | os.PathLike,
             out.append(from_samples(samples.t, x, u, problem=problem, smoothing=smoothing,
                                     noise_scale=noise_scale))
         except ValueError as exc:
-            raise _wrap(path, g, npz, exc) from None
+            raise wrap_error(path, g, npz, exc) from None
     labels = [g.label for g in groups]
     return (out, labels) if return_labels else out
 
@@ -572,7 +237,7 @@ def write_observations(path: str | os.PathLike, observations,
     so reading the file back gives the same floats.
     """
     path = os.fspath(path)
-    ext = _format_of(path)
+    format_of(path)
     if isinstance(observations, (Trajectory, Samples)):
         observations = [observations]
     observations = list(observations)
@@ -602,27 +267,5 @@ def write_observations(path: str | os.PathLike, observations,
     else:
         header_names = list(channels)
 
-    with atomic_write(path, "wb") as fh:
-        if ext == ".npz":
-            arrays = {"t": np.concatenate([c[0] for c in cols]),
-                      "values": np.vstack([c[1] for c in cols]),
-                      "channels": np.array(channels, dtype=str)}
-            if comment is not None:
-                arrays["comment"] = np.array(str(comment))
-            if labels is not None:
-                arrays["trajectory"] = np.concatenate(
-                    [np.full(len(c[0]), lb) for c, lb in zip(cols, labels)]).astype(str)
-            np.savez(fh, **arrays)
-        else:
-            buf = io.StringIO()
-            writer = csv.writer(buf, lineterminator="\n")
-            for text in ([] if comment is None else str(comment).splitlines()):
-                buf.write(f"# {text}\n" if text else "#\n")
-            writer.writerow((["trajectory"] if labels is not None else [])
-                            + ["t"] + header_names)
-            for k, (t, values, _) in enumerate(cols):
-                prefix = [labels[k]] if labels is not None else []
-                for ti, row in zip(t, values):
-                    writer.writerow(prefix + [repr(float(ti))]
-                                    + [repr(float(v)) for v in row])
-            fh.write(buf.getvalue().encode("utf-8"))
+    write_table(path, [(t, values) for t, values, _ in cols], channels, header_names,
+                labels, comment)
