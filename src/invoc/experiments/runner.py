@@ -24,7 +24,7 @@ import contextvars
 import time
 import traceback
 from collections.abc import Callable
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from typing import Any
 
 import pandas as pd
@@ -68,43 +68,31 @@ def backend(name: str = "local", *, scheduler: str | None = None, jobs: int = 1,
     """
     if name not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
-    if name == "local":
-        if scheduler is not None or client is not None:
-            raise ValueError("scheduler and client need backend='dask'")
-        token = _BACKEND.set(("local", None))
-        try:
-            yield None
-        finally:
-            _BACKEND.reset(token)
-        return
-    from .._dask import check_client, local_client
-    if client is not None:
-        check_client(client)
-        token = _BACKEND.set(("dask", client))
-        try:
-            yield client
-        finally:
-            _BACKEND.reset(token)
-        return
-    if scheduler is not None:
-        from distributed import Client
-        try:
-            cl = Client(scheduler, timeout="30s")
-        except OSError as exc:
-            raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from exc
-        with cl:
-            token = _BACKEND.set(("dask", cl))
-            try:
-                yield cl
-            finally:
-                _BACKEND.reset(token)
-        return
-    with local_client(max(1, int(jobs))) as cl:
-        token = _BACKEND.set(("dask", cl))
+    with _backend_client(name, scheduler, jobs, client) as cl:
+        token = _BACKEND.set((name, cl))
         try:
             yield cl
         finally:
             _BACKEND.reset(token)
+
+
+def _backend_client(name: str, scheduler: str | None, jobs: int, client):
+    """The context that provides :func:`backend`'s client (None for ``"local"``)."""
+    if name == "local":
+        if scheduler is not None or client is not None:
+            raise ValueError("scheduler and client need backend='dask'")
+        return nullcontext(None)
+    from .._dask import check_client, local_client
+    if client is not None:
+        check_client(client)
+        return nullcontext(client)          # the caller's: not closed on exit
+    if scheduler is not None:
+        from distributed import Client
+        try:
+            return Client(scheduler, timeout="30s")
+        except OSError as exc:
+            raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from exc
+    return local_client(max(1, int(jobs)))
 
 
 def unit_seed(seed: int, *indices: int) -> list[int]:
