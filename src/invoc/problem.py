@@ -412,6 +412,37 @@ class OptimalControlProblem:
                       DeprecationWarning, stacklevel=2)
         return self.mapped(name, n)
 
+    # ----------------------------------------------------------------- pickling
+    def __getstate__(self) -> dict:
+        """The problem's definition, without its compiled layer.
+
+        CasADi's SX expressions do not pickle, and the user's callables are
+        often lambdas, which the standard pickle cannot send.  So a pickle
+        holds the constructor's arguments with the dynamics and basis as
+        CasADi-serialized Functions (:class:`_TracedCallable`), plus any
+        attribute set on the instance after construction; unpickling traces
+        those Functions again (a few milliseconds) and the caches start
+        empty, refilled on first use.  The Functions, their derivatives and
+        hence every result are the same as the original problem's.
+        """
+        free = self.tf is None
+        definition = {
+            "dynamics": _TracedCallable.of(self._user_dynamics, self.f),
+            "basis": _TracedCallable.of(self._user_basis, self.phi),
+            "n_states": self.n_states, "n_inputs": self.n_inputs,
+            "tf": FREE if free else self.tf, "t0": self.t0, "terminal": self.terminal,
+            "tf_bounds": self.tf_bounds if free else None,
+            "input_bounds": self.input_bounds, "state_names": self.state_names,
+            "input_names": self.input_names, "basis_names": self.basis_names,
+            "name": self.name}
+        extra = {key: value for key, value in self.__dict__.items()
+                 if key not in _CONSTRUCTED}
+        return {"definition": definition, "extra": extra}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(**state["definition"])
+        self.__dict__.update(state["extra"])
+
     # ------------------------------------------------------------------ helpers
     @staticmethod
     def _names(names, prefix, count, arg):
@@ -598,6 +629,43 @@ class OptimalControlProblem:
         for name, o in zip(names, outs):
             res[name] = o.T if name in ("xdot", "pdot", "Hu") else _unstack(o, N)
         return res
+
+
+class _TracedCallable:
+    """A user's ``f(t, x, u)`` as the CasADi Function it was traced into; it pickles.
+
+    Called with CasADi symbols it returns the same expression graph the
+    user's callable built (a Function called on SX inlines its algorithm),
+    so a problem rebuilt from it compiles the same Functions.
+    """
+
+    __slots__ = ("function",)
+
+    def __init__(self, function: ca.Function):
+        self.function = function
+
+    @classmethod
+    def of(cls, user: Callable, function: ca.Function) -> "_TracedCallable":
+        # A problem unpickled once and pickled again keeps the first wrapper.
+        return user if isinstance(user, cls) else cls(function)
+
+    def __call__(self, t, x, u):
+        return self.function(t, x, u)
+
+    def __getstate__(self):
+        return self.function.serialize()
+
+    def __setstate__(self, blob):
+        self.function = ca.Function.deserialize(blob)
+
+
+#: Attributes :meth:`OptimalControlProblem.__init__` sets (rebuilt on
+#: unpickling); any other instance attribute travels in the pickle as it is.
+_CONSTRUCTED = frozenset({
+    "n_states", "n_inputs", "t0", "tf", "tf_bounds", "terminal", "terminal_fixed", "name",
+    "_user_dynamics", "_user_basis", "n_basis", "state_names", "input_names", "basis_names",
+    "input_bounds", "f", "phi", "jacobians", "hamiltonian", "pontryagin", "_compiled",
+    "_symbol_table"})
 
 
 def _unstack(hcat: np.ndarray, N: int) -> np.ndarray:
