@@ -34,7 +34,7 @@ from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["map_bounded", "local_client", "check_client", "n_workers"]
+__all__ = ["map_bounded", "local_client", "check_client", "n_workers", "loads_cached"]
 
 
 def _distributed():
@@ -156,3 +156,27 @@ def map_bounded(client, fn: Callable, pieces: Iterable[tuple], *, window: int,
     finally:
         if pending:
             client.cancel(list(pending))
+
+
+_LOADED: dict = {}
+
+
+def loads_cached(blob: bytes) -> Any:
+    """``pickle.loads(blob)``, once per blob and worker thread.
+
+    For what a task carries pickled and a worker would otherwise rebuild for
+    every task: a residual block evaluator (its mapped CasADi Functions), a
+    problem (its compiled layer and the solvers cached on it).  One copy per
+    thread, since CasADi evaluation buffers and IPOPT instances must not be
+    shared between threads; at most 16 kept.
+    """
+    import hashlib
+    import pickle
+    import threading
+    key = (hashlib.sha1(blob).hexdigest(), threading.get_ident())
+    obj = _LOADED.get(key)
+    if obj is None:
+        if len(_LOADED) >= 16:
+            _LOADED.clear()
+        obj = _LOADED[key] = pickle.loads(blob)
+    return obj

@@ -288,7 +288,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
             normalization_value: float = 1.0, nonnegative: bool = False, transversality: bool | None = None,
             final_time: str | None = None, initial_weights=None, initial_trajectories=None,
             input_regularization: float = 1e-8, ipopt_options: dict | None = None,
-            raise_on_failure: bool = True) -> IOCResult:
+            raise_on_failure: bool = True, client=None) -> IOCResult:
     """Errors-in-variables IOC on samples of some or all channels.
 
     Parameters
@@ -350,6 +350,14 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     raise_on_failure : bool
         Raise :class:`~invoc.errors.IOCSolveError` if IPOPT does not converge
         (default); otherwise return with ``success=False``.
+    client : distributed.Client, optional
+        Run the initialization fits (1), one task per observation, on this
+        Dask cluster; the problem travels pickled, once per task, and each
+        worker keeps its own solver cache.  The full problem (3) couples all
+        observations through ``c`` and is solved in this process, as are the
+        residual start (2) and diagnostics (milliseconds per observation).
+        The weights are those of the local fit (the tests hold them within
+        1e-12).  See ``docs/scale.md``.
 
     Returns
     -------
@@ -368,6 +376,9 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         undetermined) and ``extra["start"]`` (which initialization was used).
     """
     start_time = time.perf_counter()
+    if client is not None:
+        from .._dask import check_client
+        check_client(client)
     inputs = _check_inputs(problem, observations, normalization, normalization_index,
                            normalization_value, transversality, final_time)
     sigma = _noise_levels(problem, inputs.data, noise_levels)
@@ -377,7 +388,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     opts = check_ipopt_options(ipopt_options, dict(DEFAULT_IPOPT_OPTIONS, max_iter=200))
     grids = _grids(problem, inputs, intervals, degree)
     init = _initialization(problem, inputs, grids, sigma, initial_trajectories,
-                           input_regularization, raise_on_failure)
+                           input_regularization, raise_on_failure, client)
     starts = _starts(problem, inputs, grids, init.fits, initial_weights, normalization_value)
     solution = _solve(problem, inputs, grids, sigma, opts, init.fits, starts, nonnegative,
                       normalization_value, raise_on_failure)
@@ -475,15 +486,15 @@ class _Initialization:
 
 
 def _initialization(problem, inputs: _Inputs, grids, sigma, initial_trajectories,
-                    input_regularization, raise_on_failure) -> _Initialization:
+                    input_regularization, raise_on_failure, client=None) -> _Initialization:
     """Stage (1): the given trajectories, or a dynamics-constrained fit of each observation.
 
     The fit completes the unmeasured channels.  It runs on a coarse mesh
     (about one interval per 12 samples): with the input free, a mesh as fine
     as the final one would interpolate the noise and give the residual method
-    a wiggly start.
+    a wiggly start.  The fits are independent, so with a Dask ``client``
+    they run as one task per observation on its workers.
     """
-    n, m = problem.n_states, problem.n_inputs
     data = inputs.data
     fits, init_failures, built = [], [], []
     if initial_trajectories is not None:
@@ -500,35 +511,74 @@ def _initialization(problem, inputs: _Inputs, grids, sigma, initial_trajectories
             fits.append((tr.state_at(grid.t_nodes), tr.input_at(grid.t_colloc),
                          tr.input_at(grid.t_nodes)))
         return _Initialization(fits, init_failures, built)
-    for i, (grid, d) in enumerate(zip(grids, data)):
-        coarse = _grid(float(problem.t0), float(grid.t_nodes[-1]),
-                       int(np.clip(len(d.t) // 12, 4, 50)), grid.d)
-
-        def build_fit(coarse=coarse, d=d):
-            blk = _Block(problem, coarse, d, None, transversality=False,
-                         free_final_time=False, optimality=False,
-                         input_reg=input_regularization)
-            nlp = {"x": ca.vertcat(*blk.vars), "p": ca.vertcat(*blk.params),
-                   "f": blk.sq / blk.n_values + blk.reg, "g": blk.g}
-            return blk, _nlpsol("eiv_fit", nlp, dict(DEFAULT_IPOPT_OPTIONS))
-
-        (blk, fit_solver), fresh = _cached_solver(
-            problem, ("fit", _structure_key(coarse, d), float(input_regularization)), build_fit)
-        built.append(fresh)
-        X0, U0 = _initial_block_guess(coarse, d, n, m)
-        w0 = np.concatenate([X0.ravel(), U0.ravel()])
-        sol, st = solve_nlp(fit_solver, x0=w0, p=_Block.param_values(d, sigma), lbg=0.0,
-                            ubg=0.0)
-        if not st.get("success", False):
-            msg = (f"the initialization fit of observation {i} did not converge: "
-                   f"IPOPT status {st.get('return_status')!r}")
+    pieces = [(float(problem.t0), grid.t_nodes, grid.t_colloc, grid.d, d, sigma,
+               float(input_regularization), i) for i, (grid, d) in enumerate(zip(grids, data))]
+    if client is None:
+        outcomes = (_initialization_fit(problem, *args) for args in pieces)
+    else:
+        outcomes = _initialization_on_cluster(client, problem, pieces)
+    for fit, failure, fresh in outcomes:
+        if failure is not None:
             if raise_on_failure:
-                raise IOCSolveError(msg)
-            init_failures.append(msg)
-        X, U, _ = blk.unpack(np.asarray(sol["x"]).ravel(), n, m)
-        x_pp, u_pp = coarse.piecewise(X, "state"), coarse.piecewise(U, "radau")
-        fits.append((x_pp(grid.t_nodes), u_pp(grid.t_colloc), u_pp(grid.t_nodes)))
+                raise IOCSolveError(failure)
+            init_failures.append(failure)
+        fits.append(fit)
+        built.append(fresh)
     return _Initialization(fits, init_failures, built)
+
+
+def _initialization_fit(problem, t0, t_nodes, t_colloc, degree, d: _Data, sigma,
+                        input_regularization, i):
+    """One observation's initialization fit on its coarse mesh, resampled to its grid.
+
+    Returns ``((X at t_nodes, U at t_colloc, U at t_nodes), failure message
+    or None, whether the NLP was built now)``.
+    """
+    n, m = problem.n_states, problem.n_inputs
+    coarse = _grid(t0, float(t_nodes[-1]), int(np.clip(len(d.t) // 12, 4, 50)), degree)
+
+    def build_fit():
+        blk = _Block(problem, coarse, d, None, transversality=False,
+                     free_final_time=False, optimality=False, input_reg=input_regularization)
+        nlp = {"x": ca.vertcat(*blk.vars), "p": ca.vertcat(*blk.params),
+               "f": blk.sq / blk.n_values + blk.reg, "g": blk.g}
+        return blk, _nlpsol("eiv_fit", nlp, dict(DEFAULT_IPOPT_OPTIONS))
+
+    (blk, fit_solver), fresh = _cached_solver(
+        problem, ("fit", _structure_key(coarse, d), input_regularization), build_fit)
+    X0, U0 = _initial_block_guess(coarse, d, n, m)
+    w0 = np.concatenate([X0.ravel(), U0.ravel()])
+    sol, st = solve_nlp(fit_solver, x0=w0, p=_Block.param_values(d, sigma), lbg=0.0, ubg=0.0)
+    failure = None
+    if not st.get("success", False):
+        failure = (f"the initialization fit of observation {i} did not converge: "
+                   f"IPOPT status {st.get('return_status')!r}")
+    X, U, _ = blk.unpack(np.asarray(sol["x"]).ravel(), n, m)
+    x_pp, u_pp = coarse.piecewise(X, "state"), coarse.piecewise(U, "radau")
+    return (x_pp(t_nodes), u_pp(t_colloc), u_pp(t_nodes)), failure, fresh
+
+
+def _initialization_fit_remote(blob: bytes, *args):
+    from .._dask import loads_cached
+    return _initialization_fit(loads_cached(blob), *args)
+
+
+def _initialization_on_cluster(client, problem, pieces):
+    """The initialization fits as tasks of a Dask cluster, yielded in observation order."""
+    import pickle
+
+    from .._dask import check_client, map_bounded, n_workers
+    check_client(client)
+    blob = pickle.dumps(problem)
+    results: dict = {}
+    nxt = 0
+    for i, out in map_bounded(client, _initialization_fit_remote,
+                              ((blob, *args) for args in pieces),
+                              window=2 * n_workers(client), name="invoc-eiv-init"):
+        results[i] = out
+        while nxt in results:          # in order, so that the first failure raised is the
+            yield results.pop(nxt)     # lowest-numbered observation's, as in process
+            nxt += 1
 
 
 def _starts(problem, inputs: _Inputs, grids, fits, initial_weights,

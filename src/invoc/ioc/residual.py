@@ -160,27 +160,10 @@ def _reduce_chunk(evaluator, observations, indices, settings):
 #: and interpolants per 1000-sample unicycle observation).
 CLUSTER_CHUNK = 25
 
-_REMOTE_EVALUATORS: dict = {}
-
-
-def _remote_evaluator(blob: bytes) -> BlockEvaluator:
-    # One evaluator per serialized problem and worker thread: deserializing
-    # and building its mapped Functions costs milliseconds, and its buffers
-    # must not be shared between threads.
-    import hashlib
-    import pickle
-    import threading
-    key = (hashlib.sha1(blob).hexdigest(), threading.get_ident())
-    ev = _REMOTE_EVALUATORS.get(key)
-    if ev is None:
-        if len(_REMOTE_EVALUATORS) > 16:
-            _REMOTE_EVALUATORS.clear()
-        ev = _REMOTE_EVALUATORS[key] = pickle.loads(blob)
-    return ev
-
 
 def _reduce_chunk_remote(blob, observations, indices, settings):
-    return _reduce_chunk(_remote_evaluator(blob), observations, indices, settings)
+    from .._dask import loads_cached
+    return _reduce_chunk(loads_cached(blob), observations, indices, settings)
 
 
 def _reduce_on_cluster(client, evaluator, obs_list, settings):
