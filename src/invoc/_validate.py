@@ -18,7 +18,8 @@ __all__ = ["check_times", "check_values", "check_int", "check_index", "check_pos
            "check_options", "check_horizon", "same_time", "HORIZON_RTOL", "renamed_option",
            "SOLVE_IVP_RESERVED", "as_float_array", "check_n_jobs", "check_within_horizon",
            "check_channel_names", "RESERVED_NAMES", "check_ipopt_options", "check_output_file",
-           "check_output_folder", "check_normalization_value"]
+           "check_output_folder", "check_normalization_value", "check_names",
+           "check_input_bounds"]
 
 
 def as_float_array(values, arg: str) -> np.ndarray:
@@ -118,6 +119,33 @@ def check_index(value, arg: str, size: int) -> int:
             or not 0 <= value < size):
         raise ValueError(f"{arg} must be an integer in [0, {size}), got {value!r}")
     return int(value)
+
+
+def check_names(names, prefix: str, count: int, arg: str) -> tuple[str, ...]:
+    """``count`` distinct names (default ``prefix1..prefix<count>``)."""
+    if names is None:
+        return tuple(f"{prefix}{i + 1}" for i in range(count))
+    names = tuple(str(s) for s in names)
+    if len(names) != count:
+        raise ValueError(f"{arg} has {len(names)} entries, expected {count}")
+    if len(set(names)) != count:
+        raise ValueError(f"{arg} must be distinct, got {names}")
+    return names
+
+
+def check_input_bounds(bounds, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``input_bounds`` as ``(lower (m,), upper (m,))``; None is unbounded."""
+    if bounds is None:
+        return np.full(m, -np.inf), np.full(m, np.inf)
+    try:
+        lb, ub = bounds
+    except (TypeError, ValueError):
+        raise ValueError("input_bounds must be a pair (lower, upper)") from None
+    lb = np.broadcast_to(np.asarray(lb, dtype=float), (m,)).copy()
+    ub = np.broadcast_to(np.asarray(ub, dtype=float), (m,)).copy()
+    if np.any(np.isnan(lb)) or np.any(np.isnan(ub)) or np.any(lb > ub):
+        raise ValueError(f"input_bounds must satisfy lower <= upper, got {lb}, {ub}")
+    return lb, ub
 
 
 def check_normalization_value(value, arg: str = "normalization_value") -> float:

@@ -42,6 +42,7 @@ import numpy as np
 
 from .problem import OptimalControlProblem, as_column
 from .trajectory import SolverStats
+from ._validate import check_input_bounds, check_names
 
 __all__ = ["DiscreteOptimalControlProblem", "DiscreteTrajectory", "discretize", "SCHEMES"]
 
@@ -177,13 +178,10 @@ class DiscreteOptimalControlProblem:
             raise ValueError("dynamics and bases must be built from the SX symbols they "
                              "receive (no MX expressions)")
         self.has_terminal_basis = terminal_basis is not None
-        self.state_names = OptimalControlProblem._names(state_names, "x", self.n_states,
-                                                        "state_names")
-        self.input_names = OptimalControlProblem._names(input_names, "u", self.n_inputs,
-                                                        "input_names")
-        self.basis_names = OptimalControlProblem._names(basis_names, "phi", self.n_basis,
-                                                        "basis_names")
-        self.input_bounds = OptimalControlProblem._bounds(self, input_bounds)
+        self.state_names = check_names(state_names, "x", self.n_states, "state_names")
+        self.input_names = check_names(input_names, "u", self.n_inputs, "input_names")
+        self.basis_names = check_names(basis_names, "phi", self.n_basis, "basis_names")
+        self.input_bounds = check_input_bounds(input_bounds, self.n_inputs)
         try:
             self.F = ca.Function("F", [k, x, u, p], [F_expr], ["k", "x", "u", "p"], ["x_next"])
             self.phi = ca.Function("phi", [k, x, u, p], [phi_expr], ["k", "x", "u", "p"],

@@ -337,9 +337,10 @@ def on_observed_time(predicted: Trajectory, observed: Trajectory) -> Trajectory:
     t[-1] = observed.tf
     breaks[-1] = observed.tf
     return Trajectory.from_interpolants(
-        t, predicted.x, predicted.u, predicted.costate, wrap(predicted._xi),
-        wrap(predicted._ui), None if predicted._pi is None else wrap(predicted._pi),
-        stats=predicted.stats, quad_points=predicted._quad_points, breaks=breaks)
+        t, predicted.x, predicted.u, predicted.costate, wrap(predicted.state_interpolant),
+        wrap(predicted.input_interpolant),
+        None if predicted.costate_interpolant is None else wrap(predicted.costate_interpolant),
+        stats=predicted.stats, quad_points=predicted.quad_points, breaks=breaks)
 
 
 def predict(problem: "OptimalControlProblem", weights, observation: Trajectory, *,

@@ -32,7 +32,8 @@ import casadi as ca
 import numpy as np
 
 from ._cache import LRUCache
-from ._validate import as_float_array, check_channel_names, check_int, same_time
+from ._validate import (as_float_array, check_channel_names, check_input_bounds, check_int,
+                        check_names, same_time)
 
 __all__ = ["OptimalControlProblem"]
 
@@ -288,11 +289,11 @@ class OptimalControlProblem:
             raise ValueError("dynamics and basis must be built from the SX symbols they "
                              "receive (no MX expressions)")
 
-        self.state_names = self._names(state_names, "x", self.n_states, "state_names")
-        self.input_names = self._names(input_names, "u", self.n_inputs, "input_names")
-        self.basis_names = self._names(basis_names, "phi", self.n_basis, "basis_names")
+        self.state_names = check_names(state_names, "x", self.n_states, "state_names")
+        self.input_names = check_names(input_names, "u", self.n_inputs, "input_names")
+        self.basis_names = check_names(basis_names, "phi", self.n_basis, "basis_names")
         check_channel_names(self.state_names, self.input_names)
-        self.input_bounds = self._bounds(input_bounds)
+        self.input_bounds = check_input_bounds(input_bounds, self.n_inputs)
 
         p = ca.SX.sym("p", self.n_states)
         c = ca.SX.sym("c", self.n_basis)
@@ -444,30 +445,6 @@ class OptimalControlProblem:
         self.__dict__.update(state["extra"])
 
     # ------------------------------------------------------------------ helpers
-    @staticmethod
-    def _names(names, prefix, count, arg):
-        if names is None:
-            return tuple(f"{prefix}{i + 1}" for i in range(count))
-        names = tuple(str(s) for s in names)
-        if len(names) != count:
-            raise ValueError(f"{arg} has {len(names)} entries, expected {count}")
-        if len(set(names)) != count:
-            raise ValueError(f"{arg} must be distinct, got {names}")
-        return names
-
-    def _bounds(self, bounds):
-        m = self.n_inputs
-        if bounds is None:
-            return np.full(m, -np.inf), np.full(m, np.inf)
-        try:
-            lb, ub = bounds
-        except (TypeError, ValueError):
-            raise ValueError("input_bounds must be a pair (lower, upper)") from None
-        lb = np.broadcast_to(np.asarray(lb, dtype=float), (m,)).copy()
-        ub = np.broadcast_to(np.asarray(ub, dtype=float), (m,)).copy()
-        if np.any(np.isnan(lb)) or np.any(np.isnan(ub)) or np.any(lb > ub):
-            raise ValueError(f"input_bounds must satisfy lower <= upper, got {lb}, {ub}")
-        return lb, ub
 
     @property
     def free_final_time(self) -> bool:

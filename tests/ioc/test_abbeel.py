@@ -13,7 +13,7 @@ from _bilevel_helpers import fit_each_counted, walkthrough_case, install_counter
 from scipy.optimize import minimize
 
 from invoc import IOCSolveError, fit
-from invoc.ioc.abbeel import _max_margin, fit_abbeel
+from invoc.ioc.abbeel import max_margin, fit_abbeel
 from invoc.metrics import evaluate, predict
 from invoc.systems import linear_quadratic
 
@@ -92,7 +92,7 @@ def test_cone_program_matches_slsqp():
     # Candidates mostly costlier than the observation: a positive margin,
     # and then a unique optimum on ||c|| = 1.
     mus = mu_star + rng.uniform(-0.3, 1.0, (6, 4))
-    c, m, status = _max_margin(mu_star, mus, True, {})
+    c, m, status = max_margin(mu_star, mus, True, {})
     assert status == "optimal" and m > 0.1
     cons = [{"type": "ineq", "fun": lambda z, j=j: (mus[j] - mu_star) @ z[:4] - z[4]}
             for j in range(6)]
@@ -109,8 +109,8 @@ def test_cone_program_matches_slsqp():
     # feature 0, the best margin needs a negative weight there: the direction
     # that would make the forward problem unbounded.
     mus[:, 0] -= 1.5
-    c, m, _ = _max_margin(mu_star, mus, True, {})
-    c_free, m_free, _ = _max_margin(mu_star, mus, False, {})
+    c, m, _ = max_margin(mu_star, mus, True, {})
+    c_free, m_free, _ = max_margin(mu_star, mus, False, {})
     ref_free = minimize(lambda z: -z[4], np.r_[np.full(4, 0.25), -1.0], method="SLSQP",
                         constraints=cons, options={"ftol": 1e-12, "maxiter": 500})
     assert m_free == pytest.approx(ref_free.x[4], abs=1e-7)

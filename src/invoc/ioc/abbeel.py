@@ -58,9 +58,16 @@ __all__ = ["fit_abbeel"]
 VARIANTS = ("max_margin", "projection")
 
 
-def _max_margin(mu_star: np.ndarray, mus: np.ndarray, nonnegative: bool,
+def max_margin(mu_star: np.ndarray, mus: np.ndarray, nonnegative: bool,
                 solver_options: dict) -> tuple[np.ndarray, float, str]:
-    """Solve problem (2.6): returns weights, margin and the solver status."""
+    """Solve the max-margin problem (2.6) for the candidates' feature vectors so far.
+
+    ``mu_star: (k,)`` the observed feature vector, ``mus: (J, k)`` the
+    candidates'; ``solver_options`` go to ``cvxpy.Problem.solve`` (default
+    Clarabel).  Returns the weights ``(k,)`` (unit norm, clipped to ``c >= 0``
+    with ``nonnegative``), the margin and the solver status; NaN weights and
+    margin when the cone program fails.
+    """
     import cvxpy as cp
 
     k = mu_star.shape[0]
@@ -289,7 +296,7 @@ def _iterate(search: _Search, args: _Arguments, nonnegative: bool) -> None:
     for iteration in range(1, args.max_iterations + 1):
         search.iteration = iteration
         if args.variant == "max_margin":
-            c, margin, status = _max_margin(mu_star, np.asarray(search.mus), nonnegative,
+            c, margin, status = max_margin(mu_star, np.asarray(search.mus), nonnegative,
                                             args.solver_options)
             if not np.isfinite(margin):
                 search.message = f"the max-margin cone program failed: status {status!r}"

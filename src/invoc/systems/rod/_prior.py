@@ -165,7 +165,7 @@ def fit_abbeel(problem, observations, *, initial_weights=None, seed=0,
     ``c >= 0``, margin relative to ``|mu*|``); returns the candidate whose
     feature vector is closest to the observed one.
     """
-    from ...ioc.abbeel import _max_margin
+    from ...ioc.abbeel import max_margin
     t0 = time.perf_counter()
     obs = as_observations(observations, method="abbeel")
     fwd = RodForward(obs, problem.steps)
@@ -182,7 +182,7 @@ def fit_abbeel(problem, observations, *, initial_weights=None, seed=0,
         mu = np.mean([features(p) for p in preds], axis=0)
         cands.append(np.maximum(c, 1e-6))
         mus.append(mu)
-        c_new, margin, status = _max_margin(mu_star, np.array(mus), True, solver_options or {})
+        c_new, margin, status = max_margin(mu_star, np.array(mus), True, solver_options or {})
         history.append({"iteration": it, "weights": cands[-1], "margin": margin,
                         "n_forward_solves": fwd.n_solves})
         if not np.all(np.isfinite(c_new)):
