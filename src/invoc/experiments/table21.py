@@ -28,9 +28,13 @@ from .store import ResultStore
 __all__ = ["table_2_1", "PUBLISHED", "METRICS", "summarize", "markdown_table",
            "markdown_protocols", "write_side_by_side"]
 
-METRICS = ("computation", "forward_problems", "parameter_error", "feature_error",
+METRICS = ("computation", "cpu_time", "forward_problems", "parameter_error", "feature_error",
            "trajectory_error")
-METRIC_LABELS = {"computation": "computation (s)", "forward_problems": "forward problems",
+#: ``computation`` is the wall time of the fit (the published measure);
+#: ``cpu_time`` the CPU time of the whole unit (fit and predictions), the
+#: honest measure on a shared machine (the dissertation gives none).
+METRIC_LABELS = {"computation": "computation (s)", "cpu_time": "unit CPU time (s)",
+                 "forward_problems": "forward problems",
                  "parameter_error": "parameter error", "feature_error": "feature error",
                  "trajectory_error": "trajectory error"}
 
@@ -98,7 +102,7 @@ def _fmt(v: float, metric: str) -> str:
         return "n/a"
     if metric == "forward_problems":
         return f"{v:.0f}"
-    if metric == "computation":
+    if metric in ("computation", "cpu_time"):
         return f"{v:.3g}"
     return f"{v:.2e}"
 
