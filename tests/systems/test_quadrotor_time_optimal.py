@@ -70,3 +70,23 @@ def test_refinement_finds_the_extremal_the_costate_fit_certifies():
     assert fit.residual < 1e-8 and fit.structure_matches
     # The STO schedule itself is not an extremal (its structure is not the optimal one).
     assert not TO.fit_costates(STO_2M, X0, MODEL).structure_matches
+    # With these bounds the optimum has no singular pitch arc.
+    assert TO.singular_arcs(ref, MODEL).intervals == []
+
+
+def test_singular_pitch_arc_follows_the_minimum_principle():
+    """A wide pitch-rate bound and a narrow thrust range (the envelope the learned policy
+    flies in Table 5.1) make the time-optimal pitch rate leave its bounds: a singular arc.
+    On it the minimum principle fixes the pitch to arctan(p3 / p4) (eq. 5.27) and the rate to
+    eq. (5.28); the references are those closed forms in the collocation's own costates
+    (both are invariant to the costates' scale and sign convention)."""
+    mg = MODEL.mass * MODEL.gravity
+    model = TO.PlanarModel(pitch_rate_max=9.0, thrust_min=0.92 * mg, thrust_max=1.28 * mg)
+    warm = TO.BangBangSchedule(-1, False, (0.28, 0.85), (0.08, 0.38, 0.76, 1.06), 1.14)
+    ref = TO.refine(warm, X0, XF, model)
+    assert ref.stats.success
+    np.testing.assert_allclose(ref.state_at([ref.tf])[0], XF, atol=1e-6)
+    arcs = TO.singular_arcs(ref, model)
+    assert arcs.fraction > 0.5 and max(b - a for a, b in arcs.intervals) > 0.5
+    assert arcs.pitch_deviation < 1e-4, arcs
+    assert arcs.rate_deviation < 1e-2, arcs

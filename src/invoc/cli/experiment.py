@@ -56,6 +56,7 @@ def run(args) -> int:
         print(md)
     for path in result.attrs.get("artifacts", []):
         print(f"wrote {path}")
-    n_failed = int((result["status"] != "ok").sum()) if "status" in result else 0
-    print(f"{len(result)} units ({n_failed} failed), results in {out}")
+    units = result.attrs.get("units", result)     # an experiment's rows may not be its units
+    n_failed = int((units["status"] != "ok").sum()) if "status" in units else 0
+    print(f"{len(units)} units ({n_failed} failed), results in {out}")
     return 0

@@ -157,15 +157,17 @@ def demonstrations(count: int = 5, *, seed: int = 0, vehicle: Vehicle | None = N
                    weights=PILOT_WEIGHTS, goal=GOAL, tf: float = HORIZON,
                    reaction_delay: float = 0.1, hand_noise: float = 0.3,
                    mocap_noise=MOCAP_NOISE, start_spread=(0.1, 0.1),
-                   margin: float = 0.5) -> list[Demonstration]:
+                   margin: float = 0.5, attitude_bandwidth=(25.0, 25.0, 8.0),
+                   outer_rate: float = 100.0) -> list[Demonstration]:
     """Simulated pilot demonstrations of the 2 m translation (section 5.3).
 
     Parameters
     ----------
     count : int
         Number of flights.
-    seed : int
-        Seeds the starts, the pilot's hand and the recording noise.
+    seed : int or sequence of int
+        Seeds the starts, the pilot's hand and the recording noise
+        (``numpy.random.default_rng(seed)``).
     vehicle : Vehicle, optional
         Default :func:`~.vehicle.mismatched_vehicle` without wind.
     weights : (16,) array_like
@@ -182,6 +184,12 @@ def demonstrations(count: int = 5, *, seed: int = 0, vehicle: Vehicle | None = N
         Standard deviations of the hover he starts from: position (m), yaw (rad).
     margin : float
         Seconds of hover recorded before and after the manoeuvre.
+    attitude_bandwidth : (3,) float
+        Of the inner attitude loop that executes the pilot's intended attitude
+        (:class:`~.control.HierarchicalController`); with ``outer_rate`` (how
+        often his set points and corrections reach it, Hz) this sets how
+        tightly the flight follows his intent: the defaults are the vehicle's
+        own controller at 100 Hz.
 
     Returns
     -------
@@ -195,8 +203,9 @@ def demonstrations(count: int = 5, *, seed: int = 0, vehicle: Vehicle | None = N
         intent = intended_flight(x0, weights, goal=goal, tf=tf)
         pilot = PilotModel(intent, rng, hand_noise=hand_noise)
         flight = simulate(vehicle, HierarchicalController(
-            OpenLoopAttitude(_setpoints(intent), tf, goal, feedback=pilot)), x0, tf + margin,
-            outer_delay=reaction_delay)
+            OpenLoopAttitude(_setpoints(intent), tf, goal, feedback=pilot),
+            attitude_bandwidth=attitude_bandwidth), x0, tf + margin,
+            outer_rate=outer_rate, outer_delay=reaction_delay)
         rec = flight.record(0.02, position_noise=mocap_noise[0], yaw_noise=mocap_noise[1],
                             seed=rng.integers(2 ** 32))[0]
         # The hover before take-off: the vehicle rests at x0.

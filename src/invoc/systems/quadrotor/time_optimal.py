@@ -52,6 +52,7 @@ from .model import NOMINAL
 __all__ = ["PlanarModel", "BangBangSchedule", "propagate", "switching_time_optimization",
            "schedule_from_trajectory", "polish_schedule",
            "CostateFit", "fit_costates", "extremal", "refine", "planar_problem",
+           "SingularArcs", "singular_arcs",
            "ILCResult", "iterative_learning_control", "fly_schedule", "terminal_error"]
 
 
@@ -520,6 +521,63 @@ def refine(schedule: BangBangSchedule, x0, xf, model: PlanarModel = PlanarModel(
     return solve_forward(prob, [1.0], np.asarray(x0, float), np.asarray(xf, float),
                          intervals=intervals, degree=degree, warm_start=guess,
                          ipopt_options=opts)
+
+
+@dataclass
+class SingularArcs:
+    """Where a refined time-optimal trajectory's pitch rate leaves its bounds.
+
+    Attributes
+    ----------
+    intervals : list of (float, float)
+        Arcs on which ``|omega| < (1 - tol) omega_max``.
+    fraction : float
+        Share of ``[0, T]`` they cover.
+    pitch_deviation : float
+        Largest ``|theta - arctan(p3 / p4)|`` (eq. 5.27, costates of the
+        trajectory) inside the arcs, away from their ends by ``margin``, rad.
+    rate_deviation : float
+        Largest ``|omega - omega_singular|`` there (eq. 5.28 with ``c`` read
+        off the costates: ``c1 = p1, c2 = p2, c3 = p3 + c1 t, c4 = p4 + c2 t``),
+        rad/s.
+    """
+
+    intervals: list
+    fraction: float
+    pitch_deviation: float
+    rate_deviation: float
+
+
+def singular_arcs(traj, model: PlanarModel = PlanarModel(), *, tol: float = 0.02,
+                  margin: float = 0.05, samples: int = 2000) -> SingularArcs:
+    """Singular pitch arcs (eqs. 5.26-5.28) of a refined trajectory with costates.
+
+    Switching-time optimization (:func:`switching_time_optimization`,
+    :func:`polish_schedule`) parametrizes bang-bang schedules only; this
+    says whether the refined optimum has arcs it cannot represent and checks
+    them against the closed forms of the minimum principle: on a singular arc
+    ``p5 = 0`` and the pitch follows ``arctan(p3 / p4)``.
+    """
+    t = np.linspace(traj.t0, traj.tf, samples)
+    x, u, p = traj.state_at(t), traj.input_at(t), traj.costate_at(t)
+    inside = np.abs(u[:, 0]) < (1.0 - tol) * model.pitch_rate_max
+    edges = np.flatnonzero(np.diff(np.r_[0, inside.astype(int), 0]))
+    intervals = [(float(t[a]), float(t[b - 1])) for a, b in zip(edges[::2], edges[1::2])]
+    core = np.zeros_like(inside)
+    for a, b in intervals:
+        core |= (t > a + margin) & (t < b - margin)
+    if not core.any():
+        return SingularArcs(intervals, float(inside.mean()), float("nan"), float("nan"))
+    th = np.arctan2(p[:, 2], p[:, 3])
+    # The ratio fixes theta modulo pi; take the branch nearer the trajectory's.
+    d = np.angle(np.exp(1j * (x[:, 4] - th)))
+    d = np.minimum(np.abs(d), np.abs(np.angle(np.exp(1j * (x[:, 4] - th - np.pi)))))
+    c1, c2 = p[:, 0], p[:, 1]
+    c3, c4 = p[:, 2] + c1 * t, p[:, 3] + c2 * t
+    den = (c1 ** 2 + c2 ** 2) * t ** 2 - 2 * (c1 * c3 + c2 * c4) * t + c3 ** 2 + c4 ** 2
+    omega = (c3 * c2 - c1 * c4) / den
+    return SingularArcs(intervals, float(inside.mean()), float(d[core].max()),
+                        float(np.abs(u[core, 0] - omega[core]).max()))
 
 
 def _to_3d(x2: np.ndarray) -> np.ndarray:
