@@ -96,3 +96,26 @@ def test_table_5_1_interrupted_run_resumes_to_the_same_table(quick_run, tmp_path
 def test_table_5_1_rejects_chapter_2_systems(tmp_path):
     with pytest.raises(ValueError, match="quadrotor"):
         run_experiment("table-5.1", out=str(tmp_path), systems=["lqr"], quick=True)
+
+
+@pytest.mark.slow
+def test_eiv_comparison_ideal_record_within_standard_errors_pilot_shows_mismatch(tmp_path):
+    """Both cases of eiv_comparison: about a minute unloaded (a simulated demonstration and
+    two EIV fits), too slow for the default suite (run with -m slow).  The ideal record
+    (the pilot's intended optimal flight of the hidden weights, recorded like mocap) is
+    explained at the noise level and the weights the longitudinal manoeuvre determines lie
+    within 3 standard errors of the hidden ones; the flown record is not optimal for any
+    weights of the class (misfit many times the noise)."""
+    from invoc.systems.quadrotor import BASIS_NAMES
+    from invoc.systems.quadrotor.demonstrations import PILOT_WEIGHTS
+    cases = table51.eiv_comparison(str(tmp_path), seed=0)
+    a, b = cases["ideal"], cases["pilot"]
+    assert a["success"] and 0.7 < a["goodness_of_fit"] < 1.4, a["goodness_of_fit"]
+    for name in ("(z-zg)^2", "vx^2", "vz^2", "theta^2", "u2^2", "(u4-mg)^2"):
+        j = BASIS_NAMES.index(name)
+        z = (a["weights"][j] - PILOT_WEIGHTS[j]) / a["standard_errors"][j]
+        assert abs(z) < 3, (name, z)
+    assert b["success"] and b["goodness_of_fit"] > 5
+    md = open(os.path.join(tmp_path, "table-5.1-eiv.md")).read()
+    assert "| `u2^2` | 200 |" in md
+    assert json.load(open(os.path.join(tmp_path, "table-5.1-eiv.json")))["seed"] == 0

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import json
 import os
+import textwrap
 
 import numpy as np
 import pandas as pd
@@ -131,6 +132,8 @@ def _flight_summary(t, x, u, goal) -> dict:
             out[f"settle_{r:g}"] = float("nan")
         else:
             out[f"settle_{r:g}"] = float(t[outside[-1] + 1]) if outside.size else float(t[0])
+    arrived = t >= out["first_0.2"] if np.isfinite(out["first_0.2"]) else np.zeros(t.size, bool)
+    out["after_arrival"] = float(d[arrived].max()) if arrived.any() else float("nan")
     mg = NOMINAL.mass * NOMINAL.gravity
     out["peak_thrust"] = float(u[:, 3].max() / mg)
     out["min_thrust"] = float(u[:, 3].min() / mg)
@@ -553,9 +556,31 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
     ok = df[df["status"] == "ok"]
     mean = ok.groupby("method")[["x0_error", "xf_error", "xf_error_T"]].mean()
 
-    R = {"cfg": cfg, "quick": quick, "n": cfg["starts"], "mean": mean,
+    # Parent-side flight-time measures from the stored tracks: how far each nominal flight
+    # strays after its first arrival; the time-optimal policy ends at T (the schedule's end,
+    # at rest), so its flight on [0, T] is what counts.
+    for m in nominal:
+        r = nominal[m]
+        t, d = np.asarray(r["t"]), np.linalg.norm(np.asarray(r["position"]) - goal, axis=1)
+        after = t >= (T_first[m] if np.isfinite(T_first[m]) else np.inf)
+        end = t <= (T_sched + 1e-9 if m == "time-optimal" else np.inf)
+        r["summary"]["after_arrival"] = float(d[after & end].max()) if (after & end).any() \
+            else float("nan")
+    s_to = nominal["time-optimal"]["summary"]
+    t_to = np.asarray(nominal["time-optimal"]["t"])
+    d_to = np.linalg.norm(np.asarray(nominal["time-optimal"]["position"]) - goal, axis=1)
+    T_end_error = _distance_at(t_to, np.asarray(nominal["time-optimal"]["position"]), T_sched,
+                               goal)
+    for r_ in _RADII:
+        on = (t_to <= T_sched + 1e-9)
+        outside = np.flatnonzero(on & (d_to > r_))
+        s_to[f"settle_{r_:g}"] = (float(t_to[outside[-1] + 1]) if outside.size else 0.0) \
+            if d_to[on][-1] <= r_ else float("nan")
+    R = {"cfg": cfg, "quick": quick, "n": cfg["starts"], "mean": mean, "T_end_error": T_end_error,
          "failed_flights": int((df["status"] != "ok").sum()), "plan": plan, "ilc": ilc,
          "ioc": ioc, "demos": demos, "exemplars_ok": len(ok_ex), "exemplars_failed": failed,
+         "exemplar_failure": next((str(e.get("reason")) for e in exemplars
+                                   if e["status"] != "ok"), None),
          "policy": pol, "nominal": nominal, "intent": s1["intent/nominal"],
          "learned_nominal": s3["exemplar/nominal"], "matched": plan_matched,
          "matched_model": matched, "eiv": eiv_cases, "T_first": T_first, "T_sched": T_sched}
@@ -638,64 +663,13 @@ def _markdown(R: dict) -> str:
              f"{cell('new', 'xf_error', pub['xf_error'][1])} |",
              f"| | x_f error (m), both at the schedule's T = {R['T_sched']:.2f} s | "
              f"{cell('time-optimal', 'xf_error_T', None)} | {cell('new', 'xf_error_T', None)} |",
-             f"| | first within 0.2 m of the goal (s), nominal start | {T_to:.2f} | {T_new:.2f} |",
-             f"| | settled within 0.05 m (s), nominal start | {nom['time-optimal']['settle_0.05']:.2f} "
-             f"| {nom['new']['settle_0.05']:.2f} |", "",
+             f"| | flight time (s): first within 0.2 m of the goal, nominal start | "
+             f"{T_to:.2f} | {T_new:.2f} |", "",
              "x_f error: the distance to the goal of each flight from a perturbed start (gusts) "
              "at the time its method's flight from the nominal start (no wind) first comes "
              "within 0.2 m (10% of the translation) of the goal, and, second row, at the end "
-             "of the time-optimal schedule for both.", "",
-             "## Flight time", "",
-             f"Published: the time-optimal flight about {pub['time_difference']} s "
-             f"({pub['time_fraction']:.0%} of the total flight time) shorter than the learned "
-             "one.  Ours, from the nominal start without wind (plans: the optimal flight "
-             "itself; flown: on the mismatched vehicle), with the envelope each flight uses "
-             "(thrust over `m g`, pitch rate in rad/s, pitch in degrees):", "",
-             "| flight | first within 0.2 m (s) | settled within 0.1 m (s) | within 0.05 m (s) "
-             "| thrust range | peak pitch rate | peak pitch |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
-    entries = [("time-optimal schedule, flown after ILC (hold at the goal after T)",
-                nom["time-optimal"]),
-               ("learned PD policy, flown", nom["new"]),
-               ("learned cost's optimal flight (plan)", R["learned_nominal"].get("summary")),
-               ("pilot's hidden cost's optimal flight (plan)", R["intent"].get("summary"))]
-    for name, s in entries:
-        if not s:
-            lines.append(f"| {name} | failed | | | | | |")
-            continue
-        lines.append(f"| {name} | {s['first_0.2']:.2f} | {s['settle_0.1']:.2f} | "
-                     f"{s['settle_0.05']:.2f} | {s['min_thrust']:.2f}-{s['peak_thrust']:.2f} | "
-                     f"{s['peak_pitch_rate']:.2f} | {np.degrees(s['peak_pitch']):.0f} |")
-    mm, pm = R["matched_model"], R["matched"]
-    dT = nom["new"]["settle_0.05"] - nom["time-optimal"]["settle_0.05"]
-    lines += ["", f"Time-optimal bang-bang schedule, default bounds (pitch rate "
-              f"{plan['bounds']['pitch_rate_max']:g} rad/s, thrust "
-              f"{plan['bounds']['thrust_min'] / _mg():.2f}-{plan['bounds']['thrust_max'] / _mg():.2f} "
-              f"`m g`): T = {sched['T']:.3f} s (planned), {R['T_sched']:.3f} s after ILC.  "
-              f"Settled within 0.05 m, the learned policy takes {dT:+.2f} s "
-              f"({dT / nom['new']['settle_0.05']:+.0%} of its flight time) longer than the "
-              "time-optimal schedule (negative: shorter)."]
-    if pm.get("status") == "ok":
-        learned_T = nom["new"]["settle_0.05"]
-        arcs = (f"its pitch rate is inside the bound on {pm['singular_fraction']:.0%} of the "
-                f"flight: singular arcs (on them the pitch follows eq. 5.27 to "
-                f"{pm['pitch_deviation_5_27']:.1g} rad and the rate eq. 5.28 to "
-                f"{pm['rate_deviation_5_28']:.1g} rad/s)" if pm["singular_intervals"] else
-                "bang-bang")
-        polished = (f"the polished bang-bang schedule T = {pm['polished']['T']:.3f} s, "
-                    f"certified: {pm['certified']}" if pm.get("polished") else
-                    f"no bang-bang schedule represents it ({pm.get('polish_failure')})")
-        lines += ["", f"Under the envelope the learned flight used (pitch rate "
-                  f"{mm['pitch_rate_max']:.2f} rad/s, thrust {mm['thrust_min'] / _mg():.2f}-"
-                  f"{mm['thrust_max'] / _mg():.2f} `m g`), the time-optimal flight (collocation, "
-                  f"free final time) takes T* = {pm['refined_T']:.3f} s; {arcs}; {polished}.  "
-                  f"The learned policy settles within 0.05 m at {learned_T:.2f} s: "
-                  f"{learned_T - pm['refined_T']:+.2f} s "
-                  f"({(learned_T - pm['refined_T']) / learned_T:+.0%} of its flight time) "
-                  "longer than the time-optimal flight under the same bounds.", ""]
-    else:
-        lines += ["", f"The time-optimal flight under the learned flight's envelope failed: "
-                  f"{pm.get('reason')}", ""]
+             "of the time-optimal schedule for both.", ""]
+    lines += _flight_time_markdown(R, nom, T_to, T_new)
     lines += ["## Time-optimal baseline", "",
               f"- switching-time optimization (structures tried, least T kept): T = "
               f"{sto['T']:.4f} s, pitch switches {np.round(sto['pitch_switches'], 4).tolist()}, "
@@ -723,7 +697,11 @@ def _markdown(R: dict) -> str:
               f"{_perr(ioc['weights'], PILOT_WEIGHTS):.3g}; weights "
               + ", ".join(f"{v:.3g}" for v in ioc["weights"]),
               "- weights used for the exemplars: " + ", ".join(f"{v:.3g}" for v in ioc["learned"]),
-              f"- {R['exemplars_ok']} exemplars ({R['exemplars_failed']} failed forward solves)",
+              f"- {R['exemplars_ok']} exemplars ({R['exemplars_failed']} failed forward solves"
+              + (f"; the first: {textwrap.shorten(R['exemplar_failure'], 240)}"
+                 if R["exemplar_failure"] else "") + ")"
+              + ("; the policy is fitted to the reconstructed demonstrations alone"
+                 if not R["exemplars_ok"] else ""),
               "- PD gains K1..K9 (K7 unused): "
               + ", ".join(f"{v:.3g}" for v in R["policy"].policy.gains)
               + "; R^2 of a_x, a_y, a_z, psi'': "
@@ -745,6 +723,91 @@ def _markdown(R: dict) -> str:
         lines += ["Errors-in-variables IOC was not run (quick mode; add "
                   "`--methods residual eiv`).", ""]
     return "\n".join(lines) + "\n"
+
+
+def _seconds(v) -> str:
+    return f"{v:.2f}" if v is not None and np.isfinite(v) else "not by 3 s"
+
+
+def _flight_time_markdown(R: dict, nom: dict, T_to: float, T_new: float) -> list[str]:
+    """The flight-time section: durations, envelopes, and like-for-like comparisons."""
+    pub, plan, mm, pm = PUBLISHED_5_1, R["plan"], R["matched_model"], R["matched"]
+    b = plan["bounds"]
+    lines = ["## Flight time", "",
+             f"Published (section 5.5): the time-optimal flight about {pub['time_difference']} s, "
+             f"{pub['time_fraction']:.0%} of the total flight time, shorter than the learned one.  "
+             "Ours, from the nominal start without wind, with the envelope each flight uses "
+             "(thrust over `m g`, pitch rate in rad/s, pitch in degrees).  The time-optimal "
+             "policy is the open-loop schedule on [0, T]: it ends at T, at rest, "
+             f"{R['T_end_error']:.3f} m from the goal after ILC (what a hold controller does "
+             "after T is not the method and not counted).  Settled: the time after which the "
+             "flight stays within the distance up to 3 s.", "",
+             "| flight | first within 0.2 m (s) | first within 0.05 m (s) | settled within 0.05 m "
+             "(s) | largest distance after the first arrival (m) | thrust range | peak pitch rate "
+             "| peak pitch |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    entries = [("time-optimal schedule after ILC, flown (mismatched vehicle)", nom["time-optimal"]),
+               ("learned PD policy, flown (mismatched vehicle)", nom["new"]),
+               ("learned cost's optimal flight (plan, nominal model)",
+                R["learned_nominal"].get("summary")),
+               ("pilot's hidden cost's optimal flight (plan, nominal model)",
+                R["intent"].get("summary"))]
+    for name, s in entries:
+        if not s:
+            lines.append(f"| {name} | failed | | | | | | |")
+            continue
+        lines.append(f"| {name} | {_seconds(s['first_0.2'])} | {_seconds(s['first_0.05'])} | "
+                     f"{_seconds(s['settle_0.05'])} | {s.get('after_arrival', float('nan')):.2f} | "
+                     f"{s['min_thrust']:.2f}-{s['peak_thrust']:.2f} | "
+                     f"{s['peak_pitch_rate']:.2f} | {np.degrees(s['peak_pitch']):.0f} |")
+    lines += [""]
+    d = T_new - T_to
+    lines.append(f"- By first arrival within 0.2 m the time-optimal flight is {abs(d):.2f} s "
+                 f"({abs(d) / T_new:.0%} of the learned flight's) "
+                 f"{'faster' if d > 0 else 'slower'} than the learned policy "
+                 f"(published: {pub['time_difference']} s, {pub['time_fraction']:.0%}).")
+    s_new = nom["new"]
+    if not np.isfinite(s_new["settle_0.05"]):
+        lines.append(f"- The learned policy does not end its flight: after its first arrival it "
+                     f"strays up to {s_new['after_arrival']:.2f} m from the goal (overshoot) and "
+                     "is not settled within 0.05 m by 3 s; the time-optimal schedule ends at "
+                     f"rest at T = {R['T_sched']:.2f} s.")
+    if not R["learned_nominal"].get("summary"):
+        lines.append(f"- The learned cost's own optimal flight could not be solved: "
+                     f"{textwrap.shorten(str(R['learned_nominal'].get('reason')), 240)}")
+    it = R["intent"].get("summary")
+    if it:
+        # Within 1 % of the bounds counts as inside (the plan's thrust touches 0.5 m g).
+        inside = it["peak_pitch_rate"] <= 1.01 * b["pitch_rate_max"] and \
+            0.99 * b["thrust_min"] / _mg() <= it["min_thrust"] and \
+            it["peak_thrust"] <= 1.01 * b["thrust_max"] / _mg()
+        dd = it["settle_0.05"] - plan["schedule"]["T"]
+        lines.append(f"- The pilot's hidden cost's optimal flight (what the learned policy "
+                     f"imitates at best) {'stays inside' if inside else 'leaves'} the time-optimal "
+                     f"bounds (pitch rate {b['pitch_rate_max']:g} rad/s, thrust "
+                     f"{b['thrust_min'] / _mg():.2f}-{b['thrust_max'] / _mg():.2f} `m g`) and "
+                     f"settles within 0.05 m at {it['settle_0.05']:.2f} s; the time-optimal "
+                     f"schedule under those bounds takes T = {plan['schedule']['T']:.2f} s: "
+                     f"{abs(dd):.2f} s ({abs(dd) / it['settle_0.05']:.0%}) "
+                     f"{'shorter' if dd > 0 else 'longer'}.")
+    if pm.get("status") == "ok":
+        arcs = (f"its pitch rate is inside the bound on {pm['singular_fraction']:.0%} of the "
+                f"flight: singular arcs (on them the pitch follows eq. 5.27 to "
+                f"{pm['pitch_deviation_5_27']:.1g} rad and the rate eq. 5.28 to "
+                f"{pm['rate_deviation_5_28']:.1g} rad/s)" if pm["singular_intervals"] else
+                "bang-bang")
+        polished = (f"the polished bang-bang schedule T = {pm['polished']['T']:.3f} s, "
+                    f"certified: {pm['certified']}" if pm.get("polished") else
+                    f"no bang-bang schedule represents it ({pm.get('polish_failure')})")
+        lines.append(f"- Under the envelope the learned policy's flight used (pitch rate "
+                     f"{mm['pitch_rate_max']:.2f} rad/s, thrust {mm['thrust_min'] / _mg():.2f}-"
+                     f"{mm['thrust_max'] / _mg():.2f} `m g`: a faster pitch rate, a narrower "
+                     f"thrust range) the time-optimal flight (collocation, free final time) takes "
+                     f"T* = {pm['refined_T']:.3f} s; {arcs}; {polished}.  The learned policy "
+                     f"first comes within 0.2 m at {T_new:.2f} s.")
+    else:
+        lines.append(f"- The time-optimal flight under the learned flight's envelope failed: "
+                     f"{pm.get('reason')}")
+    return lines + [""]
 
 
 def _mg() -> float:
