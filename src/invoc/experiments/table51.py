@@ -330,7 +330,7 @@ def _flight_unit(unit: dict) -> dict:
         # After T a position LQR holds the goal (the nominal flight's settling is measured).
         hold = tf - sch.T if unit["index"] == "nominal" else 0.0
         fl = TO.fly_schedule(sch, veh, np.zeros(5), TO.PlanarModel(), hold=hold,
-                             offsets=off[None])
+                             offsets=off[None], hold_at=goal)
     x, u = fl.x[0], fl.u[0]
     return {"x0_error": float(np.linalg.norm(off[:3])), "t": fl.t.tolist(),
             "position": x[:, :3].tolist(), "pitch": x[:, 7].tolist(),

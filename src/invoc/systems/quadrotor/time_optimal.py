@@ -592,13 +592,16 @@ def _to_2d(x12: np.ndarray) -> np.ndarray:
 
 
 def fly_schedule(schedule: BangBangSchedule, vehicle, x0, model: PlanarModel = PlanarModel(),
-                 *, hold: float = 0.0, offsets=None):
+                 *, hold: float = 0.0, offsets=None, hold_at=None):
     """Fly a bang-bang schedule open loop on a 3-D vehicle (the ETH policy).
 
     The inner attitude loop tracks ``theta*(t)`` (the planar model's pitch)
     and the pitch rate ``omega(t)`` as rate set point, with roll and yaw held
-    at zero and the scheduled thrust; after ``T`` a position LQR holds the goal
-    for ``hold`` seconds (0: stop at ``T``).
+    at zero and the scheduled thrust; after ``T`` a position LQR holds
+    ``hold_at`` for ``hold`` seconds (0: stop at ``T``).  ``hold_at`` (3,)
+    defaults to where the schedule ends on the planar model; after ILC that
+    is not the goal (the switching times were adapted so that the *vehicle*
+    ends there), so pass the task's goal.
 
     Parameters
     ----------
@@ -623,7 +626,7 @@ def fly_schedule(schedule: BangBangSchedule, vehicle, x0, model: PlanarModel = P
         om, F = schedule.inputs([t], model)[0]
         return np.array([0.0, th, 0.0, 0.0, om, 0.0, F])
 
-    goal = _to_3d(xT)[:3]
+    goal = _to_3d(xT)[:3] if hold_at is None else np.asarray(hold_at, float).reshape(3)
     ctl = HierarchicalController(OpenLoopAttitude(sched, schedule.T,
                                                   goal if hold > 0 else None))
     start = _to_3d(x0)
