@@ -90,3 +90,18 @@ def test_singular_pitch_arc_follows_the_minimum_principle():
     assert arcs.fraction > 0.5 and max(b - a for a, b in arcs.intervals) > 0.5
     assert arcs.pitch_deviation < 1e-4, arcs
     assert arcs.rate_deviation < 1e-2, arcs
+
+
+def test_fly_schedule_holds_the_given_goal_after_the_schedule():
+    """After T the position loop holds ``hold_at``; by default the planar model's end of the
+    schedule, which for a schedule whose switching times were moved (as ILC does) is not the
+    goal.  Reference: the planar closed form of where the schedule ends."""
+    moved = STO_2M.with_parameters(STO_2M.parameters + np.array([0.0, 0.02, 0.0, 0.0, 0.02]))
+    end = TO.propagate(moved, X0, MODEL)
+    assert abs(end[0] - XF[0]) > 0.05                 # the moved schedule misses the goal
+    goal = np.array([XF[0], 0.0, XF[1]])
+    kw = dict(hold=1.5, hold_at=goal)
+    at_goal = TO.fly_schedule(moved, Q.nominal_vehicle(), X0, MODEL, **kw).x[0, -1, :3]
+    at_end = TO.fly_schedule(moved, Q.nominal_vehicle(), X0, MODEL, hold=1.5).x[0, -1, :3]
+    assert np.linalg.norm(at_goal - goal) < 0.05
+    assert np.linalg.norm(at_end - np.array([end[0], 0.0, end[1]])) < 0.05
