@@ -11,6 +11,7 @@ lands inside IPOPT.
 import contextlib
 import os
 import signal
+import sqlite3
 import threading
 import time
 
@@ -92,14 +93,16 @@ def test_interrupted_unit_is_not_stored(tmp_path):
     with ResultStore(tmp_path / "results.sqlite") as store:
         with pytest.raises(KeyboardInterrupt):
             run_units("toy", {}, units, _endless_worker, store=store, progress=False)
-        done = store.finished("toy", next(iter(_hashes(store))))
+        done = store.finished("toy", next(iter(_hashes(tmp_path / "results.sqlite"))))
     # Unit 0 finished and is kept; the interrupted unit 1 is not stored at all
     # (not as failed), and unit 2 never ran.
     assert sorted(done) == ["u0"]
 
 
-def _hashes(store):
-    return {h for (h,) in store._con.execute("SELECT DISTINCT config_hash FROM units")}
+def _hashes(path):
+    # Read the file with sqlite3 itself, not through the store under test.
+    with contextlib.closing(sqlite3.connect(path)) as con:
+        return {h for (h,) in con.execute("SELECT DISTINCT config_hash FROM units")}
 
 
 def test_ctrl_c_stops_a_fit():

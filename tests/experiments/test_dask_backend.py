@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sqlite3
 import time
 
 import numpy as np
@@ -100,8 +101,12 @@ def test_table_2_1_same_on_dask_and_local(tmp_path, client):
                "--methods", "residual", "--trials", "2", "--no-progress",
                "--backend", "dask", "--scheduler", address, "--out", str(tmp_path / "dask")])
     assert rc == 0
-    with ResultStore(tmp_path / "dask" / "results.sqlite") as store:
-        rows = store._con.execute("SELECT COUNT(*) FROM units").fetchone()[0]
+    # Count the rows with sqlite3 itself, not through the store under test.
+    con = sqlite3.connect(tmp_path / "dask" / "results.sqlite")
+    try:
+        rows = con.execute("SELECT COUNT(*) FROM units").fetchone()[0]
+    finally:
+        con.close()
     assert rows == len(local)
     dist = run_experiment("table-2.1", out=str(tmp_path / "dask"), backend="dask",
                           client=client, **opts)   # read back from the store
