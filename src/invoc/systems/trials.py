@@ -101,7 +101,9 @@ def elastica_trial(rng: np.random.Generator, k: int = 5, *, p_box: float = 5.0,
     (``"divide_by_first"``, the dissertation's words: "sampling the uniform
     distribution U[0, 1] for each component, and normalize the parameter
     vector such that the first element is 1").  Both take the same random
-    numbers, so the boundary conditions drawn after them are the same.
+    numbers for the weights; the boundary conditions come next from the same
+    stream, but which draw passes the second-order check depends on the
+    weights.
     """
     from ..forward import check_second_order, integrate_extremal
     if weight_draw not in ("first_one", "divide_by_first"):
