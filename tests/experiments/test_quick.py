@@ -17,8 +17,11 @@ from invoc.experiments import run_experiment
 @pytest.fixture(scope="module", params=["dissertation", "improved"])
 def table(request, tmp_path_factory):
     out = str(tmp_path_factory.mktemp("table"))
+    # One trial of each system under the dissertation's protocol (its cold
+    # starts make the quick run about twice as long as the improved one's).
+    trials = 1 if request.param == "dissertation" else None
     return out, run_experiment("table-2.1", out=out, quick=True, progress=False,
-                               protocol=request.param)
+                               protocol=request.param, trials=trials)
 
 
 def test_table_2_1_quick(table):
