@@ -73,8 +73,6 @@ def _options(method: str, quick: bool) -> dict:
         return {"max_iterations": 5 if quick else 15, "initial_weights": np.ones(5)}
     if method == "ratliff":
         return {"max_iterations": 5 if quick else 15, "initial_weights": np.ones(5)}
-    if method == "eiv":
-        return {"noise_levels": [0.01, 0.01, 0.01] + [1.0] * 6}
     return {}
 
 
@@ -84,7 +82,13 @@ def _fit(problem, method, smoothed, samples, quick):
     start = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
-        res = fit(problem, data, method=method, **_options(method, quick))
+        if method == "eiv":
+            # The walking start (smoothed walks, unit weights, a mesh sized
+            # to the walks, c >= 0): see systems.walking.fit_walks_eiv.
+            from ..systems.walking import fit_walks_eiv
+            res = fit_walks_eiv(problem, data)
+        else:
+            res = fit(problem, data, method=method, **_options(method, quick))
         if method == "residual" and np.any(res.weights <= 0):
             # On noisy walks a weight can come out negative, which makes the
             # forward problem unbounded: refit with nonnegative weights.

@@ -24,8 +24,9 @@ every other value.  One sparse NLP, exact derivatives, IPOPT through CasADi.
 
 Initialization needs no unobserved truth: (1) a dynamics-constrained fit of
 each observation on a coarse mesh (the same objective, plus a tiny input
-regularization, subject only to ``xdot = f``) reconstructs the missing
-channels where the dynamics determine them; (2) the residual method on those
+regularization chosen by the discrepancy principle, subject only to
+``xdot = f``) reconstructs the missing channels where the dynamics determine
+them; (2) the residual method on those
 fits gives starting weights and costates; (3) the full problem from that
 start.  If the residual start fails, does not converge, or converges with a
 misfit above the noise level (goodness of fit above :data:`ACCEPT_FIT`), the
@@ -282,6 +283,77 @@ def _options_key(options: dict) -> tuple:
     return tuple(sorted((str(k), repr(v)) for k, v in options.items()))
 
 
+#: The initialization fit's input regularization is raised until the fit's
+#: misfit reaches the noise level (goodness of fit DISCREPANCY_TARGET), by
+#: factors of 10 and then bisection to within a factor of 2, at most this high.
+DISCREPANCY_TARGET = 1.0
+_MAX_REGULARIZATION = 1e8
+
+
+def _initialization_fit(solver, misfit, w0, pvals, lam0: float):
+    """The dynamics-constrained fit of stage (1), smoothed by the discrepancy principle.
+
+    With the inputs nearly free (``lam0``) the fit interpolates the noise:
+    its misfit drops below the noise level and the unmeasured channels (the
+    velocities and inputs behind positions) come out wild, which gives the
+    residual start weights near zero on every input term (measured on noisy
+    walking samples: velocities wrong by 7 m/s, starting weights ``[1, 0, 0,
+    0, 0]``).  Morozov's discrepancy principle chooses the regularization
+    ``lam`` of ``mean(u^2)`` at which the misfit equals the noise level
+    (goodness of fit 1): the smoothest dynamics-constrained trajectory that
+    the data allow.  ``lam`` is an NLP parameter, so the search reuses one
+    solver, each solve warm-started from the previous one.
+
+    Returns the solution and IPOPT stats at the largest ``lam`` tried whose
+    misfit is at most :data:`DISCREPANCY_TARGET` (or at ``lam0`` when even
+    that one's misfit is above it), and that ``lam``.
+    """
+    def solve(lam, x0):
+        sol, st = solve_nlp(solver, x0=x0, p=np.append(pvals, lam), lbg=0.0, ubg=0.0)
+        w = np.asarray(sol["x"]).ravel()
+        value = float(misfit(w, pvals)) if st.get("success", False) else np.inf
+        return sol, st, w, value
+
+    best = solve(lam0, w0)
+    if not best[1].get("success", False) or best[3] >= DISCREPANCY_TARGET:
+        return best[0], best[1], lam0
+    lo, hi, lam = lam0, None, lam0
+    while hi is None or hi / lo > 2.0:
+        lam = lam * 10.0 if hi is None else np.sqrt(lo * hi)
+        if lam > _MAX_REGULARIZATION:
+            break
+        trial = solve(lam, best[2])
+        if trial[3] <= DISCREPANCY_TARGET:
+            lo, best = lam, trial
+        else:
+            hi = lam
+    return best[0], best[1], lo
+
+
+def _costate_start(problem, trajs, grids, transversality: bool, final_time: str):
+    """``costates_for(c)``: per observation, the starting costate at the nodes for weights ``c``.
+
+    The residual method's least-squares costate of each fit for ``c``
+    (:func:`~invoc.ioc.residual.reduced_forms`); zero costates where the
+    fits do not determine one.
+    """
+    from .residual import reduced_forms
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", IdentifiabilityWarning)
+            reductions, _ = reduced_forms(problem, trajs, transversality=transversality,
+                                          final_time=final_time)
+    except (IOCSolveError, ValueError, np.linalg.LinAlgError):
+        reductions = None
+
+    def costates_for(c):
+        if reductions is None:
+            return [np.zeros((g.Nc + 1, problem.n_states)) for g in grids]
+        return [np.asarray(r.costate_interpolant(np.asarray(c, float))(g.t_nodes))
+                for r, g in zip(reductions, grids)]
+    return costates_for
+
+
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
             degree: int = 6, normalization: str = "first", normalization_index: int = 0,
             normalization_value: float = 1.0, nonnegative: bool = False, transversality: bool | None = None,
@@ -341,8 +413,11 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         where the fit from the measured channels alone (unmeasured states and
         inputs starting at zero) may not converge at all.
     input_regularization : float
-        Weight of ``mean(u^2)`` in the initialization fit only (not in the
-        final problem); it keeps inputs that the data do not determine finite.
+        Smallest weight of ``mean(u^2)`` in the initialization fit (1) only
+        (not in the final problem).  The weight is raised from it until the
+        fit's misfit reaches the noise level (the discrepancy principle; the
+        values used are in ``extra["initialization_regularization"]``), so
+        that the fit smooths the noise instead of interpolating it.
     ipopt_options : dict, optional
         Passed to IPOPT for the final problem, on top of the forward solver's
         defaults (the initialization fits use the defaults).
@@ -422,10 +497,11 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         grids.append(_grid(float(problem.t0), float(tf), Ni, int(degree)))
 
     # (1) dynamics-constrained fit of each observation: completes the channels.
-    # It runs on a coarse mesh (about one interval per 12 samples): with the
-    # input free, a mesh as fine as the final one would interpolate the noise
-    # and give the residual method a wiggly start.
-    fits, n_values, init_failures, built = [], 0, [], []
+    # It runs on a coarse mesh (about one interval per 12 samples) with the
+    # input regularization of the discrepancy principle: with the input free
+    # the fit would interpolate the noise and give the residual method a
+    # wiggly start.
+    fits, n_values, init_failures, built, init_regularization = [], 0, [], [], []
     if initial_trajectories is not None:
         guesses = (list(initial_trajectories)
                    if isinstance(initial_trajectories, (list, tuple)) else [initial_trajectories])
@@ -447,20 +523,24 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                        int(np.clip(len(d.t) // 12, 4, 50)), grid.d)
 
         def build_fit(coarse=coarse, d=d):
+            lam = ca.MX.sym("lam")       # the input regularization, a parameter
             blk = _Block(problem, coarse, d, None, transversality=False,
-                         free_final_time=False, optimality=False,
-                         input_reg=input_regularization)
-            nlp = {"x": ca.vertcat(*blk.vars), "p": ca.vertcat(*blk.params),
+                         free_final_time=False, optimality=False, input_reg=lam)
+            nlp = {"x": ca.vertcat(*blk.vars), "p": ca.vertcat(*blk.params, lam),
                    "f": blk.sq / blk.n_values + blk.reg, "g": blk.g}
-            return blk, _nlpsol("eiv_fit", nlp, dict(DEFAULT_IPOPT_OPTIONS))
+            misfit = ca.Function("eiv_fit_misfit", [nlp["x"], ca.vertcat(*blk.params)],
+                                 [blk.sq / blk.n_values])
+            return blk, _nlpsol("eiv_fit", nlp, dict(DEFAULT_IPOPT_OPTIONS)), misfit
 
-        (blk, fit_solver), fresh = _cached_solver(
-            problem, ("fit", _structure_key(coarse, d), float(input_regularization)), build_fit)
+        (blk, fit_solver, misfit), fresh = _cached_solver(
+            problem, ("fit", _structure_key(coarse, d)), build_fit)
         built.append(fresh)
         X0, U0 = _initial_block_guess(coarse, d, n, m)
-        w0 = np.concatenate([X0.ravel(), U0.ravel()])
-        sol, st = solve_nlp(fit_solver, x0=w0, p=_Block.param_values(d, sigma), lbg=0.0,
-                            ubg=0.0)
+        sol, st, lam = _initialization_fit(fit_solver, misfit,
+                                           np.concatenate([X0.ravel(), U0.ravel()]),
+                                           _Block.param_values(d, sigma),
+                                           float(input_regularization))
+        init_regularization.append(lam)
         if not st.get("success", False):
             msg = (f"the initialization fit of observation {i} did not converge: "
                    f"IPOPT status {st.get('return_status')!r}")
@@ -473,17 +553,22 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         n_values += blk.n_values
 
     # (2) starting weights and costates: the residual method's on the fits,
-    # then, if the solve from it fails, unit weights with zero costates.
-    zeros = [np.zeros((g.Nc + 1, n)) for g in grids]
+    # then, if the solve from it fails, unit weights.  Given or unit weights
+    # start with the costates that fit the necessary conditions best along
+    # the fits for those weights (the residual method's costate map): zero
+    # costates violate H_u = 0 by the whole input term, and from them IPOPT
+    # drifted to the degenerate extremal with every input weight near zero
+    # on noisy walking samples.
+    trajs = [Trajectory(g.t_nodes, X, Un) for g, (X, _, Un) in zip(grids, fits)]
+    costates_for = _costate_start(problem, trajs, grids, bool(end_mask.any()), final_time)
     unit = np.ones(k) * normalization_value
     if initial_weights is not None:
-        starts = [("given weights", problem.check_weights(initial_weights, "initial_weights"),
-                   zeros)]
+        c_given = problem.check_weights(initial_weights, "initial_weights")
+        starts = [("given weights", c_given, costates_for(c_given))]
     else:
         starts = []
         try:
             from .residual import fit_residual
-            trajs = [Trajectory(g.t_nodes, X, Un) for g, (X, _, Un) in zip(grids, fits)]
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", IdentifiabilityWarning)
                 res = fit_residual(problem, trajs, normalization="first",
@@ -495,11 +580,11 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                 raise IOCSolveError("non-finite starting weights")
             starts.append(("residual", np.asarray(res.weights, float),
                            [cs.costate_at(g.t_nodes) for g, cs in zip(grids, res.costates)]))
-            fallback = "fallback (unit weights, zero costates): the solve from the residual " \
-                       "start did not converge"
+            fallback = "fallback (unit weights): the solve from the residual start did not " \
+                       "converge"
         except Exception as exc:
-            fallback = f"fallback (unit weights, zero costates): residual start failed: {exc}"
-        starts.append((fallback, unit, zeros))
+            fallback = f"fallback (unit weights): residual start failed: {exc}"
+        starts.append((fallback, unit, costates_for(unit)))
 
     # (3) the full errors-in-variables problem, built once per structure
     # (meshes, sample times, channels, conditions, IPOPT options) and cached
@@ -613,6 +698,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                "solver_cached": not built[-1],
                "initialization_solvers_cached": int(sum(not b for b in built[:-1])),
                "initialization_failures": init_failures,
+               "initialization_regularization": init_regularization,
                "standard_errors_message": unc.message})
 
 
@@ -624,13 +710,28 @@ def _identifiability(problem, trajectories, index, value, transversality, final_
     tells which weight combinations the estimate pins down.  Its warning is
     re-issued as this method's.
     """
+    from types import SimpleNamespace
+
     from .residual import fit_residual
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", IdentifiabilityWarning)
-        res = fit_residual(problem, trajectories, normalization="first",
-                           normalization_index=index, normalization_value=value,
-                           transversality=transversality, final_time=final_time,
-                           costates=False)
+        try:
+            res = fit_residual(problem, trajectories, normalization="first",
+                               normalization_index=index, normalization_value=value,
+                               transversality=transversality, final_time=final_time,
+                               costates=False)
+        except IOCSolveError as exc:
+            # The estimate stands on its own (its standard errors come from
+            # the EIV problem); only this diagnostic is unavailable.
+            res = None
+            message = str(exc)
+    if res is None:
+        warnings.warn(IdentifiabilityWarning(
+            f"errors-in-variables IOC: the residual method's identifiability diagnostics "
+            f"could not be evaluated at the estimated trajectories: {message}"), stacklevel=4)
+        k = problem.n_basis
+        return SimpleNamespace(eigenvalues=np.full(k, np.nan), condition=np.nan,
+                               unidentified=())
     if any(issubclass(w.category, IdentifiabilityWarning) for w in caught):
         warnings.warn(IdentifiabilityWarning(
             f"errors-in-variables IOC: at the estimated trajectories {res.message}"),

@@ -65,7 +65,9 @@ from ..trajectory import Trajectory
 __all__ = ["walking", "heading_error", "to_goal_frame", "from_goal_frame", "GOAL_RADIUS",
            "STATE_NAMES", "INPUT_NAMES", "BASIS_NAMES", "MOMBAUR_WEIGHTS", "WALK_TERMINAL",
            "wrap_angle", "Walk", "subject_weights", "gate_goals", "synthetic_walks",
-           "observe_walk", "walk_guess", "walk_from_samples", "SAMPLE_RATE", "POSITION_NOISE", "HEADING_NOISE", "SUBJECT_SPREAD"]
+           "observe_walk", "walk_guess", "walk_from_samples", "fit_walks_eiv", "EIV_INTERVALS_PER_SECOND",
+           "walk_cramer_rao",
+           "SAMPLE_RATE", "POSITION_NOISE", "HEADING_NOISE", "SUBJECT_SPREAD"]
 
 #: Radius ``rho`` (m) of the distance factor of the heading feature.
 GOAL_RADIUS = 0.3
@@ -400,3 +402,141 @@ def walk_from_samples(t, xy, theta=None, *, lam=None) -> Trajectory:
     x = np.column_stack([sx(t), sy(t), th, v1, v2, om])
     u = np.column_stack([u1, u2, omd])
     return Trajectory(t, x, u)
+
+
+#: Collocation intervals per second of walk for :func:`fit_walks_eiv` (degree
+#: 6).  Sized to the manoeuvre, not to the samples: on exact 100 Hz samples
+#: of a 3.3 s walk, 20 intervals return the weights to rounding (misfit 1e-17)
+#: and standard errors equal to the Cramer-Rao bound, where the default of
+#: :func:`~invoc.ioc.eiv.fit_eiv` (one interval per 4 samples, 83 here)
+#: costs 3-10 times more for the same estimate.
+EIV_INTERVALS_PER_SECOND = 6.0
+
+
+def fit_walks_eiv(problem: OptimalControlProblem, samples, *, noise=(POSITION_NOISE,
+                  HEADING_NOISE), intervals_per_second: float = EIV_INTERVALS_PER_SECOND,
+                  degree: int = 6, ipopt_options: dict | None = None,
+                  raise_on_failure: bool = True):
+    """Errors-in-variables IOC on sampled walks (positions, and the heading when measured).
+
+    The errors-in-variables NLP (:func:`invoc.ioc.eiv.fit_eiv`) started from
+    what the samples say without the cost: each walk smoothed and completed
+    by :func:`walk_from_samples` (velocities, turning rate and accelerations
+    from the splines), unit weights with the costates that fit them best,
+    and a mesh sized to each walk's duration.  Weights are kept nonnegative
+    (the walking problem with a negative weight has no minimum; measured:
+    from the residual method's start on noisy samples, where some weights
+    come out negative, IPOPT stopped at a stationary point with negative
+    weights and a misfit 17% above the noise level).
+
+    Parameters
+    ----------
+    problem : OptimalControlProblem
+        :func:`walking` (goal frame).
+    samples : Samples or list of Samples
+        Channels ``["x1", "x2", "x3"]`` (positions and heading) or
+        ``["x1", "x2"]`` (positions only), in the goal frame.
+    noise : (float, float)
+        Noise levels of the positions (m) and the heading (rad).
+    intervals_per_second : float
+        Collocation intervals per second of each walk (at least 10 per walk).
+    degree : int
+        Collocation points per interval.
+    ipopt_options : dict, optional
+        Passed on (IPOPT's ``max_iter`` defaults to 300 here).
+    raise_on_failure : bool
+
+    Returns
+    -------
+    IOCResult
+        Of :func:`~invoc.ioc.eiv.fit_eiv`, with ``standard_errors``.
+    """
+    from ..ioc.eiv import fit_eiv
+    obs = list(samples) if isinstance(samples, (list, tuple)) else [samples]
+    starts = []
+    for i, s in enumerate(obs):
+        names = tuple(s.channels)
+        if names not in (("x1", "x2", "x3"), ("x1", "x2")):
+            raise ValueError(f"samples[{i}] has channels {list(names)}; expected positions "
+                             "and heading ['x1', 'x2', 'x3'] or positions ['x1', 'x2']")
+        v = np.asarray(s.values, float)
+        starts.append(walk_from_samples(s.t, v[:, :2], v[:, 2] if v.shape[1] > 2 else None))
+    durations = [float(s.t[-1] - s.t[0]) for s in obs]
+    intervals = max(10, int(np.ceil(intervals_per_second * max(durations))))
+    levels = np.ones(problem.n_states + problem.n_inputs)   # unmeasured: no misfit
+    levels[:2], levels[2] = noise[0], noise[1]
+    return fit_eiv(problem, obs, noise_levels=levels, intervals=intervals, degree=degree,
+                   nonnegative=True, initial_weights=np.ones(problem.n_basis),
+                   initial_trajectories=starts,
+                   ipopt_options=dict({"max_iter": 300}, **(ipopt_options or {})),
+                   raise_on_failure=raise_on_failure)
+
+
+def _extremal_equations(c0: float, radius: float):
+    """Pontryagin's state-costate ODE and end conditions of eqs. (4.1)-(4.4), goal frame.
+
+    Written from the equations, not from :func:`walking`'s CasADi graph, so
+    that the bound they give is independent of the problem's code.
+    """
+    def parts(z, th):
+        x, p = z[:6], z[6:]
+        c = ca.vertcat(c0, th)
+        u = ca.SX.sym("u", 3)
+        f = ca.vertcat(x[3] * ca.cos(x[2]) - x[4] * ca.sin(x[2]),
+                       x[3] * ca.sin(x[2]) + x[4] * ca.cos(x[2]), x[5], u[0], u[1], u[2])
+        dx, dy = -x[0], -x[1]                                    # the goal at the origin
+        e1 = dx * ca.cos(x[2]) + dy * ca.sin(x[2])
+        e2 = -dx * ca.sin(x[2]) + dy * ca.cos(x[2])
+        r2 = dx * dx + dy * dy
+        phi = ca.vertcat(1, u[0] ** 2, u[1] ** 2, u[2] ** 2,
+                         r2 / (r2 + radius ** 2) * ca.atan2(e2, e1) ** 2)
+        H = ca.dot(c, phi) + ca.dot(p, f)
+        ustar = ca.vertcat(*[-p[3 + j] / (2 * c[1 + j]) for j in range(3)])   # H_u = 0
+
+        def sub(e):
+            return ca.substitute(e, u, ustar)
+        return sub(f), sub(ca.gradient(H, x)), sub(H), p
+
+    def rhs(z, th):
+        f, Hx, _, _ = parts(z, th)
+        return ca.vertcat(f, -Hx)
+
+    def ends(z, th):   # free velocities: p_v1 = p_v2 = p_omega = 0; free time: H = 0
+        _, _, H, p = parts(z, th)
+        return ca.vertcat(p[3:6], H)
+    return rhs, ends
+
+
+def walk_cramer_rao(walk: Walk | Trajectory, weights, t=None, *, noise=(POSITION_NOISE,
+                    HEADING_NOISE), heading: bool = True, radius: float = GOAL_RADIUS):
+    """Cramer-Rao covariance of the weights ``c[1:]`` (``c[0] = 1``) from one sampled walk.
+
+    The walk is an extremal of :func:`walking` (goal frame) with its
+    costate (e.g. from :func:`synthetic_walks`); the samples are positions
+    (and the heading) at times ``t`` (default: :data:`SAMPLE_RATE` on the
+    walk, as :func:`observe_walk` samples), with Gaussian noise ``noise``.
+    The initial state, the costate and the end of the walk are unknown to
+    the estimator, the final time is the last sample's.  Computed by
+    shooting (:func:`invoc.ioc.cramer_rao.shooting_bound`).
+
+    Returns
+    -------
+    covariance : ndarray (4, 4)
+        Of ``c[1:]``; ``np.sqrt(np.diag(covariance))`` are the standard
+        deviations one walk allows; ``M`` such walks allow ``1/sqrt(M)`` of
+        them (:func:`invoc.ioc.cramer_rao.pooled_covariance`).
+    nominal : ndarray (S, 2 or 3)
+        The shot extremal's samples (check against the walk).
+    """
+    from ..ioc.cramer_rao import shooting_bound
+    traj = walk.trajectory if isinstance(walk, Walk) else walk
+    if traj.costate is None:
+        raise ValueError("walk has no costate: use a forward solution (synthetic_walks)")
+    c = np.asarray(weights, float)
+    if t is None:
+        t = np.linspace(traj.t0, traj.tf, int(round((traj.tf - traj.t0) * SAMPLE_RATE)) + 1)
+    rhs, ends = _extremal_equations(float(c[0]), float(radius))
+    observed = [0, 1, 2] if heading else [0, 1]
+    sigma = [noise[0], noise[0], noise[1]][:len(observed)]
+    return shooting_bound(rhs, ends, 12, 4, c[1:], np.concatenate([traj.x0, traj.costate[0]]),
+                          t, observed, sigma)

@@ -1,0 +1,45 @@
+"""Errors-in-variables IOC on walking samples, against the Cramer-Rao bound.
+
+The design of the issue: one optimal walk of the Mombaur et al. (2010)
+weights, positions and heading sampled at 100 Hz with 1 cm / 0.01 rad
+noise.  The reference is the Cramer-Rao bound of those measurements at the
+true weights, computed in the test by shooting Pontryagin's state-costate
+system of eqs. (4.1)-(4.4) with CVODES sensitivities
+(``walk_cramer_rao``, written from the equations), not by the fit's own
+standard-error code (Gauss-Newton on the collocation NLP).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from invoc.errors import IdentifiabilityWarning
+from invoc.systems.walking import (MOMBAUR_WEIGHTS, fit_walks_eiv, gate_goals, observe_walk,
+                                   synthetic_walks, walk_cramer_rao, walking)
+
+
+def test_eiv_on_positions_and_heading_within_four_cramer_rao_sd():
+    problem = walking()
+    walk = synthetic_walks(MOMBAUR_WEIGHTS, gate_goals(8)[2:3], problem=problem)[0]
+    tr = walk.trajectory                                     # 3.3 s, 4.2 m, a 40 degree turn
+    samples = observe_walk(walk, np.random.default_rng(13))  # 100 Hz, 1 cm, 0.01 rad
+    cov, nominal = walk_cramer_rao(walk, MOMBAUR_WEIGHTS, samples.t, noise=(0.01, 0.01))
+    sd = np.sqrt(np.diag(cov))
+    # The bound is taken on the true extremal: shooting from the forward
+    # solution's initial state and costate retraces the walk.
+    assert np.abs(nominal - tr.state_at(samples.t)[:, :3]).max() < 1e-4
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        res = fit_walks_eiv(problem, samples)
+    assert res.success, res.message
+    z = (res.weights[1:] - MOMBAUR_WEIGHTS[1:]) / sd
+    assert np.all(np.abs(z) < 4.0), (res.weights, sd, z)
+    assert res.weights[0] == 1.0
+    # The fit's own (Gauss-Newton) standard errors, linearized at the
+    # estimate rather than at the truth, are of the bound's size (measured:
+    # equal to 3 digits on exact samples; 0.6-1.8 times it on noisy ones).
+    ratio = res.standard_errors[1:] / sd
+    assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
+    assert 0.7 < res.goodness_of_fit < 1.3
