@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 
 import casadi as ca
@@ -61,7 +61,8 @@ from ..errors import IdentifiabilityWarning, IOCSolveError
 from .._blas import apply_solver_threads
 from .._channels import channel_names
 from .._interrupt import solve_nlp
-from .._validate import HORIZON_RTOL, check_index, check_ipopt_options
+from .._validate import (HORIZON_RTOL, check_index, check_ipopt_options,
+                         check_normalization_value)
 from ..forward.collocation import DEFAULT_IPOPT_OPTIONS, LGRGrid, Mesh
 from ..trajectory import SolverStats, Trajectory
 from ._uncertainty import WeightCovariance, constrained_least_squares_covariance
@@ -283,83 +284,12 @@ def _options_key(options: dict) -> tuple:
     return tuple(sorted((str(k), repr(v)) for k, v in options.items()))
 
 
-#: The initialization fit's input regularization is raised until the fit's
-#: misfit reaches the noise level (goodness of fit DISCREPANCY_TARGET), by
-#: factors of 10 and then bisection to within a factor of 2, at most this high.
-DISCREPANCY_TARGET = 1.0
-_MAX_REGULARIZATION = 1e8
-
-
-def _initialization_fit(solver, misfit, w0, pvals, lam0: float):
-    """The dynamics-constrained fit of stage (1), smoothed by the discrepancy principle.
-
-    With the inputs nearly free (``lam0``) the fit interpolates the noise:
-    its misfit drops below the noise level and the unmeasured channels (the
-    velocities and inputs behind positions) come out wild, which gives the
-    residual start weights near zero on every input term (measured on noisy
-    walking samples: velocities wrong by 7 m/s, starting weights ``[1, 0, 0,
-    0, 0]``).  Morozov's discrepancy principle chooses the regularization
-    ``lam`` of ``mean(u^2)`` at which the misfit equals the noise level
-    (goodness of fit 1): the smoothest dynamics-constrained trajectory that
-    the data allow.  ``lam`` is an NLP parameter, so the search reuses one
-    solver, each solve warm-started from the previous one.
-
-    Returns the solution and IPOPT stats at the largest ``lam`` tried whose
-    misfit is at most :data:`DISCREPANCY_TARGET` (or at ``lam0`` when even
-    that one's misfit is above it), and that ``lam``.
-    """
-    def solve(lam, x0):
-        sol, st = solve_nlp(solver, x0=x0, p=np.append(pvals, lam), lbg=0.0, ubg=0.0)
-        w = np.asarray(sol["x"]).ravel()
-        value = float(misfit(w, pvals)) if st.get("success", False) else np.inf
-        return sol, st, w, value
-
-    best = solve(lam0, w0)
-    if not best[1].get("success", False) or best[3] >= DISCREPANCY_TARGET:
-        return best[0], best[1], lam0
-    lo, hi, lam = lam0, None, lam0
-    while hi is None or hi / lo > 2.0:
-        lam = lam * 10.0 if hi is None else np.sqrt(lo * hi)
-        if lam > _MAX_REGULARIZATION:
-            break
-        trial = solve(lam, best[2])
-        if trial[3] <= DISCREPANCY_TARGET:
-            lo, best = lam, trial
-        else:
-            hi = lam
-    return best[0], best[1], lo
-
-
-def _costate_start(problem, trajs, grids, transversality: bool, final_time: str):
-    """``costates_for(c)``: per observation, the starting costate at the nodes for weights ``c``.
-
-    The residual method's least-squares costate of each fit for ``c``
-    (:func:`~invoc.ioc.residual.reduced_forms`); zero costates where the
-    fits do not determine one.
-    """
-    from .residual import reduced_forms
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", IdentifiabilityWarning)
-            reductions, _ = reduced_forms(problem, trajs, transversality=transversality,
-                                          final_time=final_time)
-    except (IOCSolveError, ValueError, np.linalg.LinAlgError):
-        reductions = None
-
-    def costates_for(c):
-        if reductions is None:
-            return [np.zeros((g.Nc + 1, problem.n_states)) for g in grids]
-        return [np.asarray(r.costate_interpolant(np.asarray(c, float))(g.t_nodes))
-                for r, g in zip(reductions, grids)]
-    return costates_for
-
-
 def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None = None,
             degree: int = 6, normalization: str = "first", normalization_index: int = 0,
             normalization_value: float = 1.0, nonnegative: bool = False, transversality: bool | None = None,
             final_time: str | None = None, initial_weights=None, initial_trajectories=None,
             input_regularization: float = 1e-8, ipopt_options: dict | None = None,
-            raise_on_failure: bool = True) -> IOCResult:
+            raise_on_failure: bool = True, client=None) -> IOCResult:
     """Errors-in-variables IOC on samples of some or all channels.
 
     Parameters
@@ -424,6 +354,14 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     raise_on_failure : bool
         Raise :class:`~invoc.errors.IOCSolveError` if IPOPT does not converge
         (default); otherwise return with ``success=False``.
+    client : distributed.Client, optional
+        Run the initialization fits (1), one task per observation, on this
+        Dask cluster; the problem travels pickled, once per task, and each
+        worker keeps its own solver cache.  The full problem (3) couples all
+        observations through ``c`` and is solved in this process, as are the
+        residual start (2) and diagnostics (milliseconds per observation).
+        The weights are those of the local fit (the tests hold them within
+        1e-12).  See ``docs/scale.md``.
 
     Returns
     -------
@@ -442,24 +380,68 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         undetermined) and ``extra["start"]`` (which initialization was used).
     """
     start_time = time.perf_counter()
+    if client is not None:
+        from .._dask import check_client
+        check_client(client)
+    inputs = _check_inputs(problem, observations, normalization, normalization_index,
+                           normalization_value, transversality, final_time)
+    sigma = _noise_levels(problem, inputs.data, noise_levels)
+    # A solve that has not converged in 200 iterations is going astray (it
+    # converges in 5-40 from a good start); the next start is a better use of
+    # the time.
+    opts = check_ipopt_options(ipopt_options, dict(DEFAULT_IPOPT_OPTIONS, max_iter=200))
+    grids = _grids(problem, inputs, intervals, degree)
+    init = _initialization(problem, inputs, grids, sigma, initial_trajectories,
+                           input_regularization, raise_on_failure, client)
+    starts = _starts(problem, inputs, grids, init.fits, initial_weights, normalization_value)
+    solution = _solve(problem, inputs, grids, sigma, opts, init.fits, starts, nonnegative,
+                      normalization_value, raise_on_failure)
+    options = dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
+                   normalization=normalization, normalization_index=inputs.normalization_index,
+                   normalization_value=normalization_value,
+                   nonnegative=nonnegative, transversality=inputs.transversality,
+                   final_time=inputs.final_time)
+    return _build_result(problem, inputs, sigma, init, solution, options, start_time)
+
+
+# ---------------------------------------------------------------------------
+# The stages of fit_eiv: check the input, initialize, solve, build the result
+# ---------------------------------------------------------------------------
+
+@dataclass
+class _Inputs:
+    """The arguments of :func:`fit_eiv` checked, with their defaults resolved."""
+
+    data: list            # one _Data per observation
+    ends: list            # each observation's final time
+    normalization_index: int
+    final_time: str       # "fixed" or "free"
+    transversality: bool
+    end_mask: np.ndarray  # (n,) components with p_i(tf) = 0
+
+    @property
+    def free_final_time(self) -> bool:
+        return self.final_time == "free"
+
+
+def _check_inputs(problem, observations, normalization, normalization_index,
+                  normalization_value, transversality, final_time) -> _Inputs:
     if isinstance(observations, (list, tuple)):
         obs_list = list(observations)
     else:
         obs_list = [observations]
     if not obs_list:
         raise ValueError("observations is empty")
-    n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
+    n, k = problem.n_states, problem.n_basis
     if normalization != "first":
         raise ValueError(f"normalization must be 'first' for method='eiv', got "
                          f"{normalization!r}")
     normalization_index = check_index(normalization_index, "normalization_index", k)
-    if not np.isfinite(normalization_value) or normalization_value == 0:
-        raise ValueError(f"normalization_value must be finite and nonzero, got {normalization_value}")
+    check_normalization_value(normalization_value)
     if final_time is None:
         final_time = "free" if problem.free_final_time else "fixed"
     if final_time not in ("fixed", "free"):
         raise ValueError(f"final_time must be 'fixed', 'free' or None, got {final_time!r}")
-    free_final_time = final_time == "free"
     free_end = problem.terminal_free
     if transversality is None:
         transversality = bool(free_end.any())
@@ -486,22 +468,41 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
             raise ValueError(f"observation {i} has samples outside the horizon "
                              f"[{problem.t0}, {problem.tf}]")
         ends.append(problem.tf)
-    sigma = _noise_levels(problem, data, noise_levels)
-    # A solve that has not converged in 200 iterations is going astray (it
-    # converges in 5-40 from a good start); the next start is a better use of
-    # the time.
-    opts = check_ipopt_options(ipopt_options, dict(DEFAULT_IPOPT_OPTIONS, max_iter=200))
+    return _Inputs(data, ends, normalization_index, final_time, transversality, end_mask)
+
+
+def _grids(problem, inputs: _Inputs, intervals, degree) -> list:
+    """The collocation grid of each observation (nodes near its samples)."""
     grids = []
-    for d, tf in zip(data, ends):
+    for d, tf in zip(inputs.data, inputs.ends):
         Ni = intervals if intervals is not None else int(np.clip(-(-len(d.t) // 4), 10, 200))
         grids.append(_grid(float(problem.t0), float(tf), Ni, int(degree)))
+    return grids
 
-    # (1) dynamics-constrained fit of each observation: completes the channels.
-    # It runs on a coarse mesh (about one interval per 12 samples) with the
-    # input regularization of the discrepancy principle: with the input free
-    # the fit would interpolate the noise and give the residual method a
-    # wiggly start.
-    fits, n_values, init_failures, built, init_regularization = [], 0, [], [], []
+
+@dataclass
+class _Initialization:
+    """Stage (1): each observation's trajectory on its final grid."""
+
+    fits: list       # per observation: X at the nodes, U at the collocation points, U at the nodes
+    failures: list   # messages of initialization fits that did not converge
+    built: list      # per initialization NLP: whether it was built now (not cached)
+    regularization: list = field(default_factory=list)   # per fit: the discrepancy principle's
+
+
+def _initialization(problem, inputs: _Inputs, grids, sigma, initial_trajectories,
+                    input_regularization, raise_on_failure, client=None) -> _Initialization:
+    """Stage (1): the given trajectories, or a dynamics-constrained fit of each observation.
+
+    The fit completes the unmeasured channels.  It runs on a coarse mesh
+    (about one interval per 12 samples) with the input regularization of the
+    discrepancy principle (:func:`_discrepancy_fit`): with the input free,
+    the fit would interpolate the noise and give the residual method a
+    wiggly start.  The fits are independent, so with a Dask ``client``
+    they run as one task per observation on its workers.
+    """
+    data = inputs.data
+    fits, init_failures, built = [], [], []
     if initial_trajectories is not None:
         guesses = (list(initial_trajectories)
                    if isinstance(initial_trajectories, (list, tuple)) else [initial_trajectories])
@@ -515,85 +516,232 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
             tr.check_problem(problem, f"initial_trajectories[{i}]")
             fits.append((tr.state_at(grid.t_nodes), tr.input_at(grid.t_colloc),
                          tr.input_at(grid.t_nodes)))
-    for i, (grid, d) in enumerate(zip(grids, data)):
-        if initial_trajectories is not None:
-            n_values += d.values.size
-            continue
-        coarse = _grid(float(problem.t0), float(grid.t_nodes[-1]),
-                       int(np.clip(len(d.t) // 12, 4, 50)), grid.d)
-
-        def build_fit(coarse=coarse, d=d):
-            lam = ca.MX.sym("lam")       # the input regularization, a parameter
-            blk = _Block(problem, coarse, d, None, transversality=False,
-                         free_final_time=False, optimality=False, input_reg=lam)
-            nlp = {"x": ca.vertcat(*blk.vars), "p": ca.vertcat(*blk.params, lam),
-                   "f": blk.sq / blk.n_values + blk.reg, "g": blk.g}
-            misfit = ca.Function("eiv_fit_misfit", [nlp["x"], ca.vertcat(*blk.params)],
-                                 [blk.sq / blk.n_values])
-            return blk, _nlpsol("eiv_fit", nlp, dict(DEFAULT_IPOPT_OPTIONS)), misfit
-
-        (blk, fit_solver, misfit), fresh = _cached_solver(
-            problem, ("fit", _structure_key(coarse, d)), build_fit)
-        built.append(fresh)
-        X0, U0 = _initial_block_guess(coarse, d, n, m)
-        sol, st, lam = _initialization_fit(fit_solver, misfit,
-                                           np.concatenate([X0.ravel(), U0.ravel()]),
-                                           _Block.param_values(d, sigma),
-                                           float(input_regularization))
-        init_regularization.append(lam)
-        if not st.get("success", False):
-            msg = (f"the initialization fit of observation {i} did not converge: "
-                   f"IPOPT status {st.get('return_status')!r}")
+        return _Initialization(fits, init_failures, built)
+    pieces = [(float(problem.t0), grid.t_nodes, grid.t_colloc, grid.d, d, sigma,
+               float(input_regularization), i) for i, (grid, d) in enumerate(zip(grids, data))]
+    if client is None:
+        outcomes = (_initialization_fit(problem, *args) for args in pieces)
+    else:
+        outcomes = _initialization_on_cluster(client, problem, pieces)
+    regularization = []
+    for fit, failure, fresh, lam in outcomes:
+        if failure is not None:
             if raise_on_failure:
-                raise IOCSolveError(msg)
-            init_failures.append(msg)
-        X, U, _ = blk.unpack(np.asarray(sol["x"]).ravel(), n, m)
-        x_pp, u_pp = coarse.piecewise(X, "state"), coarse.piecewise(U, "radau")
-        fits.append((x_pp(grid.t_nodes), u_pp(grid.t_colloc), u_pp(grid.t_nodes)))
-        n_values += blk.n_values
+                raise IOCSolveError(failure)
+            init_failures.append(failure)
+        fits.append(fit)
+        built.append(fresh)
+        regularization.append(lam)
+    return _Initialization(fits, init_failures, built, regularization)
 
-    # (2) starting weights and costates: the residual method's on the fits,
-    # then, if the solve from it fails, unit weights.  Given or unit weights
-    # start with the costates that fit the necessary conditions best along
-    # the fits for those weights (the residual method's costate map): zero
-    # costates violate H_u = 0 by the whole input term, and from them IPOPT
-    # drifted to the degenerate extremal with every input weight near zero
-    # on noisy walking samples.
+
+#: The initialization fit's input regularization is raised until the fit's
+#: misfit reaches the noise level (goodness of fit DISCREPANCY_TARGET), by
+#: factors of 10 and then bisection to within a factor of 2, at most this high.
+DISCREPANCY_TARGET = 1.0
+_MAX_REGULARIZATION = 1e8
+
+
+def _discrepancy_fit(solver, misfit, w0, pvals, lam0: float):
+    """The dynamics-constrained fit of stage (1), smoothed by the discrepancy principle.
+
+    With the inputs nearly free (``lam0``) the fit interpolates the noise:
+    its misfit drops below the noise level and the unmeasured channels (the
+    velocities and inputs behind positions) come out wild, which gives the
+    residual start weights near zero on every input term (measured on noisy
+    walking samples: velocities wrong by 7 m/s, starting weights ``[1, 0, 0,
+    0, 0]``).  Morozov's discrepancy principle chooses the regularization
+    ``lam`` of ``mean(u^2)`` at which the misfit equals the noise level
+    (goodness of fit 1): the smoothest dynamics-constrained trajectory that
+    the data allow.  ``lam`` is an NLP parameter, so the search reuses one
+    solver, each solve warm-started from the previous one.
+
+    Returns the solution and IPOPT stats at the largest ``lam`` tried whose
+    misfit is at most :data:`DISCREPANCY_TARGET` (or at ``lam0`` when even
+    that one's misfit is above it), and that ``lam``.
+    """
+    def solve(lam, x0):
+        sol, st = solve_nlp(solver, x0=x0, p=np.append(pvals, lam), lbg=0.0, ubg=0.0)
+        w = np.asarray(sol["x"]).ravel()
+        value = float(misfit(w, pvals)) if st.get("success", False) else np.inf
+        return sol, st, w, value
+
+    best = solve(lam0, w0)
+    if not best[1].get("success", False) or best[3] >= DISCREPANCY_TARGET:
+        return best[0], best[1], lam0
+    lo, hi, lam = lam0, None, lam0
+    while hi is None or hi / lo > 2.0:
+        lam = lam * 10.0 if hi is None else np.sqrt(lo * hi)
+        if lam > _MAX_REGULARIZATION:
+            break
+        trial = solve(lam, best[2])
+        if trial[3] <= DISCREPANCY_TARGET:
+            lo, best = lam, trial
+        else:
+            hi = lam
+    return best[0], best[1], lo
+
+
+
+def _initialization_fit(problem, t0, t_nodes, t_colloc, degree, d: _Data, sigma,
+                        input_regularization, i):
+    """One observation's initialization fit on its coarse mesh, resampled to its grid.
+
+    Returns ``((X at t_nodes, U at t_colloc, U at t_nodes), failure message
+    or None, whether the NLP was built now, the input regularization used)``.
+    """
+    n, m = problem.n_states, problem.n_inputs
+    coarse = _grid(t0, float(t_nodes[-1]), int(np.clip(len(d.t) // 12, 4, 50)), degree)
+
+    def build_fit():
+        lam = ca.MX.sym("lam")       # the input regularization, a parameter
+        blk = _Block(problem, coarse, d, None, transversality=False,
+                     free_final_time=False, optimality=False, input_reg=lam)
+        nlp = {"x": ca.vertcat(*blk.vars), "p": ca.vertcat(*blk.params, lam),
+               "f": blk.sq / blk.n_values + blk.reg, "g": blk.g}
+        misfit = ca.Function("eiv_fit_misfit", [nlp["x"], ca.vertcat(*blk.params)],
+                             [blk.sq / blk.n_values])
+        return blk, _nlpsol("eiv_fit", nlp, dict(DEFAULT_IPOPT_OPTIONS)), misfit
+
+    (blk, fit_solver, misfit), fresh = _cached_solver(
+        problem, ("fit", _structure_key(coarse, d)), build_fit)
+    X0, U0 = _initial_block_guess(coarse, d, n, m)
+    w0 = np.concatenate([X0.ravel(), U0.ravel()])
+    sol, st, lam = _discrepancy_fit(fit_solver, misfit, w0, _Block.param_values(d, sigma),
+                                    float(input_regularization))
+    failure = None
+    if not st.get("success", False):
+        failure = (f"the initialization fit of observation {i} did not converge: "
+                   f"IPOPT status {st.get('return_status')!r}")
+    X, U, _ = blk.unpack(np.asarray(sol["x"]).ravel(), n, m)
+    x_pp, u_pp = coarse.piecewise(X, "state"), coarse.piecewise(U, "radau")
+    return (x_pp(t_nodes), u_pp(t_colloc), u_pp(t_nodes)), failure, fresh, lam
+
+
+def _initialization_fit_remote(blob: bytes, *args):
+    from .._dask import loads_cached
+    return _initialization_fit(loads_cached(blob), *args)
+
+
+def _initialization_on_cluster(client, problem, pieces):
+    """The initialization fits as tasks of a Dask cluster, yielded in observation order."""
+    import pickle
+
+    from .._dask import check_client, map_bounded, n_workers
+    check_client(client)
+    blob = pickle.dumps(problem)
+    results: dict = {}
+    nxt = 0
+    for i, out in map_bounded(client, _initialization_fit_remote,
+                              ((blob, *args) for args in pieces),
+                              window=2 * n_workers(client), name="invoc-eiv-init"):
+        results[i] = out
+        while nxt in results:          # in order, so that the first failure raised is the
+            yield results.pop(nxt)     # lowest-numbered observation's, as in process
+            nxt += 1
+
+
+def _costate_start(problem, trajs, grids, transversality: bool, final_time: str):
+    """``costates_for(c)``: per observation, the starting costate at the nodes for weights ``c``.
+
+    The residual method's least-squares costate of each fit for ``c``
+    (:func:`~invoc.ioc.residual.reduced_forms`); zero costates where the
+    fits do not determine one.
+    """
+    from .residual import reduced_forms
+    reductions = []          # computed on the first call: most fits never need them
+
+    def costates_for(c):
+        if not reductions:
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", IdentifiabilityWarning)
+                    reductions.append(reduced_forms(problem, trajs,
+                                                    transversality=transversality,
+                                                    final_time=final_time)[0])
+            except (IOCSolveError, ValueError, np.linalg.LinAlgError):
+                reductions.append(None)
+        if reductions[0] is None:
+            return [np.zeros((g.Nc + 1, problem.n_states)) for g in grids]
+        return [np.asarray(r.costate_interpolant(np.asarray(c, float))(g.t_nodes))
+                for r, g in zip(reductions[0], grids)]
+    return costates_for
+
+
+def _starts(problem, inputs: _Inputs, grids, fits, initial_weights,
+            normalization_value) -> list:
+    """Stage (2): starting weights and costates, in the order they are tried.
+
+    The residual method's on the fits, then, if the solve from it fails,
+    unit weights.  Each start is ``(kind, c0, P0s)`` (``P0s`` may be a callable
+    giving them).  Given or unit weights
+    start with the costates that fit the necessary conditions best along the
+    fits for those weights (the residual method's costate map,
+    :func:`_costate_start`): zero costates violate ``H_u = 0`` by the whole
+    input term, and from them IPOPT drifted to the degenerate extremal with
+    every input weight near zero on noisy walking samples.
+    """
+    k = problem.n_basis
     trajs = [Trajectory(g.t_nodes, X, Un) for g, (X, _, Un) in zip(grids, fits)]
-    costates_for = _costate_start(problem, trajs, grids, bool(end_mask.any()), final_time)
+    costates_for = _costate_start(problem, trajs, grids, bool(inputs.end_mask.any()),
+                                  inputs.final_time)
     unit = np.ones(k) * normalization_value
     if initial_weights is not None:
         c_given = problem.check_weights(initial_weights, "initial_weights")
-        starts = [("given weights", c_given, costates_for(c_given))]
-    else:
-        starts = []
-        try:
-            from .residual import fit_residual
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", IdentifiabilityWarning)
-                res = fit_residual(problem, trajs, normalization="first",
-                                   normalization_index=normalization_index,
-                                   normalization_value=normalization_value,
-                                   transversality=bool(end_mask.any()),
-                                   final_time=final_time)
-            if not np.all(np.isfinite(res.weights)):
-                raise IOCSolveError("non-finite starting weights")
-            starts.append(("residual", np.asarray(res.weights, float),
-                           [cs.costate_at(g.t_nodes) for g, cs in zip(grids, res.costates)]))
-            fallback = "fallback (unit weights): the solve from the residual start did not " \
-                       "converge"
-        except Exception as exc:
-            fallback = f"fallback (unit weights): residual start failed: {exc}"
-        starts.append((fallback, unit, costates_for(unit)))
+        return [("given weights", c_given, costates_for(c_given))]
+    starts = []
+    try:
+        from .residual import fit_residual
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", IdentifiabilityWarning)
+            res = fit_residual(problem, trajs, normalization="first",
+                               normalization_index=inputs.normalization_index,
+                               normalization_value=normalization_value,
+                               transversality=bool(inputs.end_mask.any()),
+                               final_time=inputs.final_time)
+        if not np.all(np.isfinite(res.weights)):
+            raise IOCSolveError("non-finite starting weights")
+        starts.append(("residual", np.asarray(res.weights, float),
+                       [cs.costate_at(g.t_nodes) for g, cs in zip(grids, res.costates)]))
+        fallback = "fallback (unit weights): the solve from the residual start did not " \
+                   "converge"
+    except Exception as exc:
+        fallback = f"fallback (unit weights): residual start failed: {exc}"
+    starts.append((fallback, unit, lambda: costates_for(unit)))   # only if tried
+    return starts
 
-    # (3) the full errors-in-variables problem, built once per structure
-    # (meshes, sample times, channels, conditions, IPOPT options) and cached
-    # on the problem with the data as parameters, solved from each start in
-    # turn until one converges.
+
+@dataclass
+class _Solution:
+    """Stage (3): the full problem's best solution and what produced it."""
+
+    success: bool
+    sol: dict        # IPOPT's solution (x, f, ...)
+    stats: dict      # IPOPT's stats
+    start: str       # kind of the start it came from
+    c0: np.ndarray   # the starting weights
+    tried: list      # one line per start tried
+    blocks: list     # the _Block of each observation
+    jac: object      # Function (w, params) -> Jacobians of misfit and constraints
+    pvals: np.ndarray
+    cached: bool     # whether the NLP came from the problem's cache
+
+
+def _solve(problem, inputs: _Inputs, grids, sigma, opts, fits, starts, nonnegative,
+           normalization_value, raise_on_failure) -> _Solution:
+    """Stage (3): the full errors-in-variables problem, from each start in turn.
+
+    Built once per structure (meshes, sample times, channels, conditions,
+    IPOPT options) and cached on the problem with the data as parameters,
+    solved from each start until one converges at the noise level.
+    """
+    k = problem.n_basis
+    data, end_mask, index = inputs.data, inputs.end_mask, inputs.normalization_index
+
     def build_full():
         c = ca.MX.sym("c", k)
         blocks = [_Block(problem, g, d, c, transversality=end_mask,
-                         free_final_time=free_final_time, optimality=True, input_reg=0.0)
+                         free_final_time=inputs.free_final_time, optimality=True, input_reg=0.0)
                   for g, d in zip(grids, data)]
         J = sum(b.sq for b in blocks) / sum(b.n_values for b in blocks)
         g_all = ca.vertcat(*[b.g for b in blocks])
@@ -612,20 +760,21 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         return blocks, w, params, g_all, solver, jac
 
     full_key = ("eiv", tuple(_structure_key(g, d) for g, d in zip(grids, data)),
-                tuple(bool(v) for v in end_mask), bool(free_final_time), _options_key(opts))
+                tuple(bool(v) for v in end_mask), bool(inputs.free_final_time),
+                _options_key(opts))
     (blocks, w, params, g_all, solver, jac), fresh = _cached_solver(problem, full_key,
                                                                     build_full)
-    built.append(fresh)
     pvals = np.concatenate([_Block.param_values(d, sigma) for d in data])
     lbx = np.full(w.shape[0], -np.inf)
     ubx = np.full(w.shape[0], np.inf)
     if nonnegative:
         lbx[:k] = 0.0
-    lbx[normalization_index] = ubx[normalization_index] = normalization_value
+    lbx[index] = ubx[index] = normalization_value
     tried, best = [], None
     for start_kind, c0, P0s in starts:
+        P0s = P0s() if callable(P0s) else P0s
         c0 = np.maximum(c0, 0.0) if nonnegative else np.asarray(c0, float).copy()
-        c0[normalization_index] = normalization_value
+        c0[index] = normalization_value
         w0 = np.concatenate([c0] + [np.concatenate([X.ravel(), U.ravel(), P.ravel()])
                                     for (X, U, _), P in zip(fits, P0s)])
         sol, st = solve_nlp(solver, x0=w0, p=pvals, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
@@ -639,15 +788,24 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         if ok and float(sol["f"]) <= ACCEPT_FIT:
             break
     success, sol, st, start_kind, c0 = best
+    if not success and raise_on_failure:
+        raise IOCSolveError(f"errors-in-variables IOC did not converge from any start: IPOPT "
+                            f"status {st.get('return_status', 'unknown')!r}; tried "
+                            f"{'; '.join(tried)}")
+    return _Solution(success, sol, st, start_kind, c0, tried, blocks, jac, pvals, not fresh)
+
+
+def _build_result(problem, inputs: _Inputs, sigma, init: _Initialization, solution: _Solution,
+                  options: dict, start_time: float) -> IOCResult:
+    """The estimated trajectories, their misfit, the weights' covariance and diagnostics."""
+    n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
+    index = inputs.normalization_index
+    sol, st, success = solution.sol, solution.stats, solution.success
     status = st.get("return_status", "unknown")
     wopt = np.asarray(sol["x"]).ravel()
     weights = wopt[:k].copy()
-    if not success and raise_on_failure:
-        raise IOCSolveError(f"errors-in-variables IOC did not converge from any start: IPOPT "
-                            f"status {status!r}; tried {'; '.join(tried)}")
-
     trajectories, per_obs, off = [], [], k
-    for b, d in zip(blocks, data):
+    for b, d in zip(solution.blocks, inputs.data):
         size = b.size(n, m)
         X, U, P = b.unpack(wopt[off: off + size], n, m)
         off += size
@@ -664,19 +822,19 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         per_obs.append(float(np.sum(((model - d.values) / sigma[d.channels]) ** 2)
                              / b.n_values))
     gof = float(sol["f"])
-    fixed = [normalization_index]
-    if nonnegative:    # a weight at its bound 0 is held there, like the normalized one
-        fixed += [j for j in range(k) if j != normalization_index and weights[j] <= 1e-9]
+    fixed = [index]
+    if options["nonnegative"]:    # a weight at its bound 0 is held there, like the normalized one
+        fixed += [j for j in range(k) if j != index and weights[j] <= 1e-9]
     try:
-        Jr, Jg = jac(wopt, pvals)
+        Jr, Jg = solution.jac(wopt, solution.pvals)
         unc = constrained_least_squares_covariance(_csc(Jr), _csc(Jg), fixed, range(k))
     except RuntimeError as exc:
         unc = WeightCovariance(np.full((k, k), np.nan), np.full(k, np.nan),
                                f"the Jacobians could not be evaluated: {exc}")
-    diag = _identifiability(problem, trajectories, normalization_index, normalization_value,
-                            bool(end_mask.any()), final_time)
+    diag = _identifiability(problem, trajectories, index, options["normalization_value"],
+                            bool(inputs.end_mask.any()), inputs.final_time)
     names = channel_names(n, m)
-    measured = sorted({int(ch) for d in data for ch in d.channels})
+    measured = sorted({int(ch) for d in inputs.data for ch in d.channels})
     return IOCResult(
         weights=weights, method="eiv", success=success,
         message=f"IPOPT: {status}", normalization="first",
@@ -688,17 +846,14 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         trajectories=trajectories,
         noise_levels={names[j]: float(sigma[j]) for j in measured},
         goodness_of_fit=gof, standard_errors=unc.standard_errors, covariance=unc.covariance,
-        options=dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
-                     normalization=normalization, normalization_index=normalization_index,
-                     normalization_value=normalization_value,
-                     nonnegative=nonnegative, transversality=transversality,
-                     final_time=final_time),
-        extra={"normalization_detail": f"c[{normalization_index}] = {normalization_value:g}",
-               "start": start_kind, "initial_weights": c0, "starts_tried": tried,
-               "solver_cached": not built[-1],
-               "initialization_solvers_cached": int(sum(not b for b in built[:-1])),
-               "initialization_failures": init_failures,
-               "initialization_regularization": init_regularization,
+        options=options,
+        extra={"normalization_detail": f"c[{index}] = {options['normalization_value']:g}",
+               "start": solution.start, "initial_weights": solution.c0,
+               "starts_tried": solution.tried,
+               "solver_cached": solution.cached,
+               "initialization_solvers_cached": int(sum(not b for b in init.built)),
+               "initialization_failures": init.failures,
+               "initialization_regularization": init.regularization,
                "standard_errors_message": unc.message})
 
 
