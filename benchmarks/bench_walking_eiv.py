@@ -66,11 +66,12 @@ def how_many_walks(walks):
                   + "  ".join(f"{v:8.4f}" for v in np.sqrt(np.diag(cov))))
         sd_pool = np.sqrt(np.diag(pooled_covariance(covs)))
         print(f"    all {len(walks)} pooled  " + "  ".join(f"{v:8.4f}" for v in sd_pool))
-        per_walk = sd_pool * np.sqrt(len(walks))      # the average walk's
-        for target in (0.10, 0.05):
-            need = np.ceil((per_walk / (target * MOMBAUR_WEIGHTS[1:])) ** 2).astype(int)
+        # Walks to gates spread like these: the pooled bound scales as
+        # 1/sqrt(walks) (information adds), so M walks give sd_pool sqrt(n/M).
+        for target in (0.05, 0.02, 0.01):
+            need = np.ceil(len(walks) * (sd_pool / (target * MOMBAUR_WEIGHTS[1:])) ** 2)
             print(f"    walks for an SD of {target:.0%} of each weight: "
-                  + ", ".join(f"{n} {k}" for n, k in zip(names, need)))
+                  + ", ".join(f"{n} {int(k)}" for n, k in zip(names, need)))
 
 
 def lab_walks(walks, rng):

@@ -57,8 +57,7 @@ EXPERIMENTS = {
                               10, 2, NOISE_METHODS),
     "table-4.1": _Spec(table_4_1, "walking paths of synthetic subjects, per-trajectory "
                        "and pooled fits (Table 4.1, figs. 4.2 / 4.3)", 3, 1,
-                       ("mombaur", "abbeel", "ratliff", "residual", "eiv"), ("walking",),
-                       ("mombaur", "abbeel", "ratliff", "residual")),
+                       ("mombaur", "abbeel", "ratliff", "residual", "eiv"), ("walking",)),
     "table-5.1": _Spec(table_5_1, "quadrotor: learning from demonstration against "
                        "time-optimal control (Table 5.1, figs. 5.2-5.6)", 1, 1,
                        ("residual", "eiv"), ("quadrotor",), ("residual",)),

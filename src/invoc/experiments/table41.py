@@ -17,7 +17,8 @@ and trajectory error ``integral ||[x; u]_pred - [x; u]_true||^2 dt`` in
 normalized time (the prediction's final time is its own).  The residual and
 the bi-level methods see smoothed, completed trajectories
 (:func:`~invoc.systems.walking.walk_from_samples`); the errors-in-variables
-method sees the raw position and heading samples.  A held-back walk (the
+method sees the raw position and heading samples (started from those smoothed
+walks, :func:`~invoc.systems.walking.fit_walks_eiv`).  A held-back walk (the
 subject's last) is predicted by every per-trajectory fit and by the pooled
 fit of the others: ``heldout_error`` (the claim of figs. 4.2 vs 4.3).
 """
