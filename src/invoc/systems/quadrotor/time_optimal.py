@@ -52,6 +52,7 @@ from .model import NOMINAL
 __all__ = ["PlanarModel", "BangBangSchedule", "propagate", "switching_time_optimization",
            "schedule_from_trajectory", "polish_schedule",
            "CostateFit", "fit_costates", "extremal", "refine", "planar_problem",
+           "SingularArcs", "singular_arcs",
            "ILCResult", "iterative_learning_control", "fly_schedule", "terminal_error"]
 
 
@@ -522,6 +523,63 @@ def refine(schedule: BangBangSchedule, x0, xf, model: PlanarModel = PlanarModel(
                          ipopt_options=opts)
 
 
+@dataclass
+class SingularArcs:
+    """Where a refined time-optimal trajectory's pitch rate leaves its bounds.
+
+    Attributes
+    ----------
+    intervals : list of (float, float)
+        Arcs on which ``|omega| < (1 - tol) omega_max``.
+    fraction : float
+        Share of ``[0, T]`` they cover.
+    pitch_deviation : float
+        Largest ``|theta - arctan(p3 / p4)|`` (eq. 5.27, costates of the
+        trajectory) inside the arcs, away from their ends by ``margin``, rad.
+    rate_deviation : float
+        Largest ``|omega - omega_singular|`` there (eq. 5.28 with ``c`` read
+        off the costates: ``c1 = p1, c2 = p2, c3 = p3 + c1 t, c4 = p4 + c2 t``),
+        rad/s.
+    """
+
+    intervals: list
+    fraction: float
+    pitch_deviation: float
+    rate_deviation: float
+
+
+def singular_arcs(traj, model: PlanarModel = PlanarModel(), *, tol: float = 0.02,
+                  margin: float = 0.05, samples: int = 2000) -> SingularArcs:
+    """Singular pitch arcs (eqs. 5.26-5.28) of a refined trajectory with costates.
+
+    Switching-time optimization (:func:`switching_time_optimization`,
+    :func:`polish_schedule`) parametrizes bang-bang schedules only; this
+    says whether the refined optimum has arcs it cannot represent and checks
+    them against the closed forms of the minimum principle: on a singular arc
+    ``p5 = 0`` and the pitch follows ``arctan(p3 / p4)``.
+    """
+    t = np.linspace(traj.t0, traj.tf, samples)
+    x, u, p = traj.state_at(t), traj.input_at(t), traj.costate_at(t)
+    inside = np.abs(u[:, 0]) < (1.0 - tol) * model.pitch_rate_max
+    edges = np.flatnonzero(np.diff(np.r_[0, inside.astype(int), 0]))
+    intervals = [(float(t[a]), float(t[b - 1])) for a, b in zip(edges[::2], edges[1::2])]
+    core = np.zeros_like(inside)
+    for a, b in intervals:
+        core |= (t > a + margin) & (t < b - margin)
+    if not core.any():
+        return SingularArcs(intervals, float(inside.mean()), float("nan"), float("nan"))
+    th = np.arctan2(p[:, 2], p[:, 3])
+    # The ratio fixes theta modulo pi; take the branch nearer the trajectory's.
+    d = np.angle(np.exp(1j * (x[:, 4] - th)))
+    d = np.minimum(np.abs(d), np.abs(np.angle(np.exp(1j * (x[:, 4] - th - np.pi)))))
+    c1, c2 = p[:, 0], p[:, 1]
+    c3, c4 = p[:, 2] + c1 * t, p[:, 3] + c2 * t
+    den = (c1 ** 2 + c2 ** 2) * t ** 2 - 2 * (c1 * c3 + c2 * c4) * t + c3 ** 2 + c4 ** 2
+    omega = (c3 * c2 - c1 * c4) / den
+    return SingularArcs(intervals, float(inside.mean()), float(d[core].max()),
+                        float(np.abs(u[core, 0] - omega[core]).max()))
+
+
 def _to_3d(x2: np.ndarray) -> np.ndarray:
     """A planar state ``(q1, q3, v1, v3, theta)`` as the 12-state of A.9 (y, roll, yaw 0)."""
     x = np.zeros(x2.shape[:-1] + (12,))
@@ -534,13 +592,16 @@ def _to_2d(x12: np.ndarray) -> np.ndarray:
 
 
 def fly_schedule(schedule: BangBangSchedule, vehicle, x0, model: PlanarModel = PlanarModel(),
-                 *, hold: float = 0.0, offsets=None):
+                 *, hold: float = 0.0, offsets=None, hold_at=None):
     """Fly a bang-bang schedule open loop on a 3-D vehicle (the ETH policy).
 
     The inner attitude loop tracks ``theta*(t)`` (the planar model's pitch)
     and the pitch rate ``omega(t)`` as rate set point, with roll and yaw held
-    at zero and the scheduled thrust; after ``T`` a position LQR holds the goal
-    for ``hold`` seconds (0: stop at ``T``).
+    at zero and the scheduled thrust; after ``T`` a position LQR holds
+    ``hold_at`` for ``hold`` seconds (0: stop at ``T``).  ``hold_at`` (3,)
+    defaults to where the schedule ends on the planar model; after ILC that
+    is not the goal (the switching times were adapted so that the *vehicle*
+    ends there), so pass the task's goal.
 
     Parameters
     ----------
@@ -565,7 +626,7 @@ def fly_schedule(schedule: BangBangSchedule, vehicle, x0, model: PlanarModel = P
         om, F = schedule.inputs([t], model)[0]
         return np.array([0.0, th, 0.0, 0.0, om, 0.0, F])
 
-    goal = _to_3d(xT)[:3]
+    goal = _to_3d(xT)[:3] if hold_at is None else np.asarray(hold_at, float).reshape(3)
     ctl = HierarchicalController(OpenLoopAttitude(sched, schedule.T,
                                                   goal if hold > 0 else None))
     start = _to_3d(x0)
