@@ -36,6 +36,24 @@ interval end nodes go to LAPACK (3000 unknowns, bandwidth 5).  What is left
 0.75 ms, residual rows 0.6 ms, condensation 1.3 ms, the two banded solves 1.2
 ms, residuals, QR, normalization and costate 1.5 ms.
 
+Profiled again with py-spy (issue 16, second session; shares of one
+unicycle fit of 6.3 ms at load 0.9): CasADi blocks and interpolants 0.94
+ms, building the residual rows ``A`` 0.9 ms and ``K = A^T A`` 0.35 ms, the
+condensation (batched 6 x 6 Cholesky entry by entry 0.5 ms, Schur
+complement 0.25 ms, banded assembly 0.2 ms, ``dpbtrf`` 0.17 ms) 1.15 ms, two
+solves 1.0 ms (``dpbtrs`` with four right-hand sides 0.2 ms each), two
+residual evaluations 0.5 ms, QR 0.12 ms, and in ``fit_residual`` validation,
+normalization and the costate interpolants 0.9 ms.  About a thousand NumPy
+calls per fit, most on arrays whose last axes have 3 to 12 entries, so the
+time is spread over many small passes rather than one hot loop.  Tried and
+dropped: forming ``K`` and ``G`` without the rows, from per-point Gram
+matrices and the node-basis tables in Kronecker form (two GEMMs over all
+intervals, point-major quadrature nodes): ``H`` and the costates agreed with
+the current code to 3e-14 (relative) on LQR, unicycle and elastica at four
+(degree, points) settings, but the fit was 20% slower, since the strided
+transposes that scatter the Kronecker products into the interval blocks
+cost more than the batched products they replace.
+
 Observations.  Forward solves are the slow part of making data, so the
 pooled unicycle set is built from ``--distinct`` (default 200) collocation
 solves from random initial states ``x0 ~ N(0, 5 I)`` with one set of true
