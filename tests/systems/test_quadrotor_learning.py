@@ -131,3 +131,35 @@ def test_eiv_on_positions_and_yaw_recovers_weights_within_standard_errors():
     for name in ("vx^2", "vz^2", "u2^2", "(u4-mg)^2", "(z-zg)^2"):
         j = Q.BASIS_NAMES.index(name)
         assert se[j] < 0.1 * D.PILOT_WEIGHTS[j], name
+
+
+#: The weights residual IOC learns from the five mismatched demonstrations of table-5.1
+#: (seed 0, completed): velocities and inputs at the floor, so torque is nearly free.
+LEARNED_5_1 = [1.0, 1.0, 0.03804, 0.1233, 0.03047, 3.804e-05, 3.804e-05, 3.804e-05, 3.804e-05,
+               0.001812, 0.001812, 3.804e-05, 3.804e-05, 3.804e-05, 3.804e-05, 3.804e-05]
+
+
+def test_exemplar_under_actuator_bounds_is_flyable_and_reaches_the_goal():
+    """A novel exemplar (5.2.3) of the learned cost from a perturbed start, under the
+    vehicle's actuator box: within the bounds at the nodes, through the dynamics check
+    (solve_forward raises otherwise), and the flight its inputs drive ends at the goal."""
+    from invoc.experiments.runner import unit_seed
+    lb, ub = Q.actuator_bounds()
+    mg = Q.NOMINAL.hover_thrust
+    np.testing.assert_allclose([lb[3], ub[3]], [0.5 * mg, 1.8 * mg])
+    prob = Q.problem(goal=D.GOAL, tf=D.HORIZON, terminal="fixed", input_bounds=(lb, ub))
+    rng = np.random.default_rng(unit_seed(0, 1, 0))  # table-5.1's exemplar 0
+    x0 = D.perturbed_starts(1, rng, position=0.3, yaw=0.2, velocity=0.2, attitude=0.05,
+                            rates=0.1)[0]
+    xf = Q.hover_state(D.GOAL)
+    tr = solve_forward(prob, LEARNED_5_1, x0, xf, intervals=30, degree=6,
+                       warm_start=Q.hover_guess(prob, x0, xf))
+    assert tr.stats.success and tr.stats.extra["dynamics_defect"] < 6e-2
+    u = tr.u[1:]  # the Radau points (the input at t0 is the interpolant's extrapolation)
+    assert np.all(u >= lb - 1e-6) and np.all(u <= ub + 1e-6)
+    assert np.isclose(u[:, 3].max(), ub[3], rtol=1e-3)  # the box is active, not idle
+    # Its inputs, integrated open loop through the vehicle model, end at the goal (the
+    # unbounded optimum fails the dynamics check above: solve_forward raises).
+    sol = solve_ivp(lambda t, x: Q.dynamics(x, tr.input_at(t)), (0.0, D.HORIZON), x0,
+                    rtol=1e-8, atol=1e-10)
+    assert np.linalg.norm(sol.y[:3, -1] - D.GOAL) < 0.05

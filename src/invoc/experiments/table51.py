@@ -218,6 +218,8 @@ def _exemplar_unit(unit: dict) -> dict:
     from ..systems import quadrotor as Q
     from ..systems.quadrotor import demonstrations as D
     prob, goal, tf = _task()
+    if unit.get("input_bounds") is not None:
+        prob = Q.problem(goal=goal, tf=tf, terminal="fixed", input_bounds=unit["input_bounds"])
     xf = Q.hover_state(goal)
     if unit["index"] == "nominal":
         x0 = Q.hover_state()
@@ -225,10 +227,30 @@ def _exemplar_unit(unit: dict) -> dict:
         rng = np.random.default_rng(unit_seed(unit["seed"], _EXEMPLAR, unit["index"]))
         x0 = D.perturbed_starts(1, rng, position=0.3, yaw=0.2, velocity=0.2, attitude=0.05,
                                 rates=0.1)[0]
-    # A failed solve raises: the runner records the unit as failed with its reason.
+    # From exact hover (the nominal start) the hover guess is a symmetric point the bounded
+    # solve does not leave (1000 IPOPT iterations); warm-started from exemplar 0's flight it
+    # converges in a few seconds.  A failed solve raises: the runner records the unit as
+    # failed with its reason.
+    warm = (_trajectory(unit["warm_start"]) if unit.get("warm_start") is not None
+            else Q.hover_guess(prob, x0, xf))
     tr = solve_forward(prob, np.asarray(unit["weights"]), x0, xf, intervals=30, degree=6,
-                       warm_start=Q.hover_guess(prob, x0, xf))
-    return {"trajectory": _samples(tr), "summary": _planned_summary(tr, goal)}
+                       warm_start=warm)
+    return {"trajectory": _samples(tr), "summary": _planned_summary(tr, goal),
+            "dynamics_defect": float(tr.stats.extra.get("dynamics_defect", np.nan))}
+
+
+def _exemplar_bounds(spec):
+    """``exemplar_input_bounds`` of :func:`table_5_1` as JSON lists (or None)."""
+    from ..systems.quadrotor import actuator_bounds
+    if spec is None:
+        return None
+    if isinstance(spec, str):
+        if spec != "vehicle":
+            raise ValueError(f"exemplar_input_bounds must be 'vehicle', None or (lower, upper), "
+                             f"got {spec!r}")
+        spec = actuator_bounds()
+    lb, ub = (np.asarray(b, float).reshape(4) for b in spec)
+    return [lb.tolist(), ub.tolist()]
 
 
 def _plan(model, seed: int, quick: bool) -> dict:
@@ -427,7 +449,7 @@ class _Stages:
 
 def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("residual",),
               jobs: int = 1, seed: int = 0, quick: bool = False,
-              progress: bool = True) -> pd.DataFrame:
+              exemplar_input_bounds="vehicle", progress: bool = True) -> pd.DataFrame:
     """Run (or resume) the chapter-5 comparison; writes tables, reports and figures to ``out``.
 
     ``trials`` scales the number of starts of the Table 5.1 flights (20 per
@@ -437,6 +459,19 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
     mode runs it only with ``"eiv"`` in ``methods``.  ``jobs`` processes run
     the units of each stage; finished units are kept in ``out/results.sqlite``
     and read back when the same command runs again.
+
+    ``exemplar_input_bounds``: the input box under which the novel exemplars
+    (5.2.3) are forward-solved with the learned cost.  ``"vehicle"``
+    (default): :func:`invoc.systems.quadrotor.actuator_bounds`, the thrust
+    range of eq. (5.17) and the torques one rotor pair can deliver.  The
+    reason: the learned cost barely penalizes torque, and its unconstrained
+    optimum starts with a torque impulse (a refined mesh resolves one with
+    about 30 times the hover thrust and 200 N m: optimal for that cost, not
+    flyable, and without refinement every solve fails the forward solvers'
+    dynamics check), so no exemplar reaches the policy fit.  A demonstrator
+    solving for exemplars solves under the actuator limits it flies with.
+    ``None``: unbounded (the dissertation's formulation); or a
+    ``(lower, upper)`` pair of (4,) arrays.
 
     Returns one row per Table 5.1 flight (``method``, ``start``, ``x0_error``,
     ``xf_error``, ``xf_error_T``, ``status``); ``attrs["markdown"]`` holds the
@@ -502,9 +537,14 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
         f"error {ilc['error_norms'][0]:.3f} -> {ilc['error_norms'][-1]:.3f}")
 
     # 3. Novel exemplars with the learned cost (and its flight from the nominal start).
-    idx = list(range(cfg["exemplars"])) + ["nominal"]
-    s3 = stages.run([{"key": f"exemplar/{k}", "kind": "exemplar", "index": k,
-                      "weights": ioc["learned"], **base} for k in idx])
+    ex_bounds = _exemplar_bounds(exemplar_input_bounds)
+    ex = {"kind": "exemplar", "weights": ioc["learned"], "input_bounds": ex_bounds, **base}
+    s3 = stages.run([{"key": f"exemplar/{k}", "index": k, **ex}
+                     for k in range(cfg["exemplars"])])
+    first = s3["exemplar/0"]
+    s3.update(stages.run([{"key": "exemplar/nominal", "index": "nominal", **ex,
+                           "warm_start": (first["trajectory"] if first["status"] == "ok"
+                                          else None)}]))
     exemplars = [s3[f"exemplar/{k}"] for k in range(cfg["exemplars"])]
     ok_ex = [e for e in exemplars if e["status"] == "ok"]
     failed = len(exemplars) - len(ok_ex)
@@ -579,6 +619,8 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
     R = {"cfg": cfg, "quick": quick, "n": cfg["starts"], "mean": mean, "T_end_error": T_end_error,
          "failed_flights": int((df["status"] != "ok").sum()), "plan": plan, "ilc": ilc,
          "ioc": ioc, "demos": demos, "exemplars_ok": len(ok_ex), "exemplars_failed": failed,
+         "exemplar_bounds": ex_bounds,
+         "exemplar_bounds_vehicle": isinstance(exemplar_input_bounds, str),
          "exemplar_failure": next((str(e.get("reason")) for e in exemplars
                                    if e["status"] != "ok"), None),
          "policy": pol, "nominal": nominal, "intent": s1["intent/nominal"],
@@ -594,7 +636,8 @@ def table_5_1(out: str, *, trials: int = 1, systems=("quadrotor",), methods=("re
                "certified": plan["certified"], "ilc_error_norms": ilc["error_norms"],
                "ilc_position_errors": ilc["position_errors"], "gains": gains,
                "r_squared": pol.r_squared.tolist(), "residual_weights": ioc["weights"],
-               "learned_weights": ioc["learned"],
+               "learned_weights": ioc["learned"], "exemplar_input_bounds": ex_bounds,
+               "exemplars_ok": len(ok_ex), "exemplars_failed": failed,
                "flight_times": {"new": nominal["new"]["summary"],
                                 "time-optimal": nominal["time-optimal"]["summary"],
                                 "intent": R["intent"].get("summary"),
@@ -701,7 +744,13 @@ def _markdown(R: dict) -> str:
               + (f"; the first: {textwrap.shorten(R['exemplar_failure'], 240)}"
                  if R["exemplar_failure"] else "") + ")"
               + ("; the policy is fitted to the reconstructed demonstrations alone"
-                 if not R["exemplars_ok"] else ""),
+                 if not R["exemplars_ok"] else "; the policy is fitted to them and the "
+                 "reconstructed demonstrations"),
+              "- exemplar input bounds (tau_x, tau_y, tau_z in N m, T in N): "
+              + ("none" if R["exemplar_bounds"] is None else
+                 "[" + ", ".join(f"{a:.3g}..{b:.3g}" for a, b in zip(*R["exemplar_bounds"]))
+                 + "]" + (" (the vehicle's actuator limits, `actuator_bounds`)"
+                          if R["exemplar_bounds_vehicle"] else "")),
               "- PD gains K1..K9 (K7 unused): "
               + ", ".join(f"{v:.3g}" for v in R["policy"].policy.gains)
               + "; R^2 of a_x, a_y, a_z, psi'': "

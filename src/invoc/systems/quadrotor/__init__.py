@@ -18,7 +18,7 @@ from .control import (HierarchicalController, OpenLoopAttitude, PDPolicy, Positi
                       attitude_setpoints, double_integrator_gains, lqr_gain)
 from .flatness import FlatOutputSplines, flat_map, flat_trajectory, from_flat_outputs
 from .model import (BASIS_NAMES, INPUT_NAMES, NOMINAL, STATE_NAMES, QuadrotorParameters,
-                    dynamics, euler_rate_matrix, hover_guess, hover_input, hover_state, mixing_matrix,
+                    actuator_bounds, dynamics, euler_rate_matrix, hover_guess, hover_input, hover_state, mixing_matrix,
                     problem, rotation)
 from .simulate import Flight, simulate
 from .vehicle import MISMATCH, Gusts, Vehicle, mismatched_vehicle, nominal_vehicle
@@ -26,7 +26,7 @@ from .vehicle import MISMATCH, Gusts, Vehicle, mismatched_vehicle, nominal_vehic
 __all__ = ["problem", "from_flat_outputs", "flat_trajectory", "flat_map", "FlatOutputSplines",
            "QuadrotorParameters", "NOMINAL", "STATE_NAMES", "INPUT_NAMES", "BASIS_NAMES",
            "dynamics", "rotation", "euler_rate_matrix", "hover_state", "hover_input", "hover_guess",
-           "mixing_matrix", "Vehicle", "Gusts", "MISMATCH", "nominal_vehicle",
+           "mixing_matrix", "actuator_bounds", "Vehicle", "Gusts", "MISMATCH", "nominal_vehicle",
            "mismatched_vehicle", "HierarchicalController", "PositionLQR", "PDPolicy",
            "OpenLoopAttitude", "attitude_setpoints", "lqr_gain", "double_integrator_gains",
            "Flight", "simulate"]

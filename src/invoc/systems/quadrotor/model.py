@@ -31,7 +31,7 @@ from ...problem import OptimalControlProblem
 
 __all__ = ["QuadrotorParameters", "NOMINAL", "STATE_NAMES", "INPUT_NAMES", "BASIS_NAMES",
            "problem", "dynamics", "rotation", "euler_rate_matrix", "hover_state",
-           "hover_input", "mixing_matrix", "hover_guess"]
+           "hover_input", "mixing_matrix", "hover_guess", "actuator_bounds"]
 
 STATE_NAMES = ("x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "p", "q", "r")
 INPUT_NAMES = ("u1", "u2", "u3", "u4")
@@ -99,6 +99,37 @@ def mixing_matrix(params: QuadrotorParameters = NOMINAL) -> np.ndarray:
                      [l * kF[0], 0.0, -l * kF[2], 0.0],
                      [-kM[0], kM[1], -kM[2], kM[3]],
                      kF])
+
+
+def actuator_bounds(params: QuadrotorParameters = NOMINAL, *, thrust=(0.5, 1.8),
+                    differential: float = 0.25) -> tuple[np.ndarray, np.ndarray]:
+    """A box on ``u = (tau_x, tau_y, tau_z, T)`` that the vehicle's rotors can deliver.
+
+    Collective thrust ``T`` between ``thrust[0]`` and ``thrust[1]`` times the
+    hover thrust (default: the range of eq. (5.17) that the time-optimal
+    baseline uses); roll and pitch torques up to ``l * differential * m g``
+    and yaw torque up to ``k_M / k_F * differential * m g``: a thrust
+    difference of ``differential * m g`` across one rotor pair (through the
+    mixing ``W`` of :func:`mixing_matrix`).  With the default 0.25 at hover
+    thrust the two rotors of the pair deliver 0.375 and 0.125 m g, inside
+    ``[0, thrust[1] / 4]`` per rotor.  The box is on ``u`` (what the
+    collocation solver bounds); it is not the exact polytope ``W sigma^2``
+    with bounded rotor speeds, whose torque range depends on ``T``.
+
+    Returns ``(lower, upper)``, each (4,), for :func:`problem`'s ``input_bounds``.
+
+    >>> lb, ub = actuator_bounds()
+    >>> bool(lb[3] < hover_input()[3] < ub[3])
+    True
+    """
+    lo, hi = (float(v) for v in thrust)
+    if not 0.0 <= lo < 1.0 < hi or not differential > 0:
+        raise ValueError("need 0 <= thrust[0] < 1 < thrust[1] (multiples of the hover thrust) "
+                         f"and differential > 0, got thrust={thrust}, differential={differential}")
+    mg = params.hover_thrust
+    kr = float(np.min(np.asarray(params.k_moment, float) / np.asarray(params.k_thrust, float)))
+    tau = np.array([params.arm, params.arm, kr]) * differential * mg
+    return np.array([*-tau, lo * mg]), np.array([*tau, hi * mg])
 
 
 def rotation(phi, theta, psi, lib=np):
