@@ -17,7 +17,8 @@ and trajectory error ``integral ||[x; u]_pred - [x; u]_true||^2 dt`` in
 normalized time (the prediction's final time is its own).  The residual and
 the bi-level methods see smoothed, completed trajectories
 (:func:`~invoc.systems.walking.walk_from_samples`); the errors-in-variables
-method sees the raw position and heading samples.  A held-back walk (the
+method sees the raw position and heading samples (started from those smoothed
+walks, :func:`~invoc.systems.walking.fit_walks_eiv`).  A held-back walk (the
 subject's last) is predicted by every per-trajectory fit and by the pooled
 fit of the others: ``heldout_error`` (the claim of figs. 4.2 vs 4.3).
 """
@@ -73,8 +74,6 @@ def _options(method: str, quick: bool) -> dict:
         return {"max_iterations": 5 if quick else 15, "initial_weights": np.ones(5)}
     if method == "ratliff":
         return {"max_iterations": 5 if quick else 15, "initial_weights": np.ones(5)}
-    if method == "eiv":
-        return {"noise_levels": [0.01, 0.01, 0.01] + [1.0] * 6}
     return {}
 
 
@@ -84,7 +83,13 @@ def _fit(problem, method, smoothed, samples, quick):
     start = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", IdentifiabilityWarning)
-        res = fit(problem, data, method=method, **_options(method, quick))
+        if method == "eiv":
+            # The walking start (smoothed walks, unit weights, a mesh sized
+            # to the walks, c >= 0): see systems.walking.fit_walks_eiv.
+            from ..systems.walking import fit_walks_eiv
+            res = fit_walks_eiv(problem, data)
+        else:
+            res = fit(problem, data, method=method, **_options(method, quick))
         if method == "residual" and np.any(res.weights <= 0):
             # On noisy walks a weight can come out negative, which makes the
             # forward problem unbounded: refit with nonnegative weights.
