@@ -39,8 +39,8 @@ import textwrap
 import numpy as np
 import pandas as pd
 
-from .._files import atomic_write
 from ..observe.plot import save_figure
+from .common import write_text
 from .runner import run_units, unit_seed
 from .store import ResultStore, config_hash
 
@@ -678,10 +678,7 @@ def _distance_at(t, pos, T: float, goal) -> float:
 
 def _write(out, name, text, artifacts):
     """Write ``out/name`` atomically (nothing half-written after an interruption)."""
-    path = os.path.join(out, name)
-    with atomic_write(path, "w") as fh:
-        fh.write(text)
-    artifacts.append(path)
+    artifacts.append(write_text(os.path.join(out, name), text))
 
 
 def _markdown(R: dict) -> str:
