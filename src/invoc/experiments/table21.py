@@ -171,14 +171,24 @@ def table_2_1(out: str, *, trials: int = 50, systems=SYSTEMS, methods=METHODS, j
 
     Parameters
     ----------
+    out : str
+        Output folder (its ``results.sqlite`` keeps every finished unit).
+    trials, systems, methods, jobs, seed, quick, progress
+        As every experiment (:func:`invoc.experiments.run_experiment`).
     protocol : {"dissertation", "improved"}
         See :mod:`invoc.experiments.protocols`.  Default: the dissertation's.
 
-    Returns one row per (system, trial, method) with the metrics.  Writes
-    ``table-2.1-PROTOCOL.md`` and ``table-2.1-PROTOCOL.csv`` (per cell our
-    mean / median and, in parentheses, the dissertation's published mean),
-    and ``table-2.1.md``: every protocol whose CSV is in ``out``, side by
-    side with the published means (:func:`markdown_protocols`), with their
+    Returns
+    -------
+    pandas.DataFrame
+        One row per (system, trial, method) with the metrics.
+
+    Notes
+    -----
+    Writes ``table-2.1-PROTOCOL.md`` and ``table-2.1-PROTOCOL.csv`` (per
+    cell our mean / median and, in parentheses, the published mean), and
+    ``table-2.1.md`` with every protocol whose CSV is in ``out`` side by
+    side with the published means (:func:`markdown_protocols`), their
     summaries in ``table-2.1.csv`` (column ``protocol``).
     """
     protocol = get_protocol(protocol).name
