@@ -33,7 +33,7 @@ METRICS = ("computation", "cpu_time", "forward_problems", "parameter_error", "fe
 #: ``computation`` is the wall time of the fit (the published measure);
 #: ``cpu_time`` the CPU time of the whole unit (fit and predictions), the
 #: honest measure on a shared machine (the dissertation gives none).
-METRIC_LABELS = {"computation": "computation (s)", "cpu_time": "unit CPU time (s)",
+METRIC_LABELS = {"computation": "computation (s)", "cpu_time": "computation, unit CPU (s)",
                  "forward_problems": "forward problems",
                  "parameter_error": "parameter error", "feature_error": "feature error",
                  "trajectory_error": "trajectory error"}
