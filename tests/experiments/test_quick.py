@@ -44,13 +44,15 @@ def test_fig_2_9_quick(tmp_path):
                         systems=["lqr", "unicycle"], progress=False)
     assert os.path.exists(os.path.join(out, "fig-2.9.png"))
     assert (df["status"] == "ok").all()
+    means = df.groupby(["system", "mode", "value"])["parameter_error"].mean()
     for system in ("lqr", "unicycle"):
         for mode in ("period", "noise"):
-            sub = df[(df["system"] == system) & (df["mode"] == mode)].sort_values("value")
-            err = sub["parameter_error"].to_numpy()
+            err = means[(system, mode)].sort_index().to_numpy()
             assert np.all(np.isfinite(err)) and err[0] < err[-1]
-    noisy = df[df["mode"] == "noise"]
-    assert noisy["parameter_error"].max() < 1e-2
+    # At noise 1e-4 of the range every trial is learned closely; at 1e-2 some
+    # trials are not (LQR trial 1: 0.16), which is why the figure averages.
+    low = df[(df["mode"] == "noise") & (df["value"] == 1e-4)]
+    assert low["parameter_error"].max() < 1e-6
 
 
 def test_unknown_names_rejected(tmp_path):

@@ -16,10 +16,10 @@ import pandas as pd
 
 from .common import COLORS, METHODS, SYSTEMS
 from .discrete import fig_c_4, quadrotor_discrete, table_c_1
-from .figures import (NOISE_METHODS, fig_2_5, fig_2_6, fig_2_7, fig_2_8, fig_2_9,
-                      noise_robustness, scaling)
+from .figures import NOISE_METHODS, fig_2_5, fig_2_6, noise_robustness, scaling
 from .rod import fig_3_4, table_3_1, table_3_2
 from .runner import backend as backend_context
+from .sweeps import SWEEP_METHODS, fig_2_7, fig_2_8, fig_2_9
 from .table21 import table_2_1
 from .table41 import table_4_1
 from .table51 import table_5_1
@@ -46,11 +46,11 @@ EXPERIMENTS = {
     "fig-2.6": _Spec(fig_2_6, "convergence histories of the iterative methods "
                      "(runs or reuses table-2.1's trials)", 50, 2),
     "fig-2.7": _Spec(fig_2_7, "cost perturbed by a Fourier basis (eq. 2.39), "
-                     "magnitude swept", 1, 1),
-    "fig-2.8": _Spec(fig_2_8, "inaccurate dynamics (A + A_p, speed 1 + eps, "
-                     "length 1 + eps), swept", 1, 1),
+                     "magnitude swept; mean and min-max over trials (directions of d)", 10, 2),
+    "fig-2.8": _Spec(fig_2_8, "inaccurate dynamics (A + A_p, speed 1 + eps, rod "
+                     "length 1 + eps), swept; mean and min-max over trials", 10, 2),
     "fig-2.9": _Spec(fig_2_9, "sampled then noisy observations rebuilt by smoothing "
-                     "splines", 1, 1),
+                     "splines; mean and min-max over trials", 10, 2, SWEEP_METHODS),
     "scaling": _Spec(scaling, "fit time against the number of observations", 1, 1),
     "noise-robustness": _Spec(noise_robustness, "parameter error against noise: "
                               "residual, errors-in-variables and bi-level methods (unicycle)",

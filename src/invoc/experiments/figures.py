@@ -1,4 +1,4 @@
-"""Figures 2.5-2.9 and the scaling study of chapter 2.
+"""Figures 2.5 and 2.6, the scaling study and the noise robustness of chapter 2.
 
 Every experiment here is a list of units (one method at one sweep value on
 one system) run by :func:`~invoc.experiments.runner.run_units`, so it resumes
@@ -8,20 +8,7 @@ Choices the text leaves open, recorded here:
 * fig-2.5: the walk-through's three cost functions are those of
   :func:`invoc.systems.walkthrough_trials` (the figure's values are not in
   the text).
-* fig-2.7: one boundary condition per system (trial 0 of the seed); ``d``
-  has a uniformly random direction and norm ``||d||`` swept; LQR and
-  unicycle use the Fourier basis (2.39) with frequencies 1 and 2 on each
-  component of ``[x; u]``; the elastica adds the next two orders of its own
-  basis (2.50).  Perturbed observations come from collocation on a 40 x 9
-  mesh (relative cost accuracy about 1e-10, which floors the errors at the
-  smallest perturbations, as the forward solver did in the dissertation).
-* fig-2.8: LQR ``A + A_p`` with ``A_p`` N(0,1) scaled to spectral radius
-  ``eps``; unicycle speed and elastica length ``1 + eps`` with
-  ``eps ~ U(0, delta)``; ``delta`` swept.
-* fig-2.9: (a) exact samples at period ``h`` rebuilt by interpolating cubic
-  splines; (b) period 1% of tf, Gaussian noise with standard deviation
-  ``sigma`` times each channel's range, rebuilt by smoothing splines with
-  the smoothing chosen by generalized cross-validation.
+* fig-2.7, fig-2.8, fig-2.9: :mod:`invoc.experiments.sweeps`.
 * scaling: one LQR 5x3 system and true weights (trial 0), M initial states;
   the bi-level methods are run up to M = 10 (their cost is M forward solves
   per iteration).
@@ -30,34 +17,19 @@ Choices the text leaves open, recorded here:
 from __future__ import annotations
 
 import os
-from functools import lru_cache
 
 import numpy as np
 import pandas as pd
 
+from .._files import atomic_write
 from ..systems import perfect_observation, walkthrough_trials
 from .common import COLORS, LABELS, SYSTEM_LABELS, draw_trial, fit_and_evaluate
 from .runner import run_units, unit_seed
 from .store import ResultStore
 
-__all__ = ["fig_2_5", "fig_2_6", "fig_2_7", "fig_2_8", "fig_2_9", "scaling"]
+__all__ = ["fig_2_5", "fig_2_6", "scaling", "noise_robustness"]
 
 ITERATIVE = ("mombaur", "abbeel", "ratliff")
-
-#: Caps on the bi-level methods in the fig-2.7 and fig-2.9 sweeps: Mombaur's
-#: search on noisy elastica observations, where many forward solves fail
-#: (each failure spending IPOPT's full iteration budget), ran for more than
-#: ten minutes per unit; 300 evaluations and 200 IPOPT iterations per forward
-#: solve bound it without changing the converged results elsewhere.
-SWEEP_CAPS = {"mombaur": {"max_evaluations": 300}}
-SWEEP_FORWARD = {"ipopt_options": {"max_iter": 200}}
-
-
-def _sweep_options(method: str, quick: bool) -> dict:
-    if method == "residual":
-        return {}
-    caps = {} if quick else SWEEP_CAPS.get(method, {})    # quick mode's caps are smaller
-    return {**caps, "forward_options": SWEEP_FORWARD}
 
 
 def _pyplot():
@@ -84,43 +56,16 @@ def _run(name, out, config, units, worker, jobs, progress):
 
 
 def _save(fig, out, name, df):
+    """``name``.png, written atomically (an interrupted save leaves the old file)."""
     path = os.path.join(out, f"{name}.png")
-    fig.savefig(path, dpi=130, bbox_inches="tight")
+    with atomic_write(path) as fh:
+        fig.savefig(fh, format="png", dpi=130, bbox_inches="tight")
     df.attrs.setdefault("artifacts", []).append(path)
     return path
 
 
 def _ok(df):
     return df[df["status"] == "ok"] if "status" in df else df
-
-
-def _sweep_plot(df, out, name, param, xlabel, metrics, systems, methods, title):
-    """One column per system, one row per metric, one line per method (log-log)."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(len(metrics), len(systems), figsize=(4.2 * len(systems),
-                                                                  3.3 * len(metrics)),
-                             squeeze=False)
-    ok = _ok(df)
-    for j, system in enumerate(systems):
-        for i, (metric, label) in enumerate(metrics):
-            ax = axes[i, j]
-            for method in methods:
-                sub = ok[(ok["system"] == system) & (ok["method"] == method)]
-                if sub.empty:
-                    continue
-                g = sub.groupby(param)[metric].mean()
-                g = g[np.isfinite(g) & (g > 0)]
-                ax.loglog(g.index, g.values, "o-", color=COLORS[method], label=LABELS[method])
-            ax.set_xlabel(xlabel)
-            ax.set_ylabel(label)
-            _log_axes(ax)
-            if i == 0:
-                ax.set_title(SYSTEM_LABELS.get(system, system))
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    _save(fig, out, name, df)
-    plt.close(fig)
 
 
 # ----------------------------------------------------------------- fig 2.5
@@ -224,167 +169,6 @@ def fig_2_6(out, *, trials, systems, methods, jobs, seed, quick, progress):
     _save(fig, out, "fig-2.6", df)
     plt.close(fig)
     df.attrs.pop("markdown", None)
-    return df
-
-
-# ----------------------------------------------------------------- fig 2.7
-@lru_cache(maxsize=16)
-def _perturbed_observation(system, seed, magnitude):
-    from ..forward import solve_forward
-    from ..systems.perturbations import (elastica_higher_order_terms,
-                                         fourier_perturbation_basis, random_perturbation,
-                                         with_perturbed_cost)
-    trial, nominal = draw_trial(system, seed, 0)
-    p = trial.problem
-    if system == "elastica":
-        rho, size = elastica_higher_order_terms(p.n_basis)
-    else:
-        rho, size = fourier_perturbation_basis(p.n_states, p.n_inputs)
-    d = random_perturbation(np.random.default_rng(unit_seed(seed, 7, size)), size, magnitude)
-    true_problem = with_perturbed_cost(p, rho)
-    w = np.concatenate([trial.weights, d])
-    xf = trial.xf if p.terminal == "fixed" else None
-    # The direct method on a fine mesh, not the indirect one: with 17-33
-    # basis functions the BVP of the perturbed LQR needed meshes that took up
-    # to 6 minutes per observation, and large perturbations of the terms in
-    # u make H non-convex in u, where the indirect method cannot eliminate u.
-    obs = solve_forward(true_problem, w, trial.x0, xf, intervals=40, degree=9,
-                        warm_start=nominal)
-    kind = "collocation 40x9"
-    return trial, obs, kind
-
-
-def _perturbation_worker(unit):
-    trial, obs, kind = _perturbed_observation(unit["system"], unit["seed"], unit["magnitude"])
-    rec = fit_and_evaluate(trial.problem, [obs], unit["method"], trial.weights,
-                           quick=unit["quick"], seed=unit["seed"], system=unit["system"],
-                           options=_sweep_options(unit["method"], unit["quick"]))
-    rec["observation"] = kind
-    return rec
-
-
-def _grid(quick, full, fast):
-    return list(fast if quick else full)
-
-
-def fig_2_7(out, *, trials, systems, methods, jobs, seed, quick, progress):
-    """Feature and trajectory error against the perturbation size ``||d||`` (fig. 2.7)."""
-    mags = _grid(quick, np.logspace(-4, 0, 5), [1e-3, 1e-1])
-    units = [{"key": f"{s}/{m}/{v:.3e}", "system": s, "method": m, "magnitude": float(v),
-              "seed": seed, "quick": quick} for s in systems for v in mags for m in methods]
-    config = {"systems": list(systems), "methods": list(methods), "mags": mags, "seed": seed,
-              "quick": quick, "caps": [SWEEP_CAPS, SWEEP_FORWARD]}
-    df = _run("fig-2.7", out, config, units, _perturbation_worker, jobs, progress)
-    _sweep_plot(df, out, "fig-2.7", "magnitude", "perturbation ||d||",
-                [("feature_error", "feature error"), ("trajectory_error", "trajectory error")],
-                systems, methods, "Perturbed cost (eqs. 2.38-2.39)")
-    return df
-
-
-# ----------------------------------------------------------------- fig 2.8
-def _inaccurate_observation(system, seed, delta):
-    from ..forward import solve_forward
-    from ..systems import elastica, linear_quadratic, unicycle
-    trial, nominal = draw_trial(system, seed, 0)
-    r = np.random.default_rng(unit_seed(seed, 8, int(round(1e6 * delta))))
-    if system == "lqr":
-        Ap = r.normal(size=trial.extra["A"].shape)
-        Ap *= delta / np.max(np.abs(np.linalg.eigvals(Ap)))
-        true = linear_quadratic(trial.extra["A"] + Ap, trial.extra["B"], trial.problem.tf)
-        return trial, solve_forward(true, trial.weights, trial.x0, method="riccati")
-    eps = delta * r.uniform()
-    if system == "unicycle":
-        true = unicycle(trial.problem.tf, speed=1.0 + eps)
-        xf = None
-    else:
-        true = elastica(trial.problem.n_basis, length=1.0 + eps)
-        xf = trial.xf
-    seed_traj = solve_forward(true, trial.weights, trial.x0, xf, warm_start=nominal)
-    return trial, solve_forward(true, trial.weights, trial.x0, xf, method="indirect",
-                                warm_start=seed_traj)
-
-
-def _dynamics_worker(unit):
-    trial, obs = _inaccurate_observation(unit["system"], unit["seed"], unit["delta"])
-    return fit_and_evaluate(trial.problem, [obs], unit["method"], trial.weights,
-                            quick=unit["quick"], seed=unit["seed"], system=unit["system"])
-
-
-def fig_2_8(out, *, trials, systems, methods, jobs, seed, quick, progress):
-    """Trajectory prediction error under inaccurate dynamics (fig. 2.8)."""
-    deltas = _grid(quick, np.logspace(-4, -1, 4), [1e-3, 1e-1])
-    units = [{"key": f"{s}/{m}/{v:.3e}", "system": s, "method": m, "delta": float(v),
-              "seed": seed, "quick": quick} for s in systems for v in deltas for m in methods]
-    config = {"systems": list(systems), "methods": list(methods), "deltas": deltas,
-              "seed": seed, "quick": quick}
-    df = _run("fig-2.8", out, config, units, _dynamics_worker, jobs, progress)
-    _sweep_plot(df, out, "fig-2.8", "delta", "model perturbation size",
-                [("trajectory_error", "trajectory error"), ("parameter_error", "parameter error")],
-                systems, methods, "Inaccurate dynamics (section 2.4.3)")
-    return df
-
-
-# ----------------------------------------------------------------- fig 2.9
-def _sampled_worker(unit):
-    from ..observe import from_samples, sample_trajectory
-    trial, obs = draw_trial(unit["system"], unit["seed"], 0)
-    span = obs.tf - obs.t0
-    if unit["mode"] == "period":
-        smp = sample_trajectory(obs, unit["value"] * span)
-        smoothing = 0.0
-    else:
-        ranges = np.ptp(np.hstack([obs.x, obs.u]), axis=0)
-        smp = sample_trajectory(obs, 0.01 * span, noise_std=unit["value"] * ranges,
-                                seed=unit_seed(unit["seed"], 9, int(round(1e9 * unit["value"]))))
-        smoothing = "auto"
-    n = trial.problem.n_states
-    rebuilt = from_samples(smp.t, smp.values[:, :n], smp.values[:, n:], problem=trial.problem,
-                           smoothing=smoothing)
-    return fit_and_evaluate(trial.problem, [rebuilt], unit["method"], trial.weights,
-                            quick=unit["quick"], seed=unit["seed"], system=unit["system"],
-                            evaluate_on=[obs], options=_sweep_options(unit["method"], unit["quick"]))
-
-
-def fig_2_9(out, *, trials, systems, methods, jobs, seed, quick, progress):
-    """Parameter error against sample period (a) and noise level (b) (fig. 2.9)."""
-    periods = _grid(quick, [0.001, 0.0025, 0.01, 0.025], [0.002, 0.02])
-    noises = _grid(quick, [1e-4, 1e-3, 1e-2, 5e-2], [1e-4, 1e-2])
-    units = []
-    for s in systems:
-        for m in methods:
-            units += [{"key": f"{s}/{m}/period/{v:g}", "system": s, "method": m,
-                       "mode": "period", "value": float(v), "seed": seed, "quick": quick}
-                      for v in periods]
-            units += [{"key": f"{s}/{m}/noise/{v:g}", "system": s, "method": m,
-                       "mode": "noise", "value": float(v), "seed": seed, "quick": quick}
-                      for v in noises]
-    config = {"systems": list(systems), "methods": list(methods), "periods": periods,
-              "noises": noises, "seed": seed, "quick": quick,
-              "caps": [SWEEP_CAPS, SWEEP_FORWARD]}
-    df = _run("fig-2.9", out, config, units, _sampled_worker, jobs, progress)
-    plt = _pyplot()
-    fig, axes = plt.subplots(2, len(systems), figsize=(4.2 * len(systems), 6.6), squeeze=False)
-    ok = _ok(df)
-    for j, system in enumerate(systems):
-        for i, (mode, xlabel) in enumerate((("period", "sample period / tf"),
-                                            ("noise", "noise std / channel range"))):
-            ax = axes[i, j]
-            for method in methods:
-                sub = ok[(ok["system"] == system) & (ok["method"] == method) & (ok["mode"] == mode)]
-                if sub.empty:
-                    continue
-                g = sub.groupby("value")["parameter_error"].mean()
-                g = g[g > 0]
-                ax.loglog(g.index, g.values, "o-", color=COLORS[method], label=LABELS[method])
-            ax.set_xlabel(xlabel)
-            ax.set_ylabel("parameter error")
-            _log_axes(ax)
-            ax.set_title(f"{SYSTEM_LABELS[system]}: ({'ab'[i]}) {mode}", fontsize=9)
-    axes[0, 0].legend(fontsize=8)
-    fig.suptitle("Sampled (a) and noisy sampled (b) observations, cubic splines (fig. 2.9)")
-    fig.tight_layout()
-    _save(fig, out, "fig-2.9", df)
-    plt.close(fig)
     return df
 
 

@@ -83,19 +83,24 @@ def elastica(k: int = 5, *, length: float = 1.0) -> OptimalControlProblem:
     """The planar elastica of eq. (2.49): fixed endpoint, cost ``c^T sigma(t) u^2``.
 
     State ``(x1, x2)`` position and ``x3`` tangent angle, input ``u`` the
-    curvature ``dx3/dt``, along the normalized arc length ``t in [0, 1]``
-    with the Fourier ``sigma`` of eq. (2.50).  ``length`` L is the rod's
-    physical length: ``xdot = [L cos x3, L sin x3, u]``.  The nominal rod has
-    unit length; section 2.4.3 perturbs it to ``1 + eps``, which a model of
-    the nominal rod cannot reproduce exactly.
+    curvature ``dx3/dt``, along the arc length ``t in [0, L]`` with the
+    Fourier ``sigma`` of eq. (2.50).  ``length`` L is the rod's physical
+    length: the horizon is ``tf = L`` with ``xdot = [cos x3, sin x3, u]``,
+    and the stiffness profile ``c^T sigma(t)`` stays attached to the arc
+    length (period 1), so a longer rod is more rod, not the unit rod
+    traversed faster.  The nominal rod has unit length; section 2.4.3
+    perturbs it to ``1 + eps``
+    (:func:`invoc.systems.perturbations.normalized_arc_length` turns its
+    shape into an observation of the nominal model, which cannot reproduce
+    it exactly).
     """
     sigma, names = elastica_fourier_basis(k)
     L = float(length)
-    if not L > 0:
-        raise ValueError(f"length must be positive, got {length}")
+    if not (np.isfinite(L) and L > 0):
+        raise ValueError(f"length must be positive and finite, got {length}")
     return OptimalControlProblem(
-        dynamics=lambda t, x, u: [L * ca.cos(x[2]), L * ca.sin(x[2]), u[0]],
+        dynamics=lambda t, x, u: [ca.cos(x[2]), ca.sin(x[2]), u[0]],
         basis=lambda t, x, u: [s * u[0] ** 2 for s in sigma(t)],
-        n_states=3, n_inputs=1, tf=1.0, terminal="fixed",
+        n_states=3, n_inputs=1, tf=L, terminal="fixed",
         state_names=["x1", "x2", "x3"], input_names=["u1"],
         basis_names=[f"({nm}) u^2" for nm in names], name="elastica")

@@ -9,6 +9,15 @@
   is a misprint).
 * For the elastica the text perturbs "by including higher order terms" of
   its own Fourier basis: :func:`elastica_higher_order_terms`.
+* Section 2.4.3's inaccurate elastica is a longer rod: the true rod has
+  length ``1 + eps`` (:func:`invoc.systems.elastica` with ``length=1 + eps``,
+  horizon ``tf = 1 + eps``, the stiffness profile along the physical arc
+  length), held between the nominal rod's boundary conditions, and observed
+  as the nominal model sees it, by normalized arc length on [0, 1]
+  (:func:`rescale_arc_length`).  A speed factor ``1 + eps`` on the unit
+  horizon would be the same shape only if the stiffness profile stretched
+  with the rod; it then satisfies the unit rod's necessary conditions with
+  scaled costates, so the residual method would not see the perturbation.
 """
 
 from __future__ import annotations
@@ -17,9 +26,10 @@ import casadi as ca
 import numpy as np
 
 from ..problem import OptimalControlProblem
+from ..trajectory import Trajectory
 
 __all__ = ["fourier_perturbation_basis", "elastica_higher_order_terms", "with_perturbed_cost",
-           "random_perturbation"]
+           "random_perturbation", "rescale_arc_length"]
 
 
 def fourier_perturbation_basis(n: int, m: int, max_frequency: int = 2):
@@ -64,3 +74,41 @@ def random_perturbation(rng: np.random.Generator, size: int, magnitude: float) -
     """Perturbation weights ``d`` with a uniformly random direction and ``||d|| = magnitude``."""
     d = rng.normal(size=size)
     return magnitude * d / np.linalg.norm(d)
+
+
+def rescale_arc_length(traj: Trajectory, length: float) -> Trajectory:
+    """A rod's shape reparametrized by arc length on ``[0, length]``.
+
+    ``traj`` is a planar rod's state ``(x1, x2, x3)`` and curvature ``u`` on
+    ``[0, L]``; the result is the same curve on ``[0, length]``:
+    ``x(s) = X(s L / length)`` and ``u(s) = (L / length) U(s L / length)``,
+    so that ``dx3/ds = u`` still holds (``dx1/ds, dx2/ds`` become
+    ``(L / length) [cos x3, sin x3]``).  ``length=1`` gives the observation
+    of a rod of length L in normalized arc length, as the nominal unit-rod
+    model sees it; the costate is dropped (it belongs to the other model).
+
+    Parameters
+    ----------
+    traj : Trajectory
+        Starting at arc length 0, with ``x3`` the tangent angle and ``u``
+        its derivative (:func:`invoc.systems.elastica`).
+    length : float
+        The new horizon, positive.
+
+    Returns
+    -------
+    Trajectory
+        Sampled at ``traj``'s own nodes and their midpoints, mapped.
+    """
+    length = float(length)
+    if not (np.isfinite(length) and length > 0):
+        raise ValueError(f"length must be positive and finite, got {length}")
+    if traj.n_states != 3 or traj.n_inputs != 1:
+        raise ValueError(f"traj must be a planar rod (3 states, 1 input), got "
+                         f"n={traj.n_states}, m={traj.n_inputs}")
+    if traj.t[0] != 0.0:
+        raise ValueError(f"traj must start at arc length 0, got {traj.t[0]}")
+    scale = traj.t[-1] / length
+    mids = 0.5 * (traj.t[1:] + traj.t[:-1])
+    t = np.sort(np.concatenate([traj.t, mids]))
+    return Trajectory(t / scale, traj.state_at(t), scale * traj.input_at(t))
