@@ -119,3 +119,21 @@ def test_figure_files_are_written_atomically(tmp_path, monkeypatch):
     monkeypatch.undo()
     _save(Figure(), str(tmp_path), "fig-x", pd.DataFrame())
     assert path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_stopped_run_is_drawn_from_its_store(fig29, tmp_path):
+    from invoc.experiments.sweeps import render_stored
+    out, df = fig29
+    drawn = render_stored("fig-2.9", out, systems=["lqr"], methods=["residual"], quick=True)
+    assert set(drawn["method"]) == {"residual"} and drawn["trial"].nunique() >= 3
+    # the units read back are the fixture's own, not recomputed ones
+    key = ["mode", "value", "trial"]
+    both = drawn.merge(df[df["method"] == "residual"], on=key, suffixes=("", "_run"))
+    assert len(both) == 12 and (both["parameter_error"] == both["parameter_error_run"]).all()
+    summary = drawn.attrs["summary"]
+    assert (summary["trials"] == drawn.groupby(["mode", "value"]).size().to_numpy()).all()
+    assert os.path.getsize(os.path.join(out, "fig-2.9.md")) > 0
+    with pytest.raises(ValueError, match="no finished unit"):
+        render_stored("fig-2.9", out, systems=["elastica"], methods=["residual"], quick=True)
+    with pytest.raises(ValueError, match="does not exist"):
+        render_stored("fig-2.8", str(tmp_path), systems=["lqr"], methods=["residual"])

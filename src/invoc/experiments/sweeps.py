@@ -58,7 +58,7 @@ from .common import COLORS, LABELS, SYSTEM_LABELS, draw_trial, fit_and_evaluate
 from .figures import _log_axes, _pyplot, _run, _save
 from .runner import unit_seed
 
-__all__ = ["fig_2_7", "fig_2_8", "fig_2_9", "sweep_summary", "SWEEP_CAPS", "SWEEP_FORWARD",
+__all__ = ["fig_2_7", "fig_2_8", "fig_2_9", "sweep_summary", "render_stored", "SWEEP_CAPS", "SWEEP_FORWARD",
            "SWEEP_METHODS", "STATISTICS"]
 
 #: Caps on the bi-level methods in the fig-2.7 and fig-2.9 sweeps: Mombaur's
@@ -263,17 +263,25 @@ def _grid(quick, full, fast):
 FIG_2_7_METRICS = [("feature_error", "feature error"), ("trajectory_error", "trajectory error")]
 
 
-def fig_2_7(out, *, trials, systems, methods, jobs, seed, quick, progress):
-    """Feature and trajectory error against the perturbation size ``||d||`` (fig. 2.7)."""
+def _config_2_7(seed, quick):
     mags = _grid(quick, np.logspace(-4, 0, 5), [1e-3, 1e-1])
-    units = _units(systems, methods, mags, trials, seed, quick)
-    config = {"mags": mags, "seed": seed, "quick": quick, "caps": [SWEEP_CAPS, SWEEP_FORWARD],
-              "trial": "perturbation direction at trial 0's boundary condition"}
-    df = _run("fig-2.7", out, config, units, _perturbation_worker, jobs, progress)
+    return {"mags": mags, "seed": seed, "quick": quick, "caps": [SWEEP_CAPS, SWEEP_FORWARD],
+            "trial": "perturbation direction at trial 0's boundary condition"}
+
+
+def _render_2_7(df, out, systems, methods):
     return _finish(df, out, "fig-2.7", FIG_2_7_METRICS, "perturbation ||d||",
                    "Perturbed cost (eqs. 2.38-2.39): mean and min-max over trials",
                    systems, methods, _caption(df, "Fig. 2.7: one boundary condition per "
                                               "system, one random direction of d per trial."))
+
+
+def fig_2_7(out, *, trials, systems, methods, jobs, seed, quick, progress):
+    """Feature and trajectory error against the perturbation size ``||d||`` (fig. 2.7)."""
+    config = _config_2_7(seed, quick)
+    units = _units(systems, methods, config["mags"], trials, seed, quick)
+    df = _run("fig-2.7", out, config, units, _perturbation_worker, jobs, progress)
+    return _render_2_7(df, out, systems, methods)
 
 
 # ----------------------------------------------------------------- fig 2.8
@@ -325,17 +333,25 @@ FIG_2_8_METRICS = [("trajectory_error", "trajectory error"),
                    ("parameter_error", "parameter error")]
 
 
-def fig_2_8(out, *, trials, systems, methods, jobs, seed, quick, progress):
-    """Trajectory prediction and parameter error under inaccurate dynamics (fig. 2.8)."""
+def _config_2_8(seed, quick):
     deltas = _grid(quick, np.logspace(-4, -1, 4), [1e-3, 1e-1])
-    units = _units(systems, methods, deltas, trials, seed, quick)
-    config = {"deltas": deltas, "seed": seed, "quick": quick, "forward": SWEEP_FORWARD,
-              "models": "A + A_p; speed 1 + eps; rod length (horizon) 1 + eps"}
-    df = _run("fig-2.8", out, config, units, _dynamics_worker, jobs, progress)
+    return {"deltas": deltas, "seed": seed, "quick": quick, "forward": SWEEP_FORWARD,
+            "models": "A + A_p; speed 1 + eps; rod length (horizon) 1 + eps"}
+
+
+def _render_2_8(df, out, systems, methods):
     return _finish(df, out, "fig-2.8", FIG_2_8_METRICS, "model perturbation size delta",
                    "Inaccurate dynamics (section 2.4.3): mean and min-max over trials",
                    systems, methods, _caption(df, "Fig. 2.8: one Table 2.1 trial and one "
                                               "model error eps ~ U(0, delta) per trial."))
+
+
+def fig_2_8(out, *, trials, systems, methods, jobs, seed, quick, progress):
+    """Trajectory prediction and parameter error under inaccurate dynamics (fig. 2.8)."""
+    config = _config_2_8(seed, quick)
+    units = _units(systems, methods, config["deltas"], trials, seed, quick)
+    df = _run("fig-2.8", out, config, units, _dynamics_worker, jobs, progress)
+    return _render_2_8(df, out, systems, methods)
 
 
 # ----------------------------------------------------------------- fig 2.9
@@ -361,17 +377,24 @@ def _sampled_worker(unit):
 FIG_2_9_PANELS = (("period", "sample period / tf"), ("noise", "noise std / channel range"))
 
 
+def _config_2_9(seed, quick):
+    return {"periods": _grid(quick, [0.001, 0.0025, 0.01, 0.025], [0.002, 0.02]),
+            "noises": _grid(quick, [1e-4, 1e-3, 1e-2, 5e-2], [1e-4, 1e-2]), "seed": seed,
+            "quick": quick, "caps": [SWEEP_CAPS, SWEEP_FORWARD]}
+
+
 def fig_2_9(out, *, trials, systems, methods, jobs, seed, quick, progress):
     """Parameter error against sample period (a) and noise level (b) (fig. 2.9)."""
-    grids = {"period": _grid(quick, [0.001, 0.0025, 0.01, 0.025], [0.002, 0.02]),
-             "noise": _grid(quick, [1e-4, 1e-3, 1e-2, 5e-2], [1e-4, 1e-2])}
+    config = _config_2_9(seed, quick)
     units = []
-    for mode, values in grids.items():
+    for mode, values in (("period", config["periods"]), ("noise", config["noises"])):
         for u in _units(systems, methods, values, trials, seed, quick, mode=mode):
             units.append({**u, "key": f"{mode}/{u['key']}"})
-    config = {"periods": grids["period"], "noises": grids["noise"], "seed": seed,
-              "quick": quick, "caps": [SWEEP_CAPS, SWEEP_FORWARD]}
     df = _run("fig-2.9", out, config, units, _sampled_worker, jobs, progress)
+    return _render_2_9(df, out, systems, methods)
+
+
+def _render_2_9(df, out, systems, methods):
     summary = sweep_summary(df, ["parameter_error"], by=("mode",))
     plt = _pyplot()
     fig, axes = plt.subplots(2, len(systems), figsize=(4.2 * len(systems), 6.6), squeeze=False)
@@ -400,3 +423,49 @@ def fig_2_9(out, *, trials, systems, methods, jobs, seed, quick, progress):
                  "period 1% of tf)."), by=("mode",))
     df.attrs["summary"] = summary
     return df
+
+
+# ------------------------------------------------------ partial runs
+_SWEEPS = {"fig-2.7": (_config_2_7, _render_2_7), "fig-2.8": (_config_2_8, _render_2_8),
+           "fig-2.9": (_config_2_9, _render_2_9)}
+
+
+def render_stored(name: str, out: str, *, systems, methods, seed: int = 0,
+                  quick: bool = False) -> pd.DataFrame:
+    """Draw ``name``'s figure and tables from the units already in ``out``, computing none.
+
+    For a run that is still going or was stopped: every point shows the
+    trials it has (the tables count them), and rerunning the experiment's
+    command finishes the rest.
+
+    Parameters
+    ----------
+    name : {"fig-2.7", "fig-2.8", "fig-2.9"}
+    out : str
+        The run's output folder (its ``results.sqlite``).
+    systems, methods : sequence of str
+        What to draw (units of others are left out).
+    seed, quick : as the run was started.
+
+    Raises
+    ------
+    ValueError
+        Unknown ``name``, or no finished unit of it in ``out`` for these settings.
+    """
+    from .store import ResultStore, config_hash
+    if name not in _SWEEPS:
+        raise ValueError(f"name must be one of {sorted(_SWEEPS)}, got {name!r}")
+    config, render = _SWEEPS[name]
+    path = os.path.join(out, "results.sqlite")
+    if not os.path.exists(path):
+        raise ValueError(f"{path} does not exist: nothing to draw")
+    with ResultStore(path) as store:
+        done = store.finished(name, config_hash({"experiment": name, **config(seed, quick)}))
+    rows = [r for r in done.values() if r["system"] in systems and r["method"] in methods]
+    if not rows:
+        raise ValueError(f"{path} holds no finished unit of {name} for systems {list(systems)}, "
+                         f"methods {list(methods)}, seed {seed}, quick={quick}")
+    order = {(s, m): i for i, (s, m) in enumerate((s, m) for s in systems for m in methods)}
+    df = pd.DataFrame(sorted(rows, key=lambda r: (order[(r["system"], r["method"])],
+                                                 r.get("mode", ""), r["value"], r["trial"])))
+    return render(df, out, list(systems), list(methods))
