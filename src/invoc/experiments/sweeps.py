@@ -390,6 +390,7 @@ def fig_2_9(out, *, trials, systems, methods, jobs, seed, quick, progress):
     for mode, values in (("period", config["periods"]), ("noise", config["noises"])):
         for u in _units(systems, methods, values, trials, seed, quick, mode=mode):
             units.append({**u, "key": f"{mode}/{u['key']}"})
+    units.sort(key=lambda u: u["trial"])       # trial-major over both panels (stable)
     df = _run("fig-2.9", out, config, units, _sampled_worker, jobs, progress)
     return _render_2_9(df, out, systems, methods)
 
