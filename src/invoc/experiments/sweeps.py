@@ -118,8 +118,10 @@ def sweep_summary(df: pd.DataFrame, metrics, by=()) -> pd.DataFrame:
 
     Returns one row per point with ``trials`` (units), ``failed`` (units
     that raised), and for each metric ``{metric}_n`` (finite values among
-    the finished units: a failed prediction gives none) and
-    ``{metric}_{stat}`` for each of :data:`STATISTICS`.
+    the finished units: a failed prediction gives none),
+    ``{metric}_{stat}`` for each of :data:`STATISTICS` and
+    ``{metric}_trial0``, trial 0's value alone (so that methods with
+    different numbers of finished trials can be compared on one trial).
     """
     keys = ["system", *by, "method", "value"]
     rows = []
@@ -134,6 +136,10 @@ def sweep_summary(df: pd.DataFrame, metrics, by=()) -> pd.DataFrame:
             row[f"{metric}_n"] = len(v)
             for stat in STATISTICS:
                 row[f"{metric}_{stat}"] = float(getattr(np, stat)(v)) if len(v) else np.nan
+            # Trial 0 alone: the trial every method has first (units run trial-major).
+            first = ok[ok["trial"] == 0][metric] if "trial" in ok and metric in ok else []
+            first = pd.to_numeric(pd.Series(first), errors="coerce")
+            row[f"{metric}_trial0"] = float(first.iloc[0]) if len(first) else np.nan
         rows.append(row)
     out = pd.DataFrame(rows)
     # Systems and methods in the order the units list them, values increasing.
@@ -152,8 +158,10 @@ def _band(ax, sub, metric, method):
     good = np.isfinite(mean) & (mean > 0)
     if not good.any():
         return
+    lo_n, hi_n = int(sub["trials"].min()), int(sub["trials"].max())
+    n = f"{lo_n}" if lo_n == hi_n else f"{lo_n}-{hi_n}"
     ax.loglog(x[good], mean[good], _STYLES.get(method, "o-"), color=_COLORS[method],
-              label=_LABELS[method], ms=4)
+              label=f"{_LABELS[method]}, {n} trial{'s' if hi_n > 1 else ''}", ms=4)
     positive = mean[good][mean[good] > 0]
     floor = 1e-3 * positive.min()
     ax.fill_between(x[good], np.maximum(lo[good], floor), hi[good], color=_COLORS[method],
@@ -169,11 +177,11 @@ def _write_tables(summary: pd.DataFrame, out: str, name: str, metrics, xlabel: s
     for metric, label in metrics:
         lines += [f"## {label}", "",
                   "| system | " + "".join(f"{b} | " for b in by) + f"method | {xlabel} | "
-                  "trials | failed | mean | median | min | max |",
-                  "|" + " --- |" * (9 + len(by))]
+                  "trials | failed | mean | median | min | max | trial 0 |",
+                  "|" + " --- |" * (10 + len(by))]
         for _, r in summary.iterrows():
             stats = " | ".join(f"{r[f'{metric}_{s}']:.2e}" if np.isfinite(r[f"{metric}_{s}"])
-                               else "n/a" for s in STATISTICS)
+                               else "n/a" for s in (*STATISTICS, "trial0"))
             missing = r["trials"] - r["failed"] - r[f"{metric}_n"]
             failed = f"{r['failed']}" + (f" (+{missing} without a value)" if missing else "")
             lines.append(f"| {SYSTEM_LABELS.get(r['system'], r['system'])} | "
@@ -205,7 +213,7 @@ def _finish(df, out, name, metrics, xlabel, title, systems, methods, caption):
             _log_axes(ax)
             if i == 0:
                 ax.set_title(SYSTEM_LABELS.get(system, system))
-    axes[0, 0].legend(fontsize=8)
+                ax.legend(fontsize=6.5)
     fig.suptitle(title)
     fig.tight_layout()
     df.attrs["artifacts"] = [os.path.join(out, f"{name}.{ext}") for ext in ("md", "csv")]
@@ -219,8 +227,8 @@ def _finish(df, out, name, metrics, xlabel, title, systems, methods, caption):
 def _caption(df, what):
     trials = df.groupby(["system", "method", "value"])["trial"].nunique()
     return (f"{what} Mean, median, minimum and maximum over each point's trials "
-            f"({trials.min()} to {trials.max()} per point; failed units counted, not averaged). "
-            "The figure's curves are the means, its bands minimum to maximum.")
+            f"({trials.min()} to {trials.max()} per point; failed units counted, not averaged), "
+            "and trial 0 alone. The figure's curves are the means, its bands minimum to maximum.")
 
 
 # ----------------------------------------------------------------- fig 2.7
@@ -411,7 +419,8 @@ def _render_2_9(df, out, systems, methods):
             ax.set_ylabel("parameter error (mean, min-max)")
             _log_axes(ax)
             ax.set_title(f"{SYSTEM_LABELS[system]}: ({'ab'[i]}) {mode}", fontsize=9)
-    axes[0, 0].legend(fontsize=7)
+            if i == 0:
+                ax.legend(fontsize=6.5)
     fig.suptitle("Sampled (a) and noisy sampled (b) observations, cubic splines (fig. 2.9)")
     fig.tight_layout()
     df.attrs["artifacts"] = [os.path.join(out, f"fig-2.9.{ext}") for ext in ("md", "csv")]
@@ -432,7 +441,8 @@ _SWEEPS = {"fig-2.7": (_config_2_7, _render_2_7), "fig-2.8": (_config_2_8, _rend
 
 
 def render_stored(name: str, out: str, *, systems, methods, seed: int = 0,
-                  quick: bool = False) -> pd.DataFrame:
+                  quick: bool = False, trials: int | None = None,
+                  to: str | None = None) -> pd.DataFrame:
     """Draw ``name``'s figure and tables from the units already in ``out``, computing none.
 
     For a run that is still going or was stopped: every point shows the
@@ -447,6 +457,10 @@ def render_stored(name: str, out: str, *, systems, methods, seed: int = 0,
     systems, methods : sequence of str
         What to draw (units of others are left out).
     seed, quick : as the run was started.
+    trials : int, optional
+        Only trials ``0 .. trials - 1`` (default: every stored trial).
+    to : str, optional
+        Folder for the figure and tables (default ``out``).
 
     Raises
     ------
@@ -462,11 +476,14 @@ def render_stored(name: str, out: str, *, systems, methods, seed: int = 0,
         raise ValueError(f"{path} does not exist: nothing to draw")
     with ResultStore(path) as store:
         done = store.finished(name, config_hash({"experiment": name, **config(seed, quick)}))
-    rows = [r for r in done.values() if r["system"] in systems and r["method"] in methods]
+    rows = [r for r in done.values() if r["system"] in systems and r["method"] in methods
+            and (trials is None or r["trial"] < trials)]
     if not rows:
         raise ValueError(f"{path} holds no finished unit of {name} for systems {list(systems)}, "
                          f"methods {list(methods)}, seed {seed}, quick={quick}")
     order = {(s, m): i for i, (s, m) in enumerate((s, m) for s in systems for m in methods)}
     df = pd.DataFrame(sorted(rows, key=lambda r: (order[(r["system"], r["method"])],
                                                  r.get("mode", ""), r["value"], r["trial"])))
-    return render(df, out, list(systems), list(methods))
+    if to is not None:
+        os.makedirs(to, exist_ok=True)
+    return render(df, to or out, list(systems), list(methods))
