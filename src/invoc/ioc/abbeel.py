@@ -47,7 +47,8 @@ import numpy as np
 
 from ..errors import IOCSolveError
 from .._validate import check_index, check_int, check_positive, renamed_option
-from ._bilevel import ForwardSolves, bilevel_result, check_normalization, initial_guess, prepare
+from ._bilevel import (ForwardSolves, bilevel_result, check_normalization, check_stall,
+                       initial_guess, prepare)
 from .result import IOCResult
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -58,9 +59,16 @@ __all__ = ["fit_abbeel"]
 VARIANTS = ("max_margin", "projection")
 
 
-def _max_margin(mu_star: np.ndarray, mus: np.ndarray, nonnegative: bool,
+def max_margin(mu_star: np.ndarray, mus: np.ndarray, nonnegative: bool,
                 solver_options: dict) -> tuple[np.ndarray, float, str]:
-    """Solve problem (2.6): returns weights, margin and the solver status."""
+    """Solve the max-margin problem (2.6) for the candidates' feature vectors so far.
+
+    ``mu_star: (k,)`` the observed feature vector, ``mus: (J, k)`` the
+    candidates'; ``solver_options`` go to ``cvxpy.Problem.solve`` (default
+    Clarabel).  Returns the weights ``(k,)`` (unit norm, clipped to ``c >= 0``
+    with ``nonnegative``), the margin and the solver status; NaN weights and
+    margin when the cone program fails.
+    """
     import cvxpy as cp
 
     k = mu_star.shape[0]
@@ -99,7 +107,9 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
                variant: str = "max_margin", initial_weights=None, seed=0,
                tol: float = 1e-4, relative_margin: bool = True,
                max_iterations: int = 100, nonnegative: bool = True,
-               forward_warm_start: str = "observation", forward_options: dict | None = None,
+               forward_warm_start: str = "observation",
+               forward_stall_iterations: "int | str | None" = "adaptive",
+               forward_options: dict | None = None,
                solver_options: dict | None = None, normalization: str = "first",
                normalization_index: int = 0, margin_tol: float | None = None,
                warm_start: str | None = None) -> IOCResult:
@@ -136,6 +146,13 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
         alone: on a nonconvex forward problem (the unicycle) a start from
         the previous candidate's solution makes the local minimum found, and
         so the objective, depend on the path of the search.
+    forward_stall_iterations : None, "adaptive" or int
+        When a forward solve that makes no progress is given up (and counted
+        as failed, status ``"Stalled (no progress)"``): ``"adaptive"``
+        (default) after ``max(200, 2 s)`` consecutive IPOPT iterations
+        without progress, ``s`` the longest such run of this fit's successful
+        solves so far; an int: after that many; None: only at IPOPT's
+        ``max_iter``.  Collocation and indirect forward solves only.
     forward_options : dict, optional
         Passed to :func:`invoc.solve_forward`.
     solver_options : dict, optional
@@ -191,6 +208,7 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
     obs, fwd = prepare(problem, observations, forward_options)
     args = _check_arguments(problem, variant, tol, margin_tol, forward_warm_start, warm_start,
                             normalization_index, max_iterations, normalization, solver_options)
+    args.forward_stall_iterations = check_stall(forward_stall_iterations)
     c0 = initial_guess(problem, initial_weights, seed, positive=False)
     c0 = c0 / np.linalg.norm(c0)
     search = _Search.start(problem, obs, fwd, c0, args, relative_margin)
@@ -214,6 +232,7 @@ class _Arguments:
     max_iterations: int
     normalization: str
     solver_options: dict
+    forward_stall_iterations: "int | str | None" = "adaptive"
 
 
 def _check_arguments(problem, variant, tol, margin_tol, forward_warm_start, warm_start,
@@ -261,7 +280,8 @@ class _Search:
         if scale == 0.0:
             raise ValueError("the observations' feature vector is zero; use "
                              "relative_margin=False")
-        solves = ForwardSolves(problem, obs, fwd, warm_start=args.forward_warm_start)
+        solves = ForwardSolves(problem, obs, fwd, warm_start=args.forward_warm_start,
+                               stall=args.forward_stall_iterations)
         search = cls(problem, mu_star, args.tol * scale, solves, [], [], [], None)
         mu0 = search.features(c0, 0)
         if mu0 is None:
@@ -289,7 +309,7 @@ def _iterate(search: _Search, args: _Arguments, nonnegative: bool) -> None:
     for iteration in range(1, args.max_iterations + 1):
         search.iteration = iteration
         if args.variant == "max_margin":
-            c, margin, status = _max_margin(mu_star, np.asarray(search.mus), nonnegative,
+            c, margin, status = max_margin(mu_star, np.asarray(search.mus), nonnegative,
                                             args.solver_options)
             if not np.isfinite(margin):
                 search.message = f"the max-margin cone program failed: status {status!r}"
@@ -356,7 +376,9 @@ def _build_result(problem, search: _Search, args: _Arguments, start, c0, seed,
                  if not isinstance(seed, np.random.Generator) else "Generator",
                  "tol": args.tol, "relative_margin": relative_margin,
                  "max_iterations": args.max_iterations, "nonnegative": nonnegative,
-                 "forward_warm_start": args.forward_warm_start, "forward_options": fwd,
+                 "forward_warm_start": args.forward_warm_start,
+                 "forward_stall_iterations": args.forward_stall_iterations,
+                 "forward_options": fwd,
                  "solver_options": args.solver_options, "normalization": args.normalization},
         extra={"candidate_weights": np.asarray(search.cands), "feature_vectors": mus_arr,
                "observed_feature_vector": search.mu_star, "selected": best,
