@@ -61,14 +61,20 @@ def test_transversality_helps_on_noisy_free_end_observations(fig29):
         assert s[("period", "residual", value)] <= 1.01 * s[("period", "residual_free", value)]
 
 
+def _finish_times(store):
+    import sqlite3
+    with sqlite3.connect(store.path) as con:
+        return dict(con.execute("SELECT unit, finished_at FROM units").fetchall())
+
+
 def test_more_trials_reuse_the_finished_ones(fig29, tmp_path):
     out, df = fig29
     with ResultStore(os.path.join(out, "results.sqlite")) as store:
-        before = {r[0]: r[1] for r in store._con.execute("SELECT unit, finished_at FROM units")}
+        before = _finish_times(store)
     more = run_experiment("fig-2.9", out=out, quick=True, trials=4, systems=["lqr"],
                           methods=["residual"], progress=False)
     with ResultStore(os.path.join(out, "results.sqlite")) as store:
-        after = {r[0]: r[1] for r in store._con.execute("SELECT unit, finished_at FROM units")}
+        after = _finish_times(store)
     assert all(after[k] == v for k, v in before.items())       # none recomputed
     assert len(after) == len(before) + 4                         # trial 3 at 4 points
     assert (more.attrs["summary"]["trials"] == 4).all()
@@ -103,7 +109,7 @@ def test_figure_files_are_written_atomically(tmp_path, monkeypatch):
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
-    from invoc.experiments.figures import _save
+    from invoc.experiments._plotting import save_png
     path = tmp_path / "fig-x.png"
     path.write_bytes(b"the good figure")
 
@@ -113,11 +119,11 @@ def test_figure_files_are_written_atomically(tmp_path, monkeypatch):
 
     monkeypatch.setattr(Figure, "savefig", broken)
     with pytest.raises(KeyboardInterrupt):
-        _save(Figure(), str(tmp_path), "fig-x", pd.DataFrame())
+        save_png(Figure(), str(tmp_path), "fig-x", pd.DataFrame())
     assert path.read_bytes() == b"the good figure"
     assert sorted(os.listdir(tmp_path)) == ["fig-x.png"]       # no temporary left behind
     monkeypatch.undo()
-    _save(Figure(), str(tmp_path), "fig-x", pd.DataFrame())
+    save_png(Figure(), str(tmp_path), "fig-x", pd.DataFrame())
     assert path.read_bytes()[:4] == b"\x89PNG"
 
 

@@ -21,47 +21,17 @@ import os
 import numpy as np
 import pandas as pd
 
-from .._files import atomic_write
 from ..systems import perfect_observation, walkthrough_trials
-from .common import COLORS, LABELS, SYSTEM_LABELS, draw_trial, fit_and_evaluate
-from .runner import run_units, unit_seed
-from .store import ResultStore
+from ._plotting import log_axes as _log_axes
+from ._plotting import pyplot as _pyplot
+from ._plotting import run_in as _run
+from ._plotting import save_png as _save
+from .common import COLORS, LABELS, SYSTEM_LABELS, draw_trial, fit_and_evaluate, write_text
+from .runner import unit_seed
 
 __all__ = ["fig_2_5", "fig_2_6", "scaling", "noise_robustness"]
 
 ITERATIVE = ("mombaur", "abbeel", "ratliff")
-
-
-def _pyplot():
-    try:
-        import matplotlib
-    except ImportError as exc:  # pragma: no cover
-        raise ImportError("the figures need matplotlib: pip install 'invoc[plot]'") from exc
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def _log_axes(ax):
-    """Grid, and no minor tick labels (they collide on short log ranges)."""
-    from matplotlib.ticker import NullFormatter
-    ax.xaxis.set_minor_formatter(NullFormatter())
-    ax.grid(True, which="both", alpha=0.3)
-
-
-def _run(name, out, config, units, worker, jobs, progress):
-    os.makedirs(out, exist_ok=True)
-    with ResultStore(os.path.join(out, "results.sqlite")) as store:
-        return run_units(name, config, units, worker, store=store, jobs=jobs, progress=progress)
-
-
-def _save(fig, out, name, df):
-    """``name``.png, written atomically (an interrupted save leaves the old file)."""
-    path = os.path.join(out, f"{name}.png")
-    with atomic_write(path) as fh:
-        fig.savefig(fh, format="png", dpi=130, bbox_inches="tight")
-    df.attrs.setdefault("artifacts", []).append(path)
-    return path
 
 
 def _ok(df):
@@ -129,8 +99,7 @@ def fig_2_5(out, *, trials, systems, methods, jobs, seed, quick, progress):
                      f"{np.array2string(w, precision=4)} | {r['forward_problems']} | "
                      f"{r['trajectory_error']:.2e} |")
     md = "\n".join(lines) + "\n"
-    with open(os.path.join(out, "fig-2.5.md"), "w") as fh:
-        fh.write(md)
+    write_text(os.path.join(out, "fig-2.5.md"), md)
     df.attrs["markdown"] = md
     return df
 
@@ -303,7 +272,6 @@ def noise_robustness(out, *, trials, systems, methods, jobs, seed, quick, progre
         lines.append(f"| {LABELS[method]} | {noise:g} | {pe:.2e} | {tm:.3g} | {len(g)} | "
                      f"{int((g['status'] != 'ok').sum())} |")
     md = "\n".join(lines) + "\n"
-    with open(os.path.join(out, "noise-robustness.md"), "w") as fh:
-        fh.write(md)
+    write_text(os.path.join(out, "noise-robustness.md"), md)
     df.attrs["markdown"] = md
     return df

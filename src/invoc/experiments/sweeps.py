@@ -53,9 +53,12 @@ from functools import lru_cache
 import numpy as np
 import pandas as pd
 
-from .._files import atomic_write
-from .common import COLORS, LABELS, SYSTEM_LABELS, draw_trial, fit_and_evaluate
-from .figures import _log_axes, _pyplot, _run, _save
+from .common import (COLORS, LABELS, SYSTEM_LABELS, draw_trial, fit_and_evaluate, write_csv,
+                     write_text)
+from ._plotting import log_axes as _log_axes
+from ._plotting import pyplot as _pyplot
+from ._plotting import run_in as _run
+from ._plotting import save_png as _save
 from .runner import unit_seed
 
 __all__ = ["fig_2_7", "fig_2_8", "fig_2_9", "sweep_summary", "render_stored", "SWEEP_CAPS", "SWEEP_FORWARD",
@@ -171,8 +174,7 @@ def _band(ax, sub, metric, method):
 def _write_tables(summary: pd.DataFrame, out: str, name: str, metrics, xlabel: str,
                   caption: str, by=()) -> str:
     """``name``.csv (every column) and ``name``.md (one table per metric), atomically."""
-    with atomic_write(os.path.join(out, f"{name}.csv"), "w") as fh:
-        summary.to_csv(fh, index=False)
+    write_csv(os.path.join(out, f"{name}.csv"), summary)
     lines = [f"# {name}: the numbers of the figure", "", caption, ""]
     for metric, label in metrics:
         lines += [f"## {label}", "",
@@ -190,8 +192,7 @@ def _write_tables(summary: pd.DataFrame, out: str, name: str, metrics, xlabel: s
                          f"{failed} | {stats} |")
         lines.append("")
     md = "\n".join(lines)
-    with atomic_write(os.path.join(out, f"{name}.md"), "w") as fh:
-        fh.write(md)
+    write_text(os.path.join(out, f"{name}.md"), md)
     return md
 
 
