@@ -12,7 +12,8 @@ Fields that measure time (``elapsed``, ``finished_at`` and any record field
 whose name contains ``time`` or is ``computation``) are expected to differ
 and are reported separately.  Then the Markdown tables ``OUT/*.md`` are
 compared line by line; lines whose first cell mentions computation or time
-are the timing rows.  Exit status 0 when everything but timing agrees.
+are the timing rows.  Exit status 0 when everything but timing agrees.  ``--common-only``
+compares just the units both stores hold (for runs not yet finished).
 """
 
 from __future__ import annotations
@@ -70,14 +71,16 @@ def _same(a, b) -> tuple[bool, float]:
     return a == b, 0.0
 
 
-def compare(a_dir: str, b_dir: str, experiment: str | None = None) -> int:
+def compare(a_dir: str, b_dir: str, experiment: str | None = None,
+            common_only: bool = False) -> int:
     A, B = _units(a_dir, experiment), _units(b_dir, experiment)
     problems = 0
     only_a, only_b = sorted(set(A) - set(B)), sorted(set(B) - set(A))
     for side, keys in (("A", only_a), ("B", only_b)):
         for key in keys:
-            print(f"unit only in {side}: {key}")
-            problems += 1
+            if not common_only:
+                print(f"unit only in {side}: {key}")
+                problems += 1
     common = sorted(set(A) & set(B))
     fields = timing = 0
     worst = 0.0
@@ -100,7 +103,7 @@ def compare(a_dir: str, b_dir: str, experiment: str | None = None) -> int:
     print(f"{len(common)} units in both ({len(only_a)} only in A, {len(only_b)} only in B); "
           f"{fields} fields compared, {problems} differences (largest relative difference "
           f"{worst:.1e}); {timing} timing fields not compared")
-    for path_a in sorted(glob.glob(os.path.join(a_dir, "*.md"))):
+    for path_a in [] if common_only else sorted(glob.glob(os.path.join(a_dir, "*.md"))):
         path_b = os.path.join(b_dir, os.path.basename(path_a))
         if not os.path.exists(path_b):
             print(f"{os.path.basename(path_a)}: only in A")
@@ -126,8 +129,11 @@ def main(argv=None) -> int:
     ap.add_argument("a")
     ap.add_argument("b")
     ap.add_argument("--experiment")
+    ap.add_argument("--common-only", action="store_true",
+                    help="compare the units both runs finished (runs still going or "
+                         "stopped); skip the tables")
     args = ap.parse_args(argv)
-    return compare(args.a, args.b, args.experiment)
+    return compare(args.a, args.b, args.experiment, args.common_only)
 
 
 if __name__ == "__main__":
