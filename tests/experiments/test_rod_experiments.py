@@ -1,10 +1,10 @@
-"""Quick mode of the chapter-3 experiments (issue 12).
+"""Quick mode of the chapter-3 experiments (issue 12), run by the default suite.
 
-References: the true stiffnesses that generated the synthetic data: with
-gravity off and no noise the errors-in-variables fit of the cable's raw
-markers must return the ideal model ``(1 / 1.3, 1, 1)`` (eq. 3.11) to 1e-6;
-on perfect frames the residual method recovers random stiffnesses far
-better than any bi-level method (Table 3.1's pattern).
+References, independent of the experiments' code: the true stiffnesses that
+generated the synthetic data (random ones for Table 3.1, the ideal model
+``(1 / 1.3, 1, 1)`` of eq. 3.11 for the cable) and the generating shapes
+themselves (Table 3.1's observation is the exact equilibrium, so a correct
+stiffness predicts it to integration accuracy).
 """
 
 import os
@@ -13,11 +13,41 @@ import numpy as np
 import pytest
 
 from invoc.experiments import run_experiment
+from invoc.experiments.rod import PUBLISHED_3_1, ROD_METHODS
 
-# Deselected from the default run (pyproject.toml: -m 'not slow'): on 2 cores the
-# quick table-3.1 run alone took over 7 minutes (the bi-level methods' shooting
-# solves). Run them with `python3 -m pytest -m slow`.
-pytestmark = pytest.mark.slow
+
+def _written(out, *names):
+    for name in names:
+        path = os.path.join(out, name)
+        assert os.path.getsize(path) > 0, path
+
+
+def _all_ok(df):
+    assert (df["status"] == "ok").all(), df.loc[df["status"] != "ok", ["key", "reason"]]
+
+
+def test_table_3_1_quick(tmp_path):
+    df = run_experiment("table-3.1", out=str(tmp_path), quick=True, progress=False)
+    _written(tmp_path, "table-3.1.md", "table-3.1.csv", "results.sqlite")
+    _all_ok(df)
+    assert sorted(df["method"]) == sorted(ROD_METHODS)          # one trial, every method
+    res = df[df["method"] == "residual"].iloc[0]
+    # The residual method on perfect frames: the generating stiffnesses to 1e-12 with no
+    # forward problem, and their prediction (shooting) reproduces the observation.
+    assert res["forward_problems"] == 0 and res["parameter_error"] < 1e-12
+    assert res["trajectory_error"] < 1e-12
+    np.testing.assert_allclose(np.array(res["weights"]) * res["true_weights"][1],
+                               res["true_weights"], atol=1e-10)
+    bilevel = df[df["method"] != "residual"]
+    assert (bilevel["forward_problems"] > 0).all()
+    assert (bilevel["forward_problems"] <= 2 * 20).all()         # the quick caps hold
+    assert res["parameter_error"] < 1e-3 * bilevel["parameter_error"].min()
+    md = (tmp_path / "table-3.1.md").read_text()
+    for metric in ("parameter_error", "feature_error"):
+        assert f"({PUBLISHED_3_1[metric][3]:.2e})" in md          # published beside ours
+    assert "Caps: Mombaur 20 evaluations" in md
+    for label in ("Mombaur", "Abbeel", "Ratliff", "Residual (new)"):
+        assert f" {label} |" in md.splitlines()[2]
 
 
 @pytest.fixture(scope="module")
@@ -28,32 +58,28 @@ def cable(tmp_path_factory):
 
 def test_table_3_2_quick_ideal_cable_recovers_the_ideal_model(cable):
     out, df = cable
-    for name in ("table-3.2.md", "table-3.2.csv", "results.sqlite"):
-        assert os.path.exists(os.path.join(out, name))
-    assert (df["status"] == "ok").all(), df.loc[df["status"] != "ok", "reason"].tolist()
-    ideal = df[(df["config"] == "ideal") & (df["method"] == "eiv")].iloc[0]
+    _written(out, "table-3.2.md", "table-3.2.csv", "results.sqlite")
+    _all_ok(df)
+    # Quick mode as documented: residual and EIV on the lab and ideal data, one precision unit.
+    assert set(df["key"]) == {"lab:residual", "lab:eiv", "ideal:residual", "ideal:eiv",
+                              "precision0:eiv"}
+    ideal = df[df["key"] == "ideal:eiv"].iloc[0]
     np.testing.assert_allclose([ideal["c1"], ideal["c2"], ideal["c3"]], [1 / 1.3, 1.0, 1.0],
                                atol=1e-6)
-    lab = df[(df["config"] == "lab") & (df["method"] == "eiv")].iloc[0]
-    # Lab data: the standard errors are reported and honest about torsion.
-    assert np.isfinite(lab["se1"]) and np.isfinite(lab["se3"]) and lab["se1"] > lab["se3"]
+    # Dense exact frames through the interpolating splines: close, not exact.
+    ideal_res = df[df["key"] == "ideal:residual"].iloc[0]
+    np.testing.assert_allclose([ideal_res["c1"], ideal_res["c3"]], [1 / 1.3, 1.0], atol=2e-2)
+    for key in ("lab:eiv", "precision0:eiv"):
+        r = df[df["key"] == key].iloc[0]
+        assert np.isfinite(r["se1"]) and np.isfinite(r["se3"]) and r["se3"] > 0
     md = open(os.path.join(out, "table-3.2.md")).read()
-    assert "| published, hardware | 0.77 | 0.4 | 0.3 |" in md and "(0.532)" in md
+    assert "| published, hardware | 0.77 | 0.4 | 0.3 |" in md and "(5.32e-01)" in md
+    assert "| 6 | 0, 1 |" in md                                  # the precision table's row
 
 
 def test_fig_3_4_quick(tmp_path):
     df = run_experiment("fig-3.4", out=str(tmp_path), quick=True, progress=False)
-    assert os.path.exists(tmp_path / "fig-3.4.png")
+    _written(tmp_path, "fig-3.4.png", "fig-3.4.csv")
     assert set(df["method"]) == {"residual", "eiv"}
-
-
-def test_table_3_1_quick(tmp_path):
-    df = run_experiment("table-3.1", out=str(tmp_path), quick=True, progress=False)
-    assert (df["status"] == "ok").all(), df.loc[df["status"] != "ok", "reason"].tolist()
-    md = open(tmp_path / "table-3.1.md").read()
-    assert "(3.96e-05)" in md
-    res = df[df["method"] == "residual"]
-    assert (res["forward_problems"] == 0).all() and res["parameter_error"].max() < 1e-12
-    bilevel = df[df["method"] != "residual"]
-    assert (bilevel["forward_problems"] > 0).all()
-    assert res["parameter_error"].max() < 1e-3 * bilevel["parameter_error"].min()
+    eiv = df[df["method"] == "eiv"].iloc[0]
+    assert eiv["status"] == "ok" and eiv["c1"] > 0 and abs(eiv["c3"] - 1.0) < 0.2

@@ -73,7 +73,7 @@ EXPERIMENTS = {
                        "(Table 3.1)", 50, 1, ("mombaur", "abbeel", "ratliff", "residual"),
                        ("rod",)),
     "table-3.2": _Spec(table_3_2, "lab-like steel cable: Tables 3.2 and 3.3, gravity / "
-                       "noise / sparsity ablation, precision against markers", 3, 1,
+                       "noise / sparsity ablation, precision against markers", 2, 1,
                        ("mombaur", "abbeel", "ratliff", "residual", "eiv"), ("rod",)),
     "fig-3.4": _Spec(fig_3_4, "3-D plot: markers, reconstructed and predicted cable",
                      1, 1, ("residual", "eiv"), ("rod",)),

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import time
+import zlib
 from functools import lru_cache
 
 import numpy as np
@@ -56,14 +57,30 @@ LABELS = {"mombaur": "Mombaur", "abbeel": "Abbeel", "ratliff": "Ratliff",
 _ROD = 7     # system id of the rod in the seeds
 
 
-def _options(method: str, quick: bool, seed: int) -> dict:
+def _caps(quick: bool) -> dict:
+    """The bi-level methods' caps: Mombaur's evaluations, Abbeel's and Ratliff's iterations.
+
+    The full runs' caps are near the published averages (Table 3.1: 71, 5
+    and 10 forward problems), so that the shooting solves fit on a shared
+    machine; quick mode only exercises each method.
+    """
+    return ({"mombaur": 20, "abbeel": 4, "ratliff": 4} if quick
+            else {"mombaur": 60, "abbeel": 30, "ratliff": 30})
+
+
+def _caps_note(methods, quick: bool, caps=None) -> str:
+    caps = _caps(quick) if caps is None else caps
+    parts = [f"{LABELS[m]} {caps[m]} {'evaluations' if m == 'mombaur' else 'iterations'}"
+             for m in methods if m in caps]
+    return (" Caps: " + ", ".join(parts) + ".") if parts else ""
+
+
+def _options(method: str, quick: bool, seed: int, caps=None) -> dict:
     if method in ("residual", "eiv"):
         return {}
     opts = {"seed": int(seed)}
-    if method == "mombaur":
-        opts["max_evaluations"] = 20 if quick else 60
-    else:
-        opts["max_iterations"] = 4 if quick else 30
+    cap = (_caps(quick) if caps is None else caps)[method]
+    opts["max_evaluations" if method == "mombaur" else "max_iterations"] = cap
     return opts
 
 
@@ -159,13 +176,16 @@ def table_3_1(out: str, *, trials: int = 50, systems=None, methods=ROD_METHODS, 
     methods = [m for m in ROD_METHODS if m in methods]
     units = [{"key": f"{t}:{m}", "trial": t, "method": m, "seed": seed, "quick": quick}
              for t in range(trials) for m in methods]
-    config = {"trials": trials, "methods": methods, "seed": seed, "quick": quick}
+    # A unit's result depends on its trial, method, seed and the caps only, so
+    # neither the number of trials nor the methods are part of the stored
+    # configuration: a larger run reuses a smaller one's units.
+    config = {"seed": seed, "quick": quick, "caps": _caps(quick)}
     with ResultStore(os.path.join(out, "results.sqlite")) as store:
         df = run_units("table-3.1", config, units, table31_worker, store=store, jobs=jobs,
                        progress=progress)
     md = _method_table(df, methods, PUBLISHED_3_1, list(METRIC_LABELS),
                        f"Table 3.1 reproduced (elastic rod, {trials} trials): mean / median, "
-                       "published mean in parentheses.")
+                       "published mean in parentheses." + _caps_note(methods, quick))
     return _write_tables(out, "table-3.1", df, md)
 
 
@@ -194,9 +214,10 @@ def _cable_trials(config_name: str, seed: int, placements: int, precision_index=
     else:
         setup = CableSetup(**ABLATION[config_name])
     # The same placements (rng) in every configuration, fresh noise per configuration.
+    # (crc32, not hash(): str hashes change from process to process.)
+    tag = zlib.crc32(config_name.encode()) % 1000
     return [cable_trial(np.random.default_rng(unit_seed(seed, _ROD, 100 + i)), setup,
-                        noise_rng=np.random.default_rng(unit_seed(seed, _ROD, 200 + i,
-                                                                  hash(config_name) % 1000)))
+                        noise_rng=np.random.default_rng(unit_seed(seed, _ROD, 200 + i, tag)))
             for i in range(placements)]
 
 
@@ -218,7 +239,8 @@ def table32_worker(unit: dict) -> dict:
     else:
         recon = [rod.reconstruct(t.markers, smoothing=_smoothing(t)) for t in trials]
         r = invoc.fit(problem, recon, method=unit["method"], normalization_index=1,
-                      **_options(unit["method"], unit["quick"], unit["seed"]))
+                      **_options(unit["method"], unit["quick"], unit["seed"],
+                                 _caps_32(unit["quick"])))
     elapsed = time.perf_counter() - start
     recon = [rod.reconstruct(t.markers, smoothing=_smoothing(t)) for t in trials]
     fe, te, unstable = _prediction_errors(r.weights, recon)
@@ -234,47 +256,66 @@ def table32_worker(unit: dict) -> dict:
             "goodness_of_fit": r.goodness_of_fit}
 
 
-def table_3_2(out: str, *, trials: int = 3, systems=None, methods=None, jobs: int = 1,
+def _caps_32(quick: bool) -> dict:
+    """Table 3.2's caps: about the published forward-problem counts (26, 15, 13) per placement."""
+    return ({"mombaur": 10, "abbeel": 3, "ratliff": 3} if quick
+            else {"mombaur": 30, "abbeel": 15, "ratliff": 15})
+
+
+def table_3_2(out: str, *, trials: int = 2, systems=None, methods=None, jobs: int = 1,
               seed: int = 0, quick: bool = False, progress: bool = True) -> pd.DataFrame:
     """Tables 3.2 and 3.3 on the lab-like cable, the ablation and the precision table.
 
     ``trials`` is the number of gripper placements (observations) pooled in
-    each fit.  Quick mode: one placement, the lab and ideal configurations
-    with the residual and errors-in-variables methods only.
+    each fit (the dissertation's hardware table averages two).  Full mode:
+    every method on the lab data (Tables 3.2 and 3.3; the prior methods
+    capped as :func:`_caps_32` says, stated in the table), the residual and
+    errors-in-variables methods in every ablation configuration, and the
+    errors-in-variables precision against markers and frames.  Quick mode:
+    one placement, the lab and ideal configurations with the residual and
+    errors-in-variables methods only, and the sparsest precision
+    configuration (the prior methods on the rod are exercised by
+    ``table-3.1 --quick``).
     """
     os.makedirs(out, exist_ok=True)
     all_methods = ("mombaur", "abbeel", "ratliff", "residual", "eiv")
     methods = [m for m in all_methods if methods is None or m in methods]
+    if quick:
+        methods = [m for m in methods if m in ("residual", "eiv")]
     configs = ["lab", "ideal"] if quick else list(ABLATION)
-    units = []
-    for cfg in configs:
-        for m in methods:
-            if cfg != "lab" and m not in ("residual", "eiv"):
-                continue       # the prior methods only on the lab data (Table 3.2)
-            units.append({"key": f"{cfg}:{m}", "config": cfg, "method": m, "seed": seed,
-                          "placements": trials, "quick": quick})
-    if not quick and "eiv" in methods:
-        for i in range(len(PRECISION)):
-            units.append({"key": f"precision{i}:eiv", "config": f"precision{i}",
-                          "precision_index": i, "method": "eiv", "seed": seed,
-                          "placements": 1, "quick": quick})
-    config = {"placements": trials, "methods": methods, "seed": seed, "quick": quick}
+
+    def unit(cfg, m, **extra):
+        return {"key": f"{cfg}:{m}", "config": cfg, "method": m, "seed": seed,
+                "placements": trials, "quick": quick, **extra}
+    # The cheap units first (residual, EIV, the precision table), the prior
+    # methods' shooting-bound units last: an interrupted run has the ablation.
+    units = [unit(cfg, m) for cfg in configs for m in methods if m in ("residual", "eiv")]
+    if "eiv" in methods:
+        for i in (range(1) if quick else range(len(PRECISION))):
+            units.append(unit(f"precision{i}", "eiv", precision_index=i, placements=1))
+    units += [unit("lab", m) for m in methods if m not in ("residual", "eiv")]
+    # As in table-3.1, a unit depends on its configuration, method, seed,
+    # placements and caps only: the stored configuration leaves the list of
+    # methods out, so a run with more methods reuses a smaller one's units.
+    config = {"placements": trials, "seed": seed, "quick": quick, "caps": _caps_32(quick)}
     with ResultStore(os.path.join(out, "results.sqlite")) as store:
         df = run_units("table-3.2", config, units, table32_worker, store=store, jobs=jobs,
                        progress=progress)
-    md = _table32_markdown(df, methods, trials)
+    md = _table32_markdown(df, methods, trials, quick)
     return _write_tables(out, "table-3.2", df, md)
 
 
-def _table32_markdown(df, methods, placements):
+def _table32_markdown(df, methods, placements, quick=False):
     from ..systems.rod._cable import CableSetup
     lab = df[df["config"] == "lab"]
     t2 = _method_table(lab, methods, PUBLISHED_3_2,
                        ["computation_s", "forward_problems", "feature_error", "trajectory_error"],
                        f"Table 3.2 reproduced on the lab-like cable ({CableSetup().label()}; "
-                       f"{placements} placements pooled in one fit; errors of the prediction at "
-                       "each placement against the spline reconstruction, as the hardware "
-                       "allowed; published in parentheses).")
+                       f"{placements} placement{'s' if placements != 1 else ''} pooled in "
+                       "one fit; errors of the prediction at each placement against the "
+                       "spline reconstruction, as the hardware allowed; published in "
+                       "parentheses)."
+                       + _caps_note(methods, quick, _caps_32(quick)))
     lines = ["", "Table 3.3: learned stiffnesses (normalized c2 = 1; in brackets scaled to "
              "c1 = 0.77 as the published row; +- one standard error where the method gives "
              "one).", "", "| | c1 | c2 | c3 |", "| --- | --- | --- | --- |",

@@ -11,8 +11,8 @@ of error the IOC model ignores switchable:
   ``gamma = rho A g L^3 / (E I)``), so the body force obeys
   ``f' = f x u + gamma R^T e_up`` while ``m' = m x u + f x e1`` is
   unchanged.  The loaded rod is solved by shooting to the same gripper
-  placement as the unloaded one (finite-difference Newton), and kept only
-  if it is stable (finite-difference Jacobi matrix, same test);
+  placement as the unloaded one (Newton, the Jacobi matrix from the loaded
+  rod's variational equations), and kept only if it is stable (same test);
 * **noise**: Gaussian marker-position noise ``sigma_p`` (in rod lengths)
   and orientation noise ``sigma_R`` (radians, a random rotation vector);
 * **sparsity**: ``n_markers`` markers and orientations at a few arc
@@ -29,15 +29,18 @@ rad (about one degree); 12 markers; frames at 0, 1/3, 2/3, 1.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
+import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from ...errors import ForwardSolveError
 from ._observe import RodMarkers, markers
-from ._se3 import hat3, log_se3
-from ._shape import RodShape, check_costate, check_stiffness, is_stable, solve_shape
+from ._se3 import log_se3
+from ._shape import (RodShape, buffered_call, check_costate, check_stiffness, is_stable,
+                     solve_shape)
 
 __all__ = ["CableSetup", "CABLE_STIFFNESS", "loaded_shape", "shoot_loaded", "cable_trial",
            "random_placement"]
@@ -66,34 +69,75 @@ class CableSetup:
                    f"{len(self.frame_s)} frames"))
 
 
-def loaded_shape(c, a, s, gravity: float, up=(0.0, 0.0, 1.0)) -> RodShape:
+@lru_cache(maxsize=2)
+def _loaded_rhs(variational: bool):
+    """The loaded rod's 18 ambient ODEs (and their variational equations in ``a``) compiled.
+
+    State ``y = (m, f, R (row-major), p)``; with ``variational`` also
+    ``S = dy / da`` (18 x 6, row-major), ``S' = (dF / dy) S``.
+    """
+    y = ca.SX.sym("y", 18)
+    c = ca.SX.sym("c", 3)
+    g = ca.SX.sym("g", 3)                     # gravity * e_up
+    m, f, R, p = y[:3], y[3:6], ca.reshape(y[6:15], 3, 3).T, y[15:]
+    u = m / c
+    e1 = ca.DM([1.0, 0.0, 0.0])
+    W = ca.vertcat(ca.horzcat(0, -u[2], u[1]), ca.horzcat(u[2], 0, -u[0]),
+                   ca.horzcat(-u[1], u[0], 0))
+    F = ca.vertcat(ca.cross(m, u) + ca.cross(f, e1), ca.cross(f, u) + ca.mtimes(R.T, g),
+                   ca.reshape(ca.mtimes(R, W).T, 9, 1), R[:, 0])
+    if not variational:
+        return ca.Function("loaded_rod", [y, c, g], [F])
+    S = ca.reshape(ca.SX.sym("S", 108), 6, 18).T
+    dS = ca.mtimes(ca.jacobian(F, y), S)
+    return ca.Function("loaded_rod_variational", [ca.vertcat(y, ca.reshape(S.T, 108, 1)), c, g],
+                       [ca.vertcat(F, ca.reshape(dS.T, 108, 1))])
+
+
+def _integrate_loaded(c, a, s, gravity, up, variational):
+    call, (y_in, c_in, g_in) = buffered_call(_loaded_rhs(variational))
+    c_in[:], g_in[:] = c, gravity * np.asarray(up, float)
+    y0 = np.concatenate([a, np.eye(3).ravel(), np.zeros(3)])
+    if variational:
+        S0 = np.zeros((18, 6))
+        S0[:6] = np.eye(6)
+        y0 = np.concatenate([y0, S0.ravel()])
+
+    def rhs(t, y):
+        y_in[:] = y
+        return call()
+    sol = solve_ivp(rhs, (0.0, 1.0), y0, method="DOP853", rtol=1e-12, atol=1e-12, t_eval=s)
+    if not sol.success:
+        raise ForwardSolveError(f"loaded rod integration failed: {sol.message}")
+    return sol.y.T
+
+
+def loaded_shape(c, a, s, gravity: float, up=(0.0, 0.0, 1.0), *,
+                 jacobi: bool = False) -> RodShape:
     """The rod under its own weight, from ``a = mu(0)``: 18 ambient ODEs by DOP853.
 
     ``R`` is integrated as 9 entries (not on the group); its drift from
     SO(3) at these tolerances is below 1e-11 and is recorded in
-    ``stats["orthogonality_error"]``.
+    ``stats["orthogonality_error"]``.  With ``jacobi`` the variational
+    equations give the Jacobi matrix ``J = d(body log q) / da`` exactly
+    (``omega = vee(R^T dR)``, ``v = R^T dp``), ``shape.jacobi: (N, 6, 6)``.
+    The right-hand side is compiled by CasADi (its Jacobian symbolic).
     """
     c = check_stiffness(c)
     a = check_costate(a)
-    e_up = np.asarray(up, float)
-    e1 = np.array([1.0, 0.0, 0.0])
-
-    def rhs(t, y):
-        m, f, R = y[:3], y[3:6], y[6:15].reshape(3, 3)
-        u = m / c
-        return np.concatenate([np.cross(m, u) + np.cross(f, e1),
-                               np.cross(f, u) + gravity * (R.T @ e_up),
-                               (R @ hat3(u)).ravel(), R[:, 0]])
-    y0 = np.concatenate([a, np.eye(3).ravel(), np.zeros(3)])
     s = np.asarray(s, float)
-    sol = solve_ivp(rhs, (0.0, 1.0), y0, method="DOP853", rtol=1e-12, atol=1e-12, t_eval=s)
-    if not sol.success:
-        raise ForwardSolveError(f"loaded rod integration failed: {sol.message}")
-    Y = sol.y.T
+    Y = _integrate_loaded(c, a, s, gravity, up, jacobi)
     R = Y[:, 6:15].reshape(-1, 3, 3)
     orth = float(np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max())
-    return RodShape(s=s, R=R, p=Y[:, 15:], u=Y[:, :3] / c, mu=Y[:, :6], c=c, a=a,
-                    stats={"orthogonality_error": orth, "gravity": gravity})
+    J = None
+    if jacobi:
+        S = Y[:, 18:].reshape(-1, 18, 6)
+        dR = S[:, 6:15].reshape(-1, 3, 3, 6)
+        RtdR = np.einsum("nki,nkjl->nijl", R, dR)            # R^T dR: skew, (N, 3, 3, 6)
+        J = np.concatenate([np.stack([RtdR[:, 2, 1], RtdR[:, 0, 2], RtdR[:, 1, 0]], 1),
+                            np.einsum("nki,nkl->nil", R, S[:, 15:18])], 1)
+    return RodShape(s=s, R=R, p=Y[:, 15:18], u=Y[:, :3] / c, mu=Y[:, :6], c=c, a=a,
+                    jacobi=J, stats={"orthogonality_error": orth, "gravity": gravity})
 
 
 def _placement_error(shape, b):
@@ -103,7 +147,10 @@ def _placement_error(shape, b):
 
 
 def _fd_jacobi(c, a, s, gravity, up, eps=1e-6):
-    """``d(body log q(s)) / da`` by central differences: (len(s), 6, 6)."""
+    """``d(body log q(s)) / da`` by central differences: (len(s), 6, 6).
+
+    The slow twin of ``loaded_shape(..., jacobi=True)`` (tests hold the two together).
+    """
     base = loaded_shape(c, a, s, gravity, up)
     q0inv = np.linalg.inv(_q(base))
     J = np.zeros((s.size, 6, 6))
@@ -124,15 +171,15 @@ def _q(shape):
 
 def shoot_loaded(c, b, a0, gravity: float, up=(0.0, 0.0, 1.0), *, tol: float = 1e-10,
                  max_iterations: int = 40) -> np.ndarray:
-    """The initial costate of the loaded rod ending at ``b`` (finite-difference Newton)."""
+    """The initial costate of the loaded rod ending at ``b`` (Newton, exact Jacobi matrix)."""
     a = np.asarray(a0, float).copy()
     ends = np.array([0.0, 1.0])
     for _ in range(max_iterations):
-        sh, J = _fd_jacobi(c, a, ends, gravity, up)
+        sh = loaded_shape(c, a, ends, gravity, up, jacobi=True)
         err = _placement_error(sh, b)
         if np.linalg.norm(err) < tol:
             return a
-        step = np.linalg.solve(J[-1], err)
+        step = np.linalg.solve(sh.jacobi[-1], err)
         lam = 1.0
         while lam > 1e-4:
             cand = a + lam * step
@@ -195,9 +242,8 @@ def cable_trial(rng: np.random.Generator, setup: CableSetup = CableSetup(), *,
                 a_true = shoot_loaded(c, b, a, setup.gravity, setup.up)
             except (ForwardSolveError, np.linalg.LinAlgError):
                 continue
-            truth, J = _fd_jacobi(c, a_true, s, setup.gravity, setup.up)
-            if not is_stable(RodShape(s, truth.R, truth.p, truth.u, truth.mu, c, a_true,
-                                      jacobi=J)):
+            truth = loaded_shape(c, a_true, s, setup.gravity, setup.up, jacobi=True)
+            if not is_stable(truth):
                 continue
         break
     else:

@@ -33,7 +33,7 @@ from ...ioc._uncertainty import constrained_least_squares_covariance
 from ...ioc.result import IOCResult
 from ._ioc import as_observations, fit_residual
 from ._observe import RodMarkers, RodObservation, markers, reconstruct
-from ._shape import solve_shape
+from ._shape import MAX_NFEV, solve_shape
 
 __all__ = ["fit_eiv"]
 
@@ -84,7 +84,11 @@ class _Misfit:
         sp, sr = self.sigma
         for i, (d, grid) in enumerate(zip(self.data, self.grids)):
             a = theta[3 + 6 * i: 9 + 6 * i]
-            sh = solve_shape(c, a, grid, steps=self.steps, sensitivity=True)
+            # The search keeps stiffness ratios within e^{+-5}, so the integration
+            # effort is bounded; allow it (a torsion stiffness of 1/150 needs
+            # about 30,000 evaluations, past the default guard).
+            sh = solve_shape(c, a, grid, steps=self.steps, sensitivity=True,
+                             max_nfev=10 * MAX_NFEV)
             S = sh.sensitivity                                     # (G, 6, 9): (a, c)
             im = np.searchsorted(grid, d.marker_s)
             rp = (sh.p[im] - d.positions) / sp

@@ -48,13 +48,19 @@ from ...errors import ForwardSolveError
 from ._se3 import GAUSS3, ad, exp_se3, hat3, log_se3, magnus6_steps, prefix_product
 
 __all__ = ["RodShape", "solve_shape", "costate_rhs", "shoot", "is_stable", "check_costate",
-           "check_stiffness", "conjugate_points", "DEFAULT_STEPS", "RTOL"]
+           "check_stiffness", "conjugate_points", "DEFAULT_STEPS", "RTOL", "MAX_NFEV"]
 
 #: Magnus steps on [0, 1] by default (sixth order: 1e-3 steps keep the
 #: shape within 1e-13 of a 4x finer integration for |a| up to 20).
 DEFAULT_STEPS = 1000
 #: Relative tolerance of the costate (and variational) integration.
 RTOL = 1e-12
+#: Right-hand-side evaluations one integration may spend.  A rod with
+#: ``|a| <= 20`` and stiffnesses within a factor 5 of each other needs at
+#: most about 5,000; the count grows like the largest curvature
+#: ``|m| / min(c)``, so a near-zero stiffness (the corners a max-margin cone
+#: program proposes) would take hours at this tolerance and is refused.
+MAX_NFEV = 20_000
 _E1 = np.array([1.0, 0.0, 0.0])
 
 
@@ -142,28 +148,93 @@ def _compiled_rhs(sensitivity: bool):
     return ca.Function("rod_variational", [y, c, uo], [out])
 
 
-def _integrate(c, y0, times, want, u_offset, rtol, scale):
-    """The costate (and variational) solution at the increasing ``times``: (P, len(y0)).
+class _BudgetExceeded(Exception):
+    pass
+
+
+def buffered_call(fn: ca.Function):
+    """A CasADi Function of dense vectors, called through fixed NumPy buffers.
+
+    Returns ``call`` and the input arrays: write the inputs in place, then
+    ``call()`` returns a copy of the (single) output.  About 30 times less
+    overhead per call than ``fn.call([...])`` (no DM conversions), which is
+    what dominates an ODE right-hand side called thousands of times.
+    """
+    buf, trigger = fn.buffer()
+    args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+    out = np.zeros(fn.nnz_out(0))
+    for i, arr in enumerate(args):
+        buf.set_arg(i, memoryview(arr))
+    buf.set_res(0, memoryview(out))
+
+    def call() -> np.ndarray:
+        trigger()
+        return out.copy()
+    # The buffers must outlive the CasADi buffer object: keep them on the closure.
+    call.keep = (buf, args, out)
+    return call, args
+
+
+def _integrate(c, y0, want, u_offset, rtol, scale, max_nfev=MAX_NFEV):
+    """The costate (and variational) solution: its dense output and the evaluations count.
 
     DOP853 with dense output.  (CVODES through CasADi was 5 to 20 times
     faster but, at the same tolerances, its Jacobi matrix near s = 0 and
     its dense output were not accurate enough for the stability test and
-    the 1e-8 stiffness recovery.)
+    the 1e-8 stiffness recovery.)  More than ``max_nfev`` right-hand-side
+    evaluations raise :class:`ForwardSolveError` (status ``"max_nfev"``).
     """
-    fn = _compiled_rhs(want)
-
-    zero = np.zeros(3)
+    call, (y_in, c_in, uo_in) = buffered_call(_compiled_rhs(want))
+    c_in[:] = c
+    calls = [0]
 
     def rhs(t, y):
-        uo = zero if u_offset is None else np.asarray(u_offset(np.atleast_1d(t)), float)[0]
-        return fn.call([y, c, uo])[0].full().ravel()
+        calls[0] += 1
+        if calls[0] > max_nfev:
+            raise _BudgetExceeded
+        if u_offset is not None:
+            uo_in[:] = np.asarray(u_offset(np.atleast_1d(t)), float)[0]
+        y_in[:] = y
+        return call()
 
-    sol = solve_ivp(rhs, (0.0, 1.0), y0, method="DOP853", rtol=rtol, atol=rtol * scale,
-                    dense_output=True)
+    try:
+        sol = solve_ivp(rhs, (0.0, 1.0), y0, method="DOP853", rtol=rtol, atol=rtol * scale,
+                        dense_output=True)
+    except _BudgetExceeded:
+        raise ForwardSolveError(
+            f"rod costate integration: more than {max_nfev} right-hand-side evaluations "
+            f"(stiffnesses {c}, a = {y0[:6]}: curvatures too large to resolve at rtol "
+            f"{rtol:g}; raise max_nfev to insist)", status="max_nfev") from None
     if not sol.success:
         raise ForwardSolveError(f"rod costate integration failed: {sol.message}",
                                 status=str(sol.status))
-    return sol.sol(times).T, int(sol.nfev)
+    return sol.sol, int(sol.nfev)
+
+
+def dense_values(sol, times: np.ndarray, cols: slice = slice(None)) -> np.ndarray:
+    """``sol(times).T[:, cols]`` for a DOP853 ``OdeSolution``, all segments at once.
+
+    SciPy evaluates its dense output segment by segment in a Python loop,
+    every component; the Magnus nodes (thousands of times) need only the
+    costate's six.  This evaluates the same interpolating polynomials
+    (SciPy's ``Dop853DenseOutput``: ``y_old + x(1-x)x(1-x)...`` nested with
+    the coefficients ``F``) for all times in one NumPy pass; it falls back
+    to ``sol`` where SciPy's private layout is not the expected one.
+    """
+    times = np.asarray(times, float)
+    interps = sol.interpolants
+    if not interps or not all(hasattr(d, "F") and hasattr(d, "y_old") for d in interps):
+        return sol(times).T[:, cols]
+    t_old = np.array([d.t_old for d in interps])
+    h = np.array([d.h for d in interps])
+    seg = np.clip(np.searchsorted(sol.ts, times, side="left") - 1, 0, len(interps) - 1)
+    F = np.stack([d.F[:, cols] for d in interps])[seg]          # (P, 7, k)
+    x = ((times - t_old[seg]) / h[seg])[:, None]
+    y = np.zeros((times.size, F.shape[-1]))
+    for i in range(F.shape[1] - 1, -1, -1):
+        y += F[:, i]
+        y *= x if (F.shape[1] - 1 - i) % 2 == 0 else 1.0 - x
+    return y + np.stack([d.y_old[cols] for d in interps])[seg]
 
 
 @dataclass
@@ -233,7 +304,8 @@ def _grid(s, steps: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def solve_shape(c, a, s=None, *, steps: int = DEFAULT_STEPS, jacobi: bool = False,
-                sensitivity: bool = False, rtol: float = RTOL, u_offset=None) -> RodShape:
+                sensitivity: bool = False, rtol: float = RTOL, u_offset=None,
+                max_nfev: int = MAX_NFEV) -> RodShape:
     """The equilibrium shape with stiffnesses ``c`` and initial costate ``a = mu(0)``.
 
     Parameters
@@ -256,10 +328,19 @@ def solve_shape(c, a, s=None, *, steps: int = DEFAULT_STEPS, jacobi: bool = Fals
         ``s (P,) -> (P, 3)``: the inputs are ``u = m / c + u_offset(s)``
         instead of ``m / c`` (the loss-augmented rods of maximum margin
         planning); the sensitivity in ``c`` is then not meaningful.
+    max_nfev : int
+        Right-hand-side evaluations the integration may spend (default
+        :data:`MAX_NFEV`).
 
     Returns
     -------
     RodShape
+
+    Raises
+    ------
+    ForwardSolveError
+        When the integration fails or needs more than ``max_nfev``
+        evaluations (a near-zero stiffness).
 
     Notes
     -----
@@ -285,15 +366,12 @@ def solve_shape(c, a, s=None, *, steps: int = DEFAULT_STEPS, jacobi: bool = Fals
 
     h = np.diff(grid)
     nodes = (grid[:-1, None] + GAUSS3[None, :] * h[:, None]).ravel()      # (3 (N-1),)
-    times = np.concatenate([nodes, grid[out]])
-    order = np.argsort(times, kind="stable")
-    Yall = np.empty((times.size, y0.size))
-    Yall[order], nfev = _integrate(c, y0, times[order], want, u_offset, rtol, scale)
-    mu_nodes = Yall[:nodes.size, :6].reshape(-1, 3, 6)
+    sol, nfev = _integrate(c, y0, want, u_offset, rtol, scale, max_nfev)
+    mu_nodes = dense_values(sol, nodes, slice(0, 6)).reshape(-1, 3, 6)
     u_nodes = mu_nodes[..., :3] / c + off(nodes).reshape(-1, 3, 3)
     xi_nodes = np.concatenate([u_nodes, np.broadcast_to(_E1, mu_nodes.shape[:2] + (3,))], -1)
     q = prefix_product(exp_se3(magnus6_steps(xi_nodes, h)))[out]
-    Y = Yall[nodes.size:]
+    Y = dense_values(sol, grid[out])
     mu = Y[:, :6]
     R = q[:, :3, :3]
     orth = float(np.abs(np.einsum("nji,njk->nik", R, R) - np.eye(3)).max())
@@ -343,7 +421,8 @@ def is_stable(shape: RodShape, *, min_s: float = 1e-3, dip_decades: float = 3.0)
 
 
 def shoot(c, b, a0, *, tol: float = 1e-12, max_iterations: int = 50,
-          steps: int = DEFAULT_STEPS, u_offset=None) -> tuple[np.ndarray, RodShape, dict]:
+          steps: int = DEFAULT_STEPS, u_offset=None,
+          max_step: float = 1.0) -> tuple[np.ndarray, RodShape, dict]:
     """The initial costate ``a`` whose shape ends at placement ``b = q(1)``.
 
     Newton's method on ``log(q(1; a)^{-1} b) = 0`` (six equations) with the
@@ -361,6 +440,9 @@ def shoot(c, b, a0, *, tol: float = 1e-12, max_iterations: int = 50,
         Stop when the placement error ``|log(q(1)^{-1} b)|`` is below ``tol``.
     u_offset : callable, optional
         As in :func:`solve_shape`.
+    max_step : float
+        Largest Newton step relative to ``max(1, |a|)`` (a trust-region-like
+        cap: the full step is taken only within it), before the halving.
 
     Returns
     -------
@@ -389,7 +471,11 @@ def shoot(c, b, a0, *, tol: float = 1e-12, max_iterations: int = 50,
         except np.linalg.LinAlgError as exc:
             raise ForwardSolveError(f"rod shooting: singular Jacobi matrix at t = 1 ({exc})",
                                     status="singular") from exc
-        lam = 1.0
+        # A Newton step near a singular J(1) can be enormous (|a| in the
+        # thousands, each trial integration then thousands of steps): the
+        # step is kept within max_step * max(1, |a|) before the halving.
+        lam = min(1.0, max_step * max(1.0, float(np.linalg.norm(a)))
+                  / max(float(np.linalg.norm(step)), 1e-300))
         while lam > 1e-4:
             trial = a + lam * step
             try:
