@@ -1,16 +1,37 @@
-"""What the chapter-2 experiments share: systems, methods, colours, trial units."""
+"""What the experiments share: systems, methods, colours, trial units, one file writer."""
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 
 import numpy as np
 
+from .._files import atomic_write
 from ..systems import TRIAL_GENERATORS, perfect_observation
+from .protocols import IMPROVED
 from .runner import unit_seed
 
 __all__ = ["SYSTEMS", "METHODS", "COLORS", "LABELS", "SYSTEM_IDS", "draw_trial",
-           "method_options", "fit_and_evaluate"]
+           "method_options", "fit_and_evaluate", "write_text", "write_csv"]
+
+
+def write_text(path: str | os.PathLike, text: str) -> str:
+    """Write ``text`` to ``path`` atomically (all or nothing); return the path.
+
+    Every experiment writes its Markdown (and other text) outputs through
+    this, so that an interrupted run never leaves a half-written file.
+    """
+    with atomic_write(path, "w") as fh:
+        fh.write(text)
+    return os.fspath(path)
+
+
+def write_csv(path: str | os.PathLike, frame, *, index: bool = False) -> str:
+    """Write a pandas DataFrame as CSV to ``path`` atomically; return the path."""
+    with atomic_write(path, "w") as fh:
+        frame.to_csv(fh, index=index)
+    return os.fspath(path)
 
 SYSTEMS = ("lqr", "unicycle", "elastica")
 METHODS = ("mombaur", "abbeel", "ratliff", "residual")
@@ -26,13 +47,16 @@ SYSTEM_IDS = {"lqr": 0, "unicycle": 1, "elastica": 2, "walkthrough": 3}
 
 
 @lru_cache(maxsize=32)
-def draw_trial(system: str, seed: int, index: int):
+def draw_trial(system: str, seed: int, index: int, elastica_weights: str = "first_one"):
     """The ``index``-th random trial of ``system`` and its perfect observation.
 
+    ``elastica_weights``: how the elastica's true weights are drawn (see
+    :func:`invoc.systems.elastica_trial`; ignored for the other systems).
     Cached per process: the units of one trial (one per method) share it.
     """
     rng = np.random.default_rng(unit_seed(seed, SYSTEM_IDS[system], index))
-    trial = TRIAL_GENERATORS[system](rng)
+    extra = {"weight_draw": elastica_weights} if system == "elastica" else {}
+    trial = TRIAL_GENERATORS[system](rng, **extra)
     return trial, perfect_observation(trial)
 
 
@@ -55,17 +79,22 @@ def method_options(method: str, *, quick: bool, seed: int) -> dict:
     return opts
 
 
-#: How predictions are solved: the most exact forward method for each system,
-#: so that the trajectory and feature errors measure the learned weights and
-#: not the forward solver's discretization.
-PREDICTION_OPTIONS = {"lqr": {"method": "riccati"}, "walkthrough": {"method": "riccati"},
-                      "unicycle": {"method": "indirect"}, "elastica": {"method": "indirect"}}
+#: How predictions are solved by default (the improved protocol's): the most
+#: exact forward method for each system, so that the trajectory and feature
+#: errors measure the learned weights and not the forward solver's
+#: discretization.
+PREDICTION_OPTIONS = IMPROVED.prediction_options
 
 
 def fit_and_evaluate(problem, observations, method: str, true_weights, *, quick: bool,
                      seed: int, system: str, evaluate_on=None,
-                     options: dict | None = None) -> dict:
+                     options: dict | None = None,
+                     prediction_options: dict | None = None) -> dict:
     """Run one method and measure it as Table 2.1 does.
+
+    ``options`` go to :func:`invoc.fit` on top of :func:`method_options`;
+    ``prediction_options`` are the ``forward_options`` of the predictions
+    (default :data:`PREDICTION_OPTIONS` of ``system``).
 
     Returns a flat record: ``computation`` (s), ``forward_problems``,
     ``parameter_error`` (unit-norm convention), ``parameter_error_first``,
@@ -79,7 +108,8 @@ def fit_and_evaluate(problem, observations, method: str, true_weights, *, quick:
     # The row is IOCResult.summary's (one builder of Table 2.1's figures),
     # under the column names the stored experiment records have always used.
     row = res.summary(true_weights, problem=problem, observations=evaluate_on or observations,
-                      forward_options=PREDICTION_OPTIONS[system])
+                      forward_options=(PREDICTION_OPTIONS[system] if prediction_options is None
+                                       else prediction_options))
     return {
         "computation": row["computation_s"], "forward_problems": row["forward_problems"],
         "failed_forward_problems": row["failed_forward_problems"],

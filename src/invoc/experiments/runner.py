@@ -24,7 +24,7 @@ import contextvars
 import time
 import traceback
 from collections.abc import Callable
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from typing import Any
 
 import pandas as pd
@@ -68,43 +68,31 @@ def backend(name: str = "local", *, scheduler: str | None = None, jobs: int = 1,
     """
     if name not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
-    if name == "local":
-        if scheduler is not None or client is not None:
-            raise ValueError("scheduler and client need backend='dask'")
-        token = _BACKEND.set(("local", None))
-        try:
-            yield None
-        finally:
-            _BACKEND.reset(token)
-        return
-    from .._dask import check_client, local_client
-    if client is not None:
-        check_client(client)
-        token = _BACKEND.set(("dask", client))
-        try:
-            yield client
-        finally:
-            _BACKEND.reset(token)
-        return
-    if scheduler is not None:
-        from distributed import Client
-        try:
-            cl = Client(scheduler, timeout="30s")
-        except OSError as exc:
-            raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from exc
-        with cl:
-            token = _BACKEND.set(("dask", cl))
-            try:
-                yield cl
-            finally:
-                _BACKEND.reset(token)
-        return
-    with local_client(max(1, int(jobs))) as cl:
-        token = _BACKEND.set(("dask", cl))
+    with _backend_client(name, scheduler, jobs, client) as cl:
+        token = _BACKEND.set((name, cl))
         try:
             yield cl
         finally:
             _BACKEND.reset(token)
+
+
+def _backend_client(name: str, scheduler: str | None, jobs: int, client):
+    """The context that provides :func:`backend`'s client (None for ``"local"``)."""
+    if name == "local":
+        if scheduler is not None or client is not None:
+            raise ValueError("scheduler and client need backend='dask'")
+        return nullcontext(None)
+    from .._dask import check_client, local_client
+    if client is not None:
+        check_client(client)
+        return nullcontext(client)          # the caller's: not closed on exit
+    if scheduler is not None:
+        from distributed import Client
+        try:
+            return Client(scheduler, timeout="30s")
+        except OSError as exc:
+            raise ValueError(f"cannot reach the Dask scheduler at {scheduler!r}: {exc}") from exc
+    return local_client(max(1, int(jobs)))
 
 
 def unit_seed(seed: int, *indices: int) -> list[int]:
@@ -113,7 +101,9 @@ def unit_seed(seed: int, *indices: int) -> list[int]:
 
 
 def _run_one(worker: Callable[[dict], dict], unit: dict) -> dict:
-    start = time.perf_counter()
+    # Wall time and CPU time of this process (its solver threads included):
+    # on a loaded machine the CPU time is the honest measure of the work.
+    start, cpu = time.perf_counter(), time.process_time()
     try:
         # An interrupt stops the run and stores nothing for this unit; it is
         # never recorded as a failure (CasADi would turn it into one).
@@ -124,6 +114,7 @@ def _run_one(worker: Callable[[dict], dict], unit: dict) -> dict:
         record = {"status": "failed", "reason": f"{type(exc).__name__}: {exc}",
                   "traceback": traceback.format_exc(limit=5)}
     record.setdefault("elapsed", time.perf_counter() - start)
+    record.setdefault("cpu_time", time.process_time() - cpu)
     return {**unit, **record}
 
 

@@ -93,12 +93,26 @@ def unicycle_trial(rng: np.random.Generator, tf: float = 10.0) -> Trial:
 
 
 def elastica_trial(rng: np.random.Generator, k: int = 5, *, p_box: float = 5.0,
-                   max_tries: int = 200) -> Trial:
-    """The planar elastica, eq. (2.49), with a verified locally minimal extremal."""
+                   max_tries: int = 200, weight_draw: str = "first_one") -> Trial:
+    """The planar elastica, eq. (2.49), with a verified locally minimal extremal.
+
+    ``weight_draw``: each weight uniform on [0, 1], then the first set to 1
+    (``"first_one"``, default) or the vector divided by its first component
+    (``"divide_by_first"``, the dissertation's words: "sampling the uniform
+    distribution U[0, 1] for each component, and normalize the parameter
+    vector such that the first element is 1").  Both take the same random
+    numbers, so the boundary conditions drawn after them are the same.
+    """
     from ..forward import check_second_order, integrate_extremal
+    if weight_draw not in ("first_one", "divide_by_first"):
+        raise ValueError(f"weight_draw must be 'first_one' or 'divide_by_first', got "
+                         f"{weight_draw!r}")
     problem = elastica(k)
     weights = rng.uniform(0.0, 1.0, k)
-    weights[0] = 1.0
+    if weight_draw == "divide_by_first":
+        weights = weights / weights[0]
+    else:
+        weights[0] = 1.0
     x0 = np.zeros(3)
     for attempt in range(max_tries):
         p0 = rng.uniform(-p_box, p_box, 3)
