@@ -62,7 +62,7 @@ def test_table_3_2_quick_ideal_cable_recovers_the_ideal_model(cable):
     _all_ok(df)
     # Quick mode as documented: residual and EIV on the lab and ideal data, one precision unit.
     assert set(df["key"]) == {"lab:residual", "lab:eiv", "ideal:residual", "ideal:eiv",
-                              "precision0:eiv"}
+                              "precision0:eiv", "design:6:2:1"}
     ideal = df[df["key"] == "ideal:eiv"].iloc[0]
     np.testing.assert_allclose([ideal["c1"], ideal["c2"], ideal["c3"]], [1 / 1.3, 1.0, 1.0],
                                atol=1e-6)
@@ -75,6 +75,11 @@ def test_table_3_2_quick_ideal_cable_recovers_the_ideal_model(cable):
     md = open(os.path.join(out, "table-3.2.md")).read()
     assert "| published, hardware | 0.77 | 0.4 | 0.3 |" in md and "(5.32e-01)" in md
     assert "| 6 | 0, 1 |" in md                                  # the precision table's row
+    # The design table: one placement, end frames, 6 markers; at the truth the standard
+    # errors are positive and torsion (seen only through the two frames) the worse one.
+    design = df[df["key"] == "design:6:2:1"].iloc[0]
+    assert 0 < design["se3"] < design["se1"]
+    assert f"| 1 | 0, 1 | 6 | {design['se1']:.3f} | {design['se3']:.3f} |" in md
 
 
 def test_fig_3_4_quick(tmp_path):

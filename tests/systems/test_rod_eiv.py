@@ -67,3 +67,18 @@ def test_bad_marker_input_is_named():
         rod.markers([0.1, 0.2, 0.7, 0.9], np.zeros((4, 3)), {1.0: 2 * np.eye(3)})
     with pytest.raises(ValueError, match="outside the chart"):
         rod.solve_shape(C, [1.0, 0.0, 0.0, 2.0, 0.0, 0.0])
+
+
+def test_design_standard_errors_are_the_fits_at_the_truth():
+    from invoc.systems.rod._eiv import design_standard_errors
+    noise = {"position": 1e-3, "orientation": 1e-2}
+    ms, fs = np.linspace(0.1, 1.0, 10), np.array([0.0, 0.5, 1.0])
+    se = design_standard_errors(C, [A], ms, fs, noise)
+    # A fit of exact markers converges to the truth, where its covariance is the design's.
+    fit = invoc.fit(rod.problem(), _markers(10, fs), method="eiv", noise_levels=noise)
+    np.testing.assert_allclose(fit.standard_errors, se, rtol=1e-5)
+    # Linear in the noise; more markers and frames can only shrink it.
+    se2 = design_standard_errors(C, [A], ms, fs, {k: 2 * v for k, v in noise.items()})
+    np.testing.assert_allclose(se2, 2 * se, rtol=1e-10)
+    rich = design_standard_errors(C, [A], np.linspace(0.05, 1.0, 20), np.linspace(0, 1, 5), noise)
+    assert np.all(rich[[0, 2]] < se[[0, 2]]) and se[1] == 0.0

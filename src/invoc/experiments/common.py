@@ -13,7 +13,7 @@ from .protocols import IMPROVED
 from .runner import unit_seed
 
 __all__ = ["SYSTEMS", "METHODS", "COLORS", "LABELS", "SYSTEM_IDS", "draw_trial",
-           "method_options", "fit_and_evaluate", "write_text", "write_csv"]
+           "method_options", "fit_and_evaluate", "write_text", "write_csv", "format_metric"]
 
 
 def write_text(path: str | os.PathLike, text: str) -> str:
@@ -32,6 +32,22 @@ def write_csv(path: str | os.PathLike, frame, *, index: bool = False) -> str:
     with atomic_write(path, "w") as fh:
         frame.to_csv(fh, index=index)
     return os.fspath(path)
+
+
+#: Metrics shown as counts and as seconds in the tables; every other one as an error.
+COUNT_METRICS = ("forward_problems",)
+SECONDS_METRICS = ("computation", "computation_s", "cpu_time")
+
+
+def format_metric(value, metric: str) -> str:
+    """One table cell: counts as integers, times to 3 digits, errors as ``1.23e-04``."""
+    if value is None or not np.isfinite(value):
+        return "n/a"
+    if metric in COUNT_METRICS:
+        return f"{value:.0f}"
+    if metric in SECONDS_METRICS:
+        return f"{value:.3g}"
+    return f"{value:.2e}"
 
 SYSTEMS = ("lqr", "unicycle", "elastica")
 METHODS = ("mombaur", "abbeel", "ratliff", "residual")

@@ -29,6 +29,7 @@ import pandas as pd
 
 from .._files import atomic_write
 from ..metrics import parameter_error
+from .common import format_metric, write_csv, write_text
 from .runner import run_units, unit_seed
 from .store import ResultStore
 
@@ -132,22 +133,12 @@ def table31_worker(unit: dict) -> dict:
 
 def _write_tables(out: str, name: str, df: pd.DataFrame, md: str) -> pd.DataFrame:
     """Write ``name``.md and ``name``.csv (without tracebacks) atomically; keep md on df."""
-    with atomic_write(os.path.join(out, f"{name}.md"), "w") as fh:
-        fh.write(md)
-    with atomic_write(os.path.join(out, f"{name}.csv"), "w") as fh:
-        df.drop(columns=["traceback"], errors="ignore").to_csv(fh, index=False)
+    df.attrs["artifacts"] = [
+        write_text(os.path.join(out, f"{name}.md"), md),
+        write_csv(os.path.join(out, f"{name}.csv"),
+                  df.drop(columns=["traceback"], errors="ignore"))]
     df.attrs["markdown"] = md
     return df
-
-
-def _fmt(v, metric):
-    if v is None or not np.isfinite(v):
-        return "n/a"
-    if metric == "forward_problems":
-        return f"{v:.0f}"
-    if metric == "computation_s":
-        return f"{v:.3g}"
-    return f"{v:.2e}"
 
 
 def _method_table(df, methods, published, metrics, title):
@@ -159,11 +150,11 @@ def _method_table(df, methods, published, metrics, title):
         for m in methods:
             g = pd.to_numeric(ok[ok["method"] == m][metric], errors="coerce")
             pub = published.get(metric)
-            pub_s = (f" ({_fmt(pub[ROD_METHODS.index(m)], metric)})"
+            pub_s = (f" ({format_metric(pub[ROD_METHODS.index(m)], metric)})"
                      if pub is not None and m in ROD_METHODS else "")
             failed = int((df[df["method"] == m]["status"] != "ok").sum())
             fail_s = f", {failed} failed" if failed and metric == metrics[0] else ""
-            cells.append((f"{_fmt(g.mean(), metric)} / {_fmt(g.median(), metric)}"
+            cells.append((f"{format_metric(g.mean(), metric)} / {format_metric(g.median(), metric)}"
                           if len(g) else "n/a") + pub_s + fail_s)
         lines.append(f"| {METRIC_LABELS[metric]} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -204,6 +195,27 @@ PRECISION = [(6, (0.0, 1.0)), (12, (0.0, 1.0)), (12, (0.0, 1 / 3, 2 / 3, 1.0)),
              (24, (0.0, 1 / 3, 2 / 3, 1.0)), (24, (0.0, 0.2, 0.4, 0.6, 0.8, 1.0))]
 
 
+#: The design table: markers x frames x placements, standard errors at the truth.
+DESIGN_FRAMES = {2: (0.0, 1.0), 4: (0.0, 1 / 3, 2 / 3, 1.0), 6: (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)}
+DESIGN = [(n, f, p) for p in (1, 2, 4) for f in DESIGN_FRAMES for n in (6, 12, 24, 48)]
+
+
+def design_worker(unit: dict) -> dict:
+    """Standard errors the EIV fit would report at the truth for one layout (no fit)."""
+    from ..systems.rod._cable import CABLE_STIFFNESS, CableSetup, random_placement
+    from ..systems.rod._eiv import design_standard_errors
+    n, nf, placements = unit["markers"], unit["frames"], unit["placements"]
+    setup = CableSetup()
+    # The placements of the cable experiments (same random streams), unloaded.
+    costates = [random_placement(np.random.default_rng(unit_seed(unit["seed"], _ROD, 100 + i)),
+                                 CABLE_STIFFNESS)[0] for i in range(placements)]
+    se = design_standard_errors(CABLE_STIFFNESS, costates, np.linspace(1.0 / n, 1.0, n),
+                                np.array(DESIGN_FRAMES[nf]),
+                                {"position": setup.sigma_p, "orientation": setup.sigma_R})
+    return {"se1": float(se[0]), "se3": float(se[2]), "sigma_p": setup.sigma_p,
+            "sigma_R": setup.sigma_R}
+
+
 @lru_cache(maxsize=8)
 def _cable_trials(config_name: str, seed: int, placements: int, precision_index=None):
     """The held cables of a configuration (cached per process: its units share them)."""
@@ -227,6 +239,8 @@ def _smoothing(trial):
 
 
 def table32_worker(unit: dict) -> dict:
+    if unit["method"] == "design":
+        return design_worker(unit)
     import invoc
     from ..systems import rod
     from ..systems.rod._cable import CABLE_STIFFNESS
@@ -293,6 +307,11 @@ def table_3_2(out: str, *, trials: int = 2, systems=None, methods=None, jobs: in
     if "eiv" in methods:
         for i in (range(1) if quick else range(len(PRECISION))):
             units.append(unit(f"precision{i}", "eiv", precision_index=i, placements=1))
+    if "eiv" in methods:
+        for n, nf, p in (DESIGN[:1] if quick else DESIGN):
+            units.append({"key": f"design:{n}:{nf}:{p}", "config": "design", "method": "design",
+                          "seed": seed, "markers": n, "frames": nf, "placements": p,
+                          "quick": quick})
     units += [unit("lab", m) for m in methods if m not in ("residual", "eiv")]
     # As in table-3.1, a unit depends on its configuration, method, seed,
     # placements and caps only: the stored configuration leaves the list of
@@ -358,6 +377,19 @@ def _table32_markdown(df, methods, placements, quick=False):
             n, fs = PRECISION[int(r["precision_index"])]
             lines.append(f"| {n} | {', '.join(f'{v:.2g}' for v in fs)} | {cell(r, 1)} | "
                          f"{cell(r, 3)} |")
+    design = ok[ok["method"] == "design"]
+    if len(design):
+        lines += ["", "Precision a layout buys (no fit: the errors-in-variables standard errors "
+                  "evaluated at the true stiffnesses and shapes, i.e. the inverse Fisher "
+                  f"information; noise {design['sigma_p'].iloc[0]:g} rod lengths and "
+                  f"{design['sigma_R'].iloc[0]:g} rad, the errors scale linearly with it; "
+                  "markers evenly spaced, frames at the arc lengths given; no gravity).", "",
+                  "| placements | frames | markers | s.e. c1 (torsion) | s.e. c3 (bending) |",
+                  "| --- | --- | --- | --- | --- |"]
+        for _, r in design.sort_values(["placements", "frames", "markers"]).iterrows():
+            fs = ", ".join(f"{v:.2g}" for v in DESIGN_FRAMES[int(r["frames"])])
+            lines.append(f"| {int(r['placements'])} | {fs} | {int(r['markers'])} | "
+                         f"{r['se1']:.3f} | {r['se3']:.3f} |")
     failed = df[df["status"] != "ok"]
     if len(failed):
         lines += ["", "Failed units: " + "; ".join(f"{k}: {v}" for k, v in
@@ -408,8 +440,9 @@ def fig_3_4(out: str, *, trials: int = 1, systems=None, methods=None, jobs: int 
     ax.legend(loc="upper left", fontsize=7)
     ax.set_title("Fig. 3.4: lab-like cable, markers, reconstruction, prediction", fontsize=9)
     fig.tight_layout()
-    fig.savefig(os.path.join(out, "fig-3.4.png"), dpi=130)
+    with atomic_write(os.path.join(out, "fig-3.4.png"), "wb") as fh:
+        fig.savefig(fh, format="png", dpi=130)
     plt.close(fig)
     df = pd.DataFrame(rows)
-    df.to_csv(os.path.join(out, "fig-3.4.csv"), index=False)
+    write_csv(os.path.join(out, "fig-3.4.csv"), df)
     return df

@@ -21,6 +21,7 @@ import pandas as pd
 
 from .common import (LABELS, METHODS, SYSTEM_LABELS, SYSTEMS, draw_trial, fit_and_evaluate,
                      write_csv, write_text)
+from .common import format_metric as _fmt
 from .protocols import PROTOCOLS, get_protocol
 from .runner import run_units
 from .store import ResultStore
@@ -95,16 +96,6 @@ def summarize(df: pd.DataFrame) -> pd.DataFrame:
             row[f"{m}_median"] = float(vals.median()) if len(vals) else np.nan
         rows.append(row)
     return pd.DataFrame(rows)
-
-
-def _fmt(v: float, metric: str) -> str:
-    if v is None or not np.isfinite(v):
-        return "n/a"
-    if metric == "forward_problems":
-        return f"{v:.0f}"
-    if metric in ("computation", "cpu_time"):
-        return f"{v:.3g}"
-    return f"{v:.2e}"
 
 
 def markdown_table(summary: pd.DataFrame, methods) -> str:

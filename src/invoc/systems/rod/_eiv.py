@@ -35,7 +35,7 @@ from ._ioc import as_observations, fit_residual
 from ._observe import RodMarkers, RodObservation, markers, reconstruct
 from ._shape import MAX_NFEV, solve_shape
 
-__all__ = ["fit_eiv"]
+__all__ = ["fit_eiv", "design_standard_errors"]
 
 #: Bound on |log(c_j / c_fixed)| during the search.
 _LOG_RATIO = 5.0
@@ -263,3 +263,43 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
                "costate_standard_errors": [se[3 + 6 * i: 9 + 6 * i] for i in range(M)],
                "noise_estimated": estimated, "initial_weights": c0,
                "standard_errors_message": unc.message, "n_measurements": int(r.size)})
+
+
+def design_standard_errors(c, costates, marker_s, frame_s, noise_levels: dict, *,
+                           normalization_index: int = 1, steps: int = 1000) -> np.ndarray:
+    """Standard errors of the EIV stiffnesses that a marker and frame layout buys.
+
+    The Gauss-Newton covariance of :func:`fit_eiv` evaluated at the true
+    stiffnesses ``c`` and costates (one 6-vector per placement) instead of
+    at a fit: the inverse Fisher information of the design.  It depends on
+    the layout, the shapes and the noise levels only (not on a noise
+    draw), scales linearly with the noise, and is what a converged fit
+    reports to first order.  Returns ``(3,)``, 0 for the fixed stiffness.
+
+    Parameters
+    ----------
+    c : array_like (3,)
+    costates : sequence of array_like (6,)
+        ``a = mu(0)`` of each held placement.
+    marker_s, frame_s : array_like
+        Arc lengths of the markers (positions) and of the measured frames.
+    noise_levels : dict
+        ``{"position": sigma_p, "orientation": sigma_R}``.
+    """
+    c = np.asarray(c, float)
+    sp, sr = _noise(noise_levels)
+    data = []
+    for a in costates:
+        grid = np.union1d(np.asarray(marker_s, float), np.asarray(frame_s, float))
+        sh = solve_shape(c, a, np.union1d([0.0], grid), steps=steps)
+        im = np.searchsorted(sh.s, marker_s)
+        jf = np.searchsorted(sh.s, frame_s)
+        data.append(markers(marker_s, sh.p[im], {float(x): R for x, R in zip(frame_s, sh.R[jf])}))
+    misfit = _Misfit(data, steps)
+    misfit.sigma = (sp, sr)
+    theta = np.concatenate([c] + [np.asarray(a, float) for a in costates])
+    J = misfit._eval(theta)[1]
+    unc = constrained_least_squares_covariance(J, np.zeros((0, theta.size)),
+                                               [normalization_index], range(theta.size))
+    return unc.standard_errors[:3].copy()
+
