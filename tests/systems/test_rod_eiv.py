@@ -70,7 +70,7 @@ def test_bad_marker_input_is_named():
 
 
 def test_design_standard_errors_are_the_fits_at_the_truth():
-    from invoc.systems.rod._eiv import design_standard_errors
+    design_standard_errors = rod.design_standard_errors
     noise = {"position": 1e-3, "orientation": 1e-2}
     ms, fs = np.linspace(0.1, 1.0, 10), np.array([0.0, 0.5, 1.0])
     se = design_standard_errors(C, [A], ms, fs, noise)

@@ -24,6 +24,7 @@ markers, reconstruction), :mod:`._ioc` (residual method), :mod:`._eiv`
 synthetic steel cable with gravity).
 """
 
+from ._eiv import design_standard_errors
 from ._observe import (RodMarkers, RodObservation, curvature_from_frames, markers, observation,
                        reconstruct)
 from ._problem import RodProblem, ambient_problem, ambient_trajectory, problem
@@ -31,4 +32,5 @@ from ._shape import RodShape, conjugate_points, is_stable, shoot, solve_shape
 
 __all__ = ["problem", "RodProblem", "solve_shape", "RodShape", "shoot", "is_stable",
            "conjugate_points", "observation", "RodObservation", "markers", "RodMarkers",
-           "reconstruct", "curvature_from_frames", "ambient_problem", "ambient_trajectory"]
+           "reconstruct", "curvature_from_frames", "ambient_problem", "ambient_trajectory",
+           "design_standard_errors"]
