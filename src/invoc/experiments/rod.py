@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import time
+import zlib
 from functools import lru_cache
 
 import numpy as np
@@ -28,6 +29,7 @@ import pandas as pd
 
 from .._files import atomic_write
 from ..metrics import parameter_error
+from .common import format_metric, write_csv, write_text
 from .runner import run_units, unit_seed
 from .store import ResultStore
 
@@ -56,14 +58,30 @@ LABELS = {"mombaur": "Mombaur", "abbeel": "Abbeel", "ratliff": "Ratliff",
 _ROD = 7     # system id of the rod in the seeds
 
 
-def _options(method: str, quick: bool, seed: int) -> dict:
+def _caps(quick: bool) -> dict:
+    """The bi-level methods' caps: Mombaur's evaluations, Abbeel's and Ratliff's iterations.
+
+    The full runs' caps are near the published averages (Table 3.1: 71, 5
+    and 10 forward problems), so that the shooting solves fit on a shared
+    machine; quick mode only exercises each method.
+    """
+    return ({"mombaur": 20, "abbeel": 4, "ratliff": 4} if quick
+            else {"mombaur": 60, "abbeel": 30, "ratliff": 30})
+
+
+def _caps_note(methods, quick: bool, caps=None) -> str:
+    caps = _caps(quick) if caps is None else caps
+    parts = [f"{LABELS[m]} {caps[m]} {'evaluations' if m == 'mombaur' else 'iterations'}"
+             for m in methods if m in caps]
+    return (" Caps: " + ", ".join(parts) + ".") if parts else ""
+
+
+def _options(method: str, quick: bool, seed: int, caps=None) -> dict:
     if method in ("residual", "eiv"):
         return {}
     opts = {"seed": int(seed)}
-    if method == "mombaur":
-        opts["max_evaluations"] = 20 if quick else 60
-    else:
-        opts["max_iterations"] = 4 if quick else 30
+    cap = (_caps(quick) if caps is None else caps)[method]
+    opts["max_evaluations" if method == "mombaur" else "max_iterations"] = cap
     return opts
 
 
@@ -115,22 +133,12 @@ def table31_worker(unit: dict) -> dict:
 
 def _write_tables(out: str, name: str, df: pd.DataFrame, md: str) -> pd.DataFrame:
     """Write ``name``.md and ``name``.csv (without tracebacks) atomically; keep md on df."""
-    with atomic_write(os.path.join(out, f"{name}.md"), "w") as fh:
-        fh.write(md)
-    with atomic_write(os.path.join(out, f"{name}.csv"), "w") as fh:
-        df.drop(columns=["traceback"], errors="ignore").to_csv(fh, index=False)
+    df.attrs["artifacts"] = [
+        write_text(os.path.join(out, f"{name}.md"), md),
+        write_csv(os.path.join(out, f"{name}.csv"),
+                  df.drop(columns=["traceback"], errors="ignore"))]
     df.attrs["markdown"] = md
     return df
-
-
-def _fmt(v, metric):
-    if v is None or not np.isfinite(v):
-        return "n/a"
-    if metric == "forward_problems":
-        return f"{v:.0f}"
-    if metric == "computation_s":
-        return f"{v:.3g}"
-    return f"{v:.2e}"
 
 
 def _method_table(df, methods, published, metrics, title):
@@ -142,11 +150,11 @@ def _method_table(df, methods, published, metrics, title):
         for m in methods:
             g = pd.to_numeric(ok[ok["method"] == m][metric], errors="coerce")
             pub = published.get(metric)
-            pub_s = (f" ({_fmt(pub[ROD_METHODS.index(m)], metric)})"
+            pub_s = (f" ({format_metric(pub[ROD_METHODS.index(m)], metric)})"
                      if pub is not None and m in ROD_METHODS else "")
             failed = int((df[df["method"] == m]["status"] != "ok").sum())
             fail_s = f", {failed} failed" if failed and metric == metrics[0] else ""
-            cells.append((f"{_fmt(g.mean(), metric)} / {_fmt(g.median(), metric)}"
+            cells.append((f"{format_metric(g.mean(), metric)} / {format_metric(g.median(), metric)}"
                           if len(g) else "n/a") + pub_s + fail_s)
         lines.append(f"| {METRIC_LABELS[metric]} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -159,13 +167,16 @@ def table_3_1(out: str, *, trials: int = 50, systems=None, methods=ROD_METHODS, 
     methods = [m for m in ROD_METHODS if m in methods]
     units = [{"key": f"{t}:{m}", "trial": t, "method": m, "seed": seed, "quick": quick}
              for t in range(trials) for m in methods]
-    config = {"trials": trials, "methods": methods, "seed": seed, "quick": quick}
+    # A unit's result depends on its trial, method, seed and the caps only, so
+    # neither the number of trials nor the methods are part of the stored
+    # configuration: a larger run reuses a smaller one's units.
+    config = {"seed": seed, "quick": quick, "caps": _caps(quick)}
     with ResultStore(os.path.join(out, "results.sqlite")) as store:
         df = run_units("table-3.1", config, units, table31_worker, store=store, jobs=jobs,
                        progress=progress)
     md = _method_table(df, methods, PUBLISHED_3_1, list(METRIC_LABELS),
                        f"Table 3.1 reproduced (elastic rod, {trials} trials): mean / median, "
-                       "published mean in parentheses.")
+                       "published mean in parentheses." + _caps_note(methods, quick))
     return _write_tables(out, "table-3.1", df, md)
 
 
@@ -184,6 +195,27 @@ PRECISION = [(6, (0.0, 1.0)), (12, (0.0, 1.0)), (12, (0.0, 1 / 3, 2 / 3, 1.0)),
              (24, (0.0, 1 / 3, 2 / 3, 1.0)), (24, (0.0, 0.2, 0.4, 0.6, 0.8, 1.0))]
 
 
+#: The design table: markers x frames x placements, standard errors at the truth.
+DESIGN_FRAMES = {2: (0.0, 1.0), 4: (0.0, 1 / 3, 2 / 3, 1.0), 6: (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)}
+DESIGN = [(n, f, p) for p in (1, 2, 4) for f in DESIGN_FRAMES for n in (6, 12, 24, 48)]
+
+
+def design_worker(unit: dict) -> dict:
+    """Standard errors the EIV fit would report at the truth for one layout (no fit)."""
+    from ..systems.rod._cable import CABLE_STIFFNESS, CableSetup, random_placement
+    from ..systems.rod._eiv import design_standard_errors
+    n, nf, placements = unit["markers"], unit["frames"], unit["placements"]
+    setup = CableSetup()
+    # The placements of the cable experiments (same random streams), unloaded.
+    costates = [random_placement(np.random.default_rng(unit_seed(unit["seed"], _ROD, 100 + i)),
+                                 CABLE_STIFFNESS)[0] for i in range(placements)]
+    se = design_standard_errors(CABLE_STIFFNESS, costates, np.linspace(1.0 / n, 1.0, n),
+                                np.array(DESIGN_FRAMES[nf]),
+                                {"position": setup.sigma_p, "orientation": setup.sigma_R})
+    return {"se1": float(se[0]), "se3": float(se[2]), "sigma_p": setup.sigma_p,
+            "sigma_R": setup.sigma_R}
+
+
 @lru_cache(maxsize=8)
 def _cable_trials(config_name: str, seed: int, placements: int, precision_index=None):
     """The held cables of a configuration (cached per process: its units share them)."""
@@ -194,9 +226,10 @@ def _cable_trials(config_name: str, seed: int, placements: int, precision_index=
     else:
         setup = CableSetup(**ABLATION[config_name])
     # The same placements (rng) in every configuration, fresh noise per configuration.
+    # (crc32, not hash(): str hashes change from process to process.)
+    tag = zlib.crc32(config_name.encode()) % 1000
     return [cable_trial(np.random.default_rng(unit_seed(seed, _ROD, 100 + i)), setup,
-                        noise_rng=np.random.default_rng(unit_seed(seed, _ROD, 200 + i,
-                                                                  hash(config_name) % 1000)))
+                        noise_rng=np.random.default_rng(unit_seed(seed, _ROD, 200 + i, tag)))
             for i in range(placements)]
 
 
@@ -206,6 +239,8 @@ def _smoothing(trial):
 
 
 def table32_worker(unit: dict) -> dict:
+    if unit["method"] == "design":
+        return design_worker(unit)
     import invoc
     from ..systems import rod
     from ..systems.rod._cable import CABLE_STIFFNESS
@@ -218,7 +253,8 @@ def table32_worker(unit: dict) -> dict:
     else:
         recon = [rod.reconstruct(t.markers, smoothing=_smoothing(t)) for t in trials]
         r = invoc.fit(problem, recon, method=unit["method"], normalization_index=1,
-                      **_options(unit["method"], unit["quick"], unit["seed"]))
+                      **_options(unit["method"], unit["quick"], unit["seed"],
+                                 _caps_32(unit["quick"])))
     elapsed = time.perf_counter() - start
     recon = [rod.reconstruct(t.markers, smoothing=_smoothing(t)) for t in trials]
     fe, te, unstable = _prediction_errors(r.weights, recon)
@@ -234,47 +270,71 @@ def table32_worker(unit: dict) -> dict:
             "goodness_of_fit": r.goodness_of_fit}
 
 
-def table_3_2(out: str, *, trials: int = 3, systems=None, methods=None, jobs: int = 1,
+def _caps_32(quick: bool) -> dict:
+    """Table 3.2's caps: about the published forward-problem counts (26, 15, 13) per placement."""
+    return ({"mombaur": 10, "abbeel": 3, "ratliff": 3} if quick
+            else {"mombaur": 30, "abbeel": 15, "ratliff": 15})
+
+
+def table_3_2(out: str, *, trials: int = 2, systems=None, methods=None, jobs: int = 1,
               seed: int = 0, quick: bool = False, progress: bool = True) -> pd.DataFrame:
     """Tables 3.2 and 3.3 on the lab-like cable, the ablation and the precision table.
 
     ``trials`` is the number of gripper placements (observations) pooled in
-    each fit.  Quick mode: one placement, the lab and ideal configurations
-    with the residual and errors-in-variables methods only.
+    each fit (the dissertation's hardware table averages two).  Full mode:
+    every method on the lab data (Tables 3.2 and 3.3; the prior methods
+    capped as :func:`_caps_32` says, stated in the table), the residual and
+    errors-in-variables methods in every ablation configuration, and the
+    errors-in-variables precision against markers and frames.  Quick mode:
+    one placement, the lab and ideal configurations with the residual and
+    errors-in-variables methods only, and the sparsest precision
+    configuration (the prior methods on the rod are exercised by
+    ``table-3.1 --quick``).
     """
     os.makedirs(out, exist_ok=True)
     all_methods = ("mombaur", "abbeel", "ratliff", "residual", "eiv")
     methods = [m for m in all_methods if methods is None or m in methods]
+    if quick:
+        methods = [m for m in methods if m in ("residual", "eiv")]
     configs = ["lab", "ideal"] if quick else list(ABLATION)
-    units = []
-    for cfg in configs:
-        for m in methods:
-            if cfg != "lab" and m not in ("residual", "eiv"):
-                continue       # the prior methods only on the lab data (Table 3.2)
-            units.append({"key": f"{cfg}:{m}", "config": cfg, "method": m, "seed": seed,
-                          "placements": trials, "quick": quick})
-    if not quick and "eiv" in methods:
-        for i in range(len(PRECISION)):
-            units.append({"key": f"precision{i}:eiv", "config": f"precision{i}",
-                          "precision_index": i, "method": "eiv", "seed": seed,
-                          "placements": 1, "quick": quick})
-    config = {"placements": trials, "methods": methods, "seed": seed, "quick": quick}
+
+    def unit(cfg, m, **extra):
+        return {"key": f"{cfg}:{m}", "config": cfg, "method": m, "seed": seed,
+                "placements": trials, "quick": quick, **extra}
+    # The cheap units first (residual, EIV, the precision table), the prior
+    # methods' shooting-bound units last: an interrupted run has the ablation.
+    units = [unit(cfg, m) for cfg in configs for m in methods if m in ("residual", "eiv")]
+    if "eiv" in methods:
+        for i in (range(1) if quick else range(len(PRECISION))):
+            units.append(unit(f"precision{i}", "eiv", precision_index=i, placements=1))
+    if "eiv" in methods:
+        for n, nf, p in (DESIGN[:1] if quick else DESIGN):
+            units.append({"key": f"design:{n}:{nf}:{p}", "config": "design", "method": "design",
+                          "seed": seed, "markers": n, "frames": nf, "placements": p,
+                          "quick": quick})
+    units += [unit("lab", m) for m in methods if m not in ("residual", "eiv")]
+    # As in table-3.1, a unit depends on its configuration, method, seed,
+    # placements and caps only: the stored configuration leaves the list of
+    # methods out, so a run with more methods reuses a smaller one's units.
+    config = {"placements": trials, "seed": seed, "quick": quick, "caps": _caps_32(quick)}
     with ResultStore(os.path.join(out, "results.sqlite")) as store:
         df = run_units("table-3.2", config, units, table32_worker, store=store, jobs=jobs,
                        progress=progress)
-    md = _table32_markdown(df, methods, trials)
+    md = _table32_markdown(df, methods, trials, quick)
     return _write_tables(out, "table-3.2", df, md)
 
 
-def _table32_markdown(df, methods, placements):
+def _table32_markdown(df, methods, placements, quick=False):
     from ..systems.rod._cable import CableSetup
     lab = df[df["config"] == "lab"]
     t2 = _method_table(lab, methods, PUBLISHED_3_2,
                        ["computation_s", "forward_problems", "feature_error", "trajectory_error"],
                        f"Table 3.2 reproduced on the lab-like cable ({CableSetup().label()}; "
-                       f"{placements} placements pooled in one fit; errors of the prediction at "
-                       "each placement against the spline reconstruction, as the hardware "
-                       "allowed; published in parentheses).")
+                       f"{placements} placement{'s' if placements != 1 else ''} pooled in "
+                       "one fit; errors of the prediction at each placement against the "
+                       "spline reconstruction, as the hardware allowed; published in "
+                       "parentheses)."
+                       + _caps_note(methods, quick, _caps_32(quick)))
     lines = ["", "Table 3.3: learned stiffnesses (normalized c2 = 1; in brackets scaled to "
              "c1 = 0.77 as the published row; +- one standard error where the method gives "
              "one).", "", "| | c1 | c2 | c3 |", "| --- | --- | --- | --- |",
@@ -317,6 +377,19 @@ def _table32_markdown(df, methods, placements):
             n, fs = PRECISION[int(r["precision_index"])]
             lines.append(f"| {n} | {', '.join(f'{v:.2g}' for v in fs)} | {cell(r, 1)} | "
                          f"{cell(r, 3)} |")
+    design = ok[ok["method"] == "design"]
+    if len(design):
+        lines += ["", "Precision a layout buys (no fit: the errors-in-variables standard errors "
+                  "evaluated at the true stiffnesses and shapes, i.e. the inverse Fisher "
+                  f"information; noise {design['sigma_p'].iloc[0]:g} rod lengths and "
+                  f"{design['sigma_R'].iloc[0]:g} rad, the errors scale linearly with it; "
+                  "markers evenly spaced, frames at the arc lengths given; no gravity).", "",
+                  "| placements | frames | markers | s.e. c1 (torsion) | s.e. c3 (bending) |",
+                  "| --- | --- | --- | --- | --- |"]
+        for _, r in design.sort_values(["placements", "frames", "markers"]).iterrows():
+            fs = ", ".join(f"{v:.2g}" for v in DESIGN_FRAMES[int(r["frames"])])
+            lines.append(f"| {int(r['placements'])} | {fs} | {int(r['markers'])} | "
+                         f"{r['se1']:.3f} | {r['se3']:.3f} |")
     failed = df[df["status"] != "ok"]
     if len(failed):
         lines += ["", "Failed units: " + "; ".join(f"{k}: {v}" for k, v in
@@ -367,8 +440,9 @@ def fig_3_4(out: str, *, trials: int = 1, systems=None, methods=None, jobs: int 
     ax.legend(loc="upper left", fontsize=7)
     ax.set_title("Fig. 3.4: lab-like cable, markers, reconstruction, prediction", fontsize=9)
     fig.tight_layout()
-    fig.savefig(os.path.join(out, "fig-3.4.png"), dpi=130)
+    with atomic_write(os.path.join(out, "fig-3.4.png"), "wb") as fh:
+        fig.savefig(fh, format="png", dpi=130)
     plt.close(fig)
     df = pd.DataFrame(rows)
-    df.to_csv(os.path.join(out, "fig-3.4.csv"), index=False)
+    write_csv(os.path.join(out, "fig-3.4.csv"), df)
     return df
