@@ -288,7 +288,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
             degree: int = 6, normalization: str = "first", normalization_index: int = 0,
             normalization_value: float = 1.0, nonnegative: bool = False, transversality: bool | None = None,
             final_time: str | None = None, initial_weights=None, initial_trajectories=None,
-            input_regularization: float = 1e-8, ipopt_options: dict | None = None,
+            initial_costates: str = "residual", input_regularization: float = 1e-8, ipopt_options: dict | None = None,
             raise_on_failure: bool = True, client=None) -> IOCResult:
     """Errors-in-variables IOC on samples of some or all channels.
 
@@ -342,6 +342,17 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         states converge from a good reconstruction in a few dozen iterations
         where the fit from the measured channels alone (unmeasured states and
         inputs starting at zero) may not converge at all.
+    initial_costates : {"residual", "zero"}
+        Costates that go with given or unit starting weights: ``"residual"``
+        (default) the residual method's least-squares costates for those
+        weights along the initialization fits, which satisfy ``H_u = 0`` as
+        well as the fits allow (from zero costates IPOPT drifted to a
+        degenerate extremal on noisy walking samples); ``"zero"`` zero
+        costates, for starts where the initialization trajectories fit the
+        necessary conditions poorly for those weights (measured on a
+        quadrotor's flatness reconstruction: the residual costates for unit
+        weights led IPOPT to a restoration failure, zero costates converged).
+        The residual method's own start always has its own costates.
     input_regularization : float
         Smallest weight of ``mean(u^2)`` in the initialization fit (1) only
         (not in the final problem).  The weight is raised from it until the
@@ -393,7 +404,10 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     grids = _grids(problem, inputs, intervals, degree)
     init = _initialization(problem, inputs, grids, sigma, initial_trajectories,
                            input_regularization, raise_on_failure, client)
-    starts = _starts(problem, inputs, grids, init.fits, initial_weights, normalization_value)
+    if initial_costates not in ("residual", "zero"):
+        raise ValueError(f"initial_costates must be 'residual' or 'zero', got {initial_costates!r}")
+    starts = _starts(problem, inputs, grids, init.fits, initial_weights, normalization_value,
+                     initial_costates)
     solution = _solve(problem, inputs, grids, sigma, opts, init.fits, starts, nonnegative,
                       normalization_value, raise_on_failure)
     options = dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
@@ -669,7 +683,7 @@ def _costate_start(problem, trajs, grids, transversality: bool, final_time: str)
 
 
 def _starts(problem, inputs: _Inputs, grids, fits, initial_weights,
-            normalization_value) -> list:
+            normalization_value, initial_costates: str = "residual") -> list:
     """Stage (2): starting weights and costates, in the order they are tried.
 
     The residual method's on the fits, then, if the solve from it fails,
@@ -683,8 +697,12 @@ def _starts(problem, inputs: _Inputs, grids, fits, initial_weights,
     """
     k = problem.n_basis
     trajs = [Trajectory(g.t_nodes, X, Un) for g, (X, _, Un) in zip(grids, fits)]
-    costates_for = _costate_start(problem, trajs, grids, bool(inputs.end_mask.any()),
-                                  inputs.final_time)
+    if initial_costates == "zero":
+        def costates_for(c):
+            return [np.zeros((g.Nc + 1, problem.n_states)) for g in grids]
+    else:
+        costates_for = _costate_start(problem, trajs, grids, bool(inputs.end_mask.any()),
+                                      inputs.final_time)
     unit = np.ones(k) * normalization_value
     if initial_weights is not None:
         c_given = problem.check_weights(initial_weights, "initial_weights")

@@ -261,6 +261,6 @@ def fit_eiv_positions_yaw(problem, record, *, horizon: float, noise=None, mesh=E
     levels[:3], levels[8] = noise[0], noise[1]
     return fit_eiv(problem, [maneuver], noise_levels=levels, intervals=mesh[0],
                    degree=mesh[1], initial_trajectories=[recon],
-                   initial_weights=np.ones(problem.n_basis),
+                   initial_weights=np.ones(problem.n_basis), initial_costates="zero",
                    ipopt_options=dict({"max_iter": 300}, **(ipopt_options or {})),
                    raise_on_failure=False)
