@@ -179,7 +179,7 @@ def run_command(command: str, shown: list[str], capsys):
     from invoc.cli import main
 
     for part in [p.strip() for p in command.split("&&")]:
-        argv = shlex.split(part)
+        argv = shlex.split(part, comments=True)   # a trailing "# note" is a shell comment
         if argv[:2] == ["python3", "-m"]:
             argv = argv[2:]
         elif argv[0] == "python3":
