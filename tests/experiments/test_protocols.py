@@ -117,9 +117,11 @@ def _failing_unit(unit):
     # Every forward solve fails: IPOPT may take no iteration.
     problem = double_integrator()
     obs = invoc.solve_forward(problem, [1.0, 0.5, 2.0], [1.0, 0.0], method="riccati")
-    res = fit(problem, [obs], method="mombaur", seed=0,
-              forward_options={"method": "collocation", "ipopt_options": {"max_iter": 0}})
-    return {"weights": res.weights.tolist()}
+    # The path a Table 2.1 unit takes (fit, then the row): a fit without a
+    # single successful forward solve is not a row.
+    return fit_and_evaluate(problem, [obs], "mombaur", [1.0, 0.5, 2.0], quick=True, seed=0,
+                            system="lqr", options={"forward_options": {
+                                "method": "collocation", "ipopt_options": {"max_iter": 0}}})
 
 
 def test_unit_whose_forward_solves_all_fail_stops_and_is_recorded_failed(tmp_path):

@@ -98,10 +98,9 @@ def test_table_5_1_rejects_chapter_2_systems(tmp_path):
         run_experiment("table-5.1", out=str(tmp_path), systems=["lqr"], quick=True)
 
 
-@pytest.mark.slow
 def test_eiv_comparison_ideal_record_within_standard_errors_pilot_shows_mismatch(tmp_path):
-    """Both cases of eiv_comparison: about a minute unloaded (a simulated demonstration and
-    two EIV fits), too slow for the default suite (run with -m slow).  The ideal record
+    """Both cases of eiv_comparison (a simulated demonstration and two EIV fits, about
+    12 s on an idle core).  The ideal record
     (the pilot's intended optimal flight of the hidden weights, recorded like mocap) is
     explained at the noise level and the weights the longitudinal manoeuvre determines lie
     within 3 standard errors of the hidden ones; the flown record is not optimal for any

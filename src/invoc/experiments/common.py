@@ -8,6 +8,7 @@ from functools import lru_cache
 import numpy as np
 
 from .._files import atomic_write
+from ..errors import IOCSolveError
 from ..systems import TRIAL_GENERATORS, perfect_observation
 from .protocols import IMPROVED
 from .runner import unit_seed
@@ -121,6 +122,12 @@ def fit_and_evaluate(problem, observations, method: str, true_weights, *, quick:
     opts = method_options(method, quick=quick, seed=seed)
     opts.update(options or {})
     res = fit(problem, observations, method=method, **opts)
+    if not res.success and res.n_forward_solves and \
+            res.n_failed_forward_solves == res.n_forward_solves:
+        # No forward solve succeeded: the weights are the initial guess, and
+        # the row's errors would describe that, not the method.  The runner
+        # records the unit as failed with this reason.
+        raise IOCSolveError(f"{method}: {res.message}")
     # The row is IOCResult.summary's (one builder of Table 2.1's figures),
     # under the column names the stored experiment records have always used.
     row = res.summary(true_weights, problem=problem, observations=evaluate_on or observations,

@@ -34,13 +34,13 @@ Two parametrizations of the search:
 from __future__ import annotations
 
 import time
+from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import minimize
 
 from ..metrics import TrajectoryErrorEvaluator, on_observed_time, trajectory_error
-from ..errors import IOCSolveError
 from .._validate import check_index, check_int, check_positive, renamed_option
 from ._bilevel import ForwardSolves, bilevel_result, check_normalization, initial_guess, prepare
 from .result import IOCResult
@@ -65,6 +65,10 @@ def fminsearch_simplex(c0: np.ndarray, step: float = 0.05,
     for j in range(c0.size):
         simplex[j + 1, j] = (1.0 + step) * c0[j] if c0[j] != 0 else zero_step
     return simplex
+
+
+class _NoSearch(Exception):
+    """Every vertex of the initial simplex failed: stop the search, report it."""
 
 
 def fit_mombaur(problem: "OptimalControlProblem", observations, *,
@@ -161,12 +165,9 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
         holds ``evaluations`` (every candidate: ``weights``,
         ``trajectory_error``, ``inf`` when a forward solve failed, ``status``
         and the cumulative ``n_forward_solves``), ``failures`` and the SciPy
-        message.
-
-    Raises
-    ------
-    IOCSolveError
-        The forward solves of every vertex of the initial simplex failed.
+        message.  When the forward solves of every vertex of the initial
+        simplex fail, the search stops there (Nelder-Mead cannot order a
+        simplex of infinities): ``success`` False, ``message`` says so.
 
     Notes
     -----
@@ -259,7 +260,7 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
                 np.isfinite(e["trajectory_error"]) for e in evaluations):
             # Nelder-Mead cannot order a simplex of infinities: it would only
             # shrink it, spending every remaining evaluation on failing solves.
-            raise IOCSolveError(
+            raise _NoSearch(
                 f"the forward solves of every vertex of the initial simplex failed "
                 f"({solves.n_failed} failed solves, last status "
                 f"{solves.failures[-1].status if solves.failures else 'n/a'}); no search "
@@ -275,10 +276,17 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
                         "trajectory_error": float(intermediate_result.fun),
                         "n_forward_solves": solves.n_solves})
 
-    res = minimize(objective, theta0, method="Nelder-Mead", callback=callback,
-                   options={"xatol": xatol, "fatol": fatol, "maxiter": max_iterations,
-                            "maxfev": max_evaluations, "initial_simplex": simplex,
-                            "adaptive": bool(adaptive)})
+    try:
+        res = minimize(objective, theta0, method="Nelder-Mead", callback=callback,
+                       options={"xatol": xatol, "fatol": fatol, "maxiter": max_iterations,
+                                "maxfev": max_evaluations, "initial_simplex": simplex,
+                                "adaptive": bool(adaptive)})
+        no_search = None
+    except _NoSearch as exc:
+        # Reported like any other failed search (the result says why), not raised.
+        no_search = str(exc)
+        res = SimpleNamespace(x=theta0, fun=np.inf, nit=0, nfev=len(evaluations),
+                              success=False, message=no_search)
     c_best = weights_of(np.asarray(res.x))
     best = float(res.fun)
     # SciPy counts the iteration in which it stops without calling back.
@@ -288,7 +296,9 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
     history.insert(0, {"iteration": 0, "weights": c0.copy(),
                        "trajectory_error": evaluations[0]["trajectory_error"],
                        "n_forward_solves": evaluations[0]["n_forward_solves"]})
-    if not np.isfinite(best):
+    if no_search is not None:
+        raw, success, message = c0, False, no_search
+    elif not np.isfinite(best):
         raw = c0
         success = False
         message = ("every candidate's forward solve failed: "
