@@ -655,15 +655,17 @@ def _initialization_on_cluster(client, problem, pieces):
             nxt += 1
 
 
-def _costate_start(problem, trajs, grids, transversality: bool, final_time: str):
+def _costate_start(problem, trajs, grids, transversality: bool, final_time: str,
+                   zero: bool = False):
     """``costates_for(c)``: per observation, the starting costate at the nodes for weights ``c``.
 
     The residual method's least-squares costate of each fit for ``c``
     (:func:`~invoc.ioc.residual.reduced_forms`); zero costates where the
-    fits do not determine one.
+    fits do not determine one, or everywhere with ``zero``.
     """
     from .residual import reduced_forms
-    reductions = []          # computed on the first call: most fits never need them
+    # Computed on the first call (most fits never need them); None: zeros.
+    reductions = [None] if zero else []
 
     def costates_for(c):
         if not reductions:
@@ -697,12 +699,8 @@ def _starts(problem, inputs: _Inputs, grids, fits, initial_weights,
     """
     k = problem.n_basis
     trajs = [Trajectory(g.t_nodes, X, Un) for g, (X, _, Un) in zip(grids, fits)]
-    if initial_costates == "zero":
-        def costates_for(c):
-            return [np.zeros((g.Nc + 1, problem.n_states)) for g in grids]
-    else:
-        costates_for = _costate_start(problem, trajs, grids, bool(inputs.end_mask.any()),
-                                      inputs.final_time)
+    costates_for = _costate_start(problem, trajs, grids, bool(inputs.end_mask.any()),
+                                  inputs.final_time, zero=initial_costates == "zero")
     unit = np.ones(k) * normalization_value
     if initial_weights is not None:
         c_given = problem.check_weights(initial_weights, "initial_weights")
