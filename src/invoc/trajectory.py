@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import warnings
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -372,9 +373,18 @@ class Trajectory:
             raise ObservationFileError(path, str(exc)) from None
 
 
+@lru_cache(maxsize=16)
+def _leggauss(points: int) -> tuple[np.ndarray, np.ndarray]:
+    # NumPy recomputes the rule from a companion matrix's eigenvalues on every
+    # call (about 1 ms): a measurable share of a fast forward solve's checks.
+    xg, wg = np.polynomial.legendre.leggauss(points)
+    xg.flags.writeable = wg.flags.writeable = False
+    return xg, wg
+
+
 def gauss_legendre_nodes(breaks: np.ndarray, points: int) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Legendre nodes and weights with ``points`` nodes on each interval of ``breaks``."""
-    xg, wg = np.polynomial.legendre.leggauss(points)
+    xg, wg = _leggauss(int(points))
     a, b = breaks[:-1, None], breaks[1:, None]
     half = 0.5 * (b - a)
     nodes = (a + half * (xg[None, :] + 1.0)).ravel()

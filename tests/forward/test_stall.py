@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -12,10 +13,11 @@ from invoc.systems import unicycle
 
 
 def _feed(monitor, pairs):
-    """Feed (objective, constraint violation) iterates; return the stop flags."""
+    """Feed (objective, constraint violation) iterates as IPOPT's callback gets them (CasADi
+    DMs, the unread iterate empty); return the stop flags."""
     flags = []
     for f, viol in pairs:
-        arg = [np.zeros(monitor.nx), np.array([f]), np.full(monitor.ng, viol)]
+        arg = [ca.DM(), ca.DM(f), ca.DM(np.full(monitor.ng, viol))]
         flags.append(monitor.eval(arg)[0])
     return flags
 

@@ -81,19 +81,18 @@ class StallMonitor(ca.Callback):
         return "ret"
 
     def get_sparsity_in(self, i):
+        # Only f and g are read: the iterates and multipliers are declared
+        # empty, so that CasADi copies none of them into the call.
         name = ca.nlpsol_out(i)
         if name == "f":
             return ca.Sparsity.scalar()
-        if name in ("x", "lam_x"):
-            return ca.Sparsity.dense(self.nx)
-        if name in ("g", "lam_g"):
+        if name == "g":
             return ca.Sparsity.dense(self.ng)
         return ca.Sparsity(0, 0)
 
     def eval(self, arg):
-        f = float(np.asarray(arg[1]).ravel()[0])
-        g = np.asarray(arg[2]).ravel()
-        viol = float(np.max(np.abs(g))) if g.size else 0.0
+        f = float(arg[1])
+        viol = float(ca.norm_inf(arg[2])) if self.ng else 0.0
         progress = False
         if viol < 0.5 * self._best_viol:
             self._best_viol = viol

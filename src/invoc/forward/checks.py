@@ -29,6 +29,7 @@ import dataclasses
 import numpy as np
 
 from ..errors import ForwardSolveError
+from ..trajectory import gauss_legendre_nodes
 
 __all__ = ["DYNAMICS_TOL", "dynamics_defect", "check_dynamics"]
 
@@ -67,10 +68,7 @@ def dynamics_defect(problem, traj) -> tuple[float, float]:
         The midpoint of the piece with the largest defect.
     """
     t = traj.t
-    xg, wg = np.polynomial.legendre.leggauss(_POINTS)
-    a, half = t[:-1, None], 0.5 * np.diff(t)[:, None]
-    nodes = (a + half * (xg[None, :] + 1.0)).ravel()
-    weights = (half * wg[None, :]).ravel()
+    nodes, weights = gauss_legendre_nodes(t, _POINTS)
     f = problem.eval_dynamics(nodes, traj.state_at(nodes), traj.input_at(nodes))
     with np.errstate(invalid="ignore", over="ignore"):
         integral = (weights[:, None] * f).reshape(t.shape[0] - 1, _POINTS, -1).sum(axis=1)
