@@ -136,3 +136,33 @@ def test_unit_whose_forward_solves_all_fail_stops_and_is_recorded_failed(tmp_pat
     assert "(3 failed solves" in row["reason"]
     assert "Maximum_Iterations_Exceeded" in row["reason"]
     assert row["cpu_time"] >= 0 and row["elapsed"] >= 0
+
+
+@pytest.mark.parametrize("system", ["lqr", "unicycle", "elastica"])
+def test_inner_loop_mesh_is_accurate(system):
+    """The bi-level methods' coarser inner mesh (INNER_LOOP_FORWARD) ranks weights as the
+    exact forward solution does: on the first trials of each system, at the true and at
+    perturbed weights, its solutions agree with an independent solver's (the indirect
+    method's boundary-value solve; the Riccati solution for the LQR) to a trajectory error
+    below 1e-6, a hundredth of Mombaur's TolFun."""
+    from invoc.experiments.common import draw_trial
+    from invoc.experiments.protocols import INNER_LOOP_FORWARD
+    from invoc.ioc._bilevel import boundary_of
+    from invoc.metrics import trajectory_error
+    reference = "riccati" if system == "lqr" else "indirect"
+    for index in range(2):
+        trial, obs = draw_trial(system, 0, index, "divide_by_first")
+        problem = trial.problem
+        xf = boundary_of(problem, obs)
+        rng = np.random.default_rng(index)
+        for c in (trial.weights, trial.weights * rng.uniform(0.7, 1.3, problem.n_basis)):
+            exact = invoc.forward.solve_forward(problem, c, obs.x0, xf, method=reference,
+                                                raise_on_failure=True)
+            coarse = invoc.forward.solve_forward(problem, c, obs.x0, xf,
+                                                 raise_on_failure=True, **INNER_LOOP_FORWARD)
+            assert trajectory_error(coarse, exact) < 1e-6, (system, index, c)
+    for protocol in (DISSERTATION, IMPROVED):
+        for method in ("mombaur", "abbeel", "ratliff"):
+            assert protocol.options(method, problem)["forward_options"]["intervals"] == \
+                INNER_LOOP_FORWARD["intervals"]
+        assert "forward_options" not in protocol.options("residual", problem)

@@ -29,14 +29,33 @@ take one explicitly (``protocol=``); nothing here is a global switch.
 with the measurement that justified it, in ``docs/results/README.md``.
 
 Both keep the residual method's ``p(tf) = 0`` for free-end problems (our
-addition: the dissertation's problem 2.34 leaves ``z(tf)`` free).
+addition: the dissertation's problem 2.34 leaves ``z(tf)`` free), and both
+solve the bi-level methods' inner forward problems by collocation on
+:data:`INNER_LOOP_FORWARD`'s mesh (the predictions keep the library's).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-__all__ = ["Protocol", "DISSERTATION", "IMPROVED", "PROTOCOLS", "get_protocol"]
+__all__ = ["Protocol", "DISSERTATION", "IMPROVED", "PROTOCOLS", "get_protocol",
+           "INNER_LOOP_FORWARD", "BILEVEL_METHODS"]
+
+#: ``forward_options`` of the bi-level methods' inner forward solves, under
+#: both protocols: collocation on 10 intervals of degree 8 (the library's
+#: default is 30).  An inner solve only has to rank candidate weights: its
+#: solutions agree with the indirect method's (Riccati's for the LQR) to a
+#: trajectory error below 1e-6 on the chapter-2 systems, a hundredth of
+#: Mombaur's ``TolFun = 1e-4`` (``tests/experiments/test_protocols.py``:
+#: ``test_inner_loop_mesh_is_accurate``; measured 1e-12 LQR, 2e-8 unicycle,
+#: 5e-14 elastica on trial 0), at a third of the CPU time per solve (LQR
+#: 11 vs 32 ms, unicycle 33 vs 98 ms, elastica 11 vs 23 ms; and Mombaur's
+#: whole Table 2.1 unit: LQR 13 vs 31 s, unicycle 11 vs 23 s, elastica 28
+#: vs 99 s CPU on trial 0 under the dissertation protocol, with identical
+#: parameter errors to 3 digits).  The predictions behind the feature and
+#: trajectory errors keep the library's mesh.
+INNER_LOOP_FORWARD = {"intervals": 10}
+BILEVEL_METHODS = ("mombaur", "abbeel", "ratliff")
 
 #: How predictions are solved under the improved protocol: the most exact
 #: forward method for each system, warm-started from the observation, so that
@@ -71,6 +90,9 @@ class Protocol:
     ratliff_loss_per_horizon : bool
         Set Ratliff's ``loss_weight`` to ``1 / (tf - t0)`` of the problem,
         so that the loss rises to 1.
+    bilevel_forward : dict
+        ``forward_options`` of the bi-level methods where the problem's
+        forward method is collocation (default :data:`INNER_LOOP_FORWARD`).
     """
 
     name: str
@@ -78,10 +100,14 @@ class Protocol:
     prediction_options: dict = field(default_factory=dict)
     elastica_weights: str = "first_one"
     ratliff_loss_per_horizon: bool = False
+    bilevel_forward: dict = field(default_factory=lambda: dict(INNER_LOOP_FORWARD))
 
     def options(self, method: str, problem) -> dict:
         """The protocol's options of ``method`` on ``problem``."""
+        from ..forward import default_method
         opts = dict(self.method_options.get(method, {}))
+        if method in BILEVEL_METHODS and default_method(problem) == "collocation":
+            opts["forward_options"] = {**self.bilevel_forward, **opts.get("forward_options", {})}
         if method == "ratliff" and self.ratliff_loss_per_horizon:
             if problem.tf is None:
                 raise ValueError("the per-horizon Ratliff loss needs a fixed final time")

@@ -53,6 +53,7 @@ from functools import lru_cache
 import numpy as np
 import pandas as pd
 
+from .protocols import INNER_LOOP_FORWARD
 from .common import (COLORS, LABELS, SYSTEM_LABELS, draw_trial, fit_and_evaluate, write_csv,
                      write_text)
 from ._plotting import log_axes as _log_axes
@@ -71,7 +72,7 @@ __all__ = ["fig_2_7", "fig_2_8", "fig_2_9", "sweep_summary", "render_stored", "S
 #: solve bound it.  Where the cap sets a floor (Mombaur's LQR searches need
 #: about 800 evaluations, Table 2.1) the results README says so under the figure.
 SWEEP_CAPS = {"mombaur": {"max_evaluations": 300}}
-SWEEP_FORWARD = {"ipopt_options": {"max_iter": 200}}
+SWEEP_FORWARD = {"ipopt_options": {"max_iter": 200}, **INNER_LOOP_FORWARD}
 
 #: Variants of a method plotted as their own curve: name -> (method, options).
 VARIANTS = {"residual_free": ("residual", {"transversality": False})}
