@@ -104,7 +104,11 @@ def test_dissertation_mombaur_is_fminsearch():
     if fr < f[0]:
         expected = 3 * xbar - 2 * x[-1]               # expansion, chi = 2
     elif fr < f[-2]:
-        pytest.skip("reflection accepted: the next point is a new iteration's")
+        # Reflection accepted: the next point is the next iteration's reflection.
+        x2 = np.vstack([x[:-1], xr])
+        f2 = np.append(f[:-1], fr)
+        x2 = x2[np.argsort(f2, kind="stable")]
+        expected = 2 * x2[:-1].mean(axis=0) - x2[-1]
     elif fr < f[-1]:
         expected = 1.5 * xbar - 0.5 * x[-1]           # outside contraction, psi = 0.5
     else:
