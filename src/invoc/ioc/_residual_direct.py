@@ -42,12 +42,14 @@ last interval's dense block).
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
 from numpy.polynomial import legendre as npleg
-from scipy.interpolate import PPoly
+from scipy.interpolate import BSpline, PPoly
 from numpy.linalg import LinAlgError
 from scipy.linalg.lapack import dgeqrf, dpbtrf, dpbtrs
 
@@ -144,16 +146,20 @@ class DirectReduction:
     def costate_interpolant(self, weights: np.ndarray) -> PPoly:
         """The costate for ``weights`` as a piecewise polynomial (axis 0 = time)."""
         d = self.degree
-        P = self.costate_map @ weights                       # (n_nodes, n)
-        vals = np.lib.stride_tricks.sliding_window_view(P, d + 1, axis=0)[::d]  # (Ni, n, d+1)
+        nodes, n, k = self.costate_map.shape
+        P = (self.costate_map.reshape(-1, k) @ weights).reshape(nodes, n)
+        Ni = (nodes - 1) // d
+        # Node values of every interval, local node first: (d+1, Ni n).
+        vals = P[np.arange(d + 1)[:, None] + d * np.arange(Ni)].reshape(d + 1, Ni * n)
         # Monomial coefficients in sigma = (t - b_i) / h_i on [0, 1] from one
-        # shared inverse Vandermonde matrix, then rescaled to powers of t - b_i
-        # (highest power first, as PPoly wants).
+        # shared inverse Vandermonde matrix (one product for all intervals),
+        # then rescaled to powers of t - b_i (highest power first, as PPoly
+        # wants).
         h = np.diff(self.breaks)
-        coef = np.matmul(vals, _monomial_map(d).T).transpose(2, 0, 1)  # (d+1, Ni, n)
+        coef = (_monomial_map(d) @ vals).reshape(d + 1, Ni, n)
         coef /= h[None, :, None] ** np.arange(d, -1, -1)[:, None, None]
         # The breaks are the (validated, increasing) mesh: skip PPoly's checks.
-        return PPoly.construct_fast(np.ascontiguousarray(coef), self.breaks)
+        return PPoly.construct_fast(coef, self.breaks)
 
 
 def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
@@ -273,15 +279,18 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     """
     n, m, k = evaluator.n, evaluator.m, evaluator.k
     quad = _quadrature(breaks, degree, points)
-    abar, bbar, phi, f = _blocks_at(evaluator, obs, quad.tq, hamiltonian_weight)
-    A, b = _residual_rows(quad, abar, bbar, phi, f, n, m, k, hamiltonian_weight)
-    At = np.ascontiguousarray(A.transpose(0, 2, 1))          # (Ni, blk, rows q)
-    factor = _CondensedCholesky(At @ A, quad.d, n, transversality)
-    G = At @ b                                               # (Ni, blk, k)
+    abar, bbar, phi, f = _blocks_at(evaluator, obs, quad, hamiltonian_weight)
+    At, Ab = _residual_rows(quad, abar, bbar, phi, f, n, m, k, hamiltonian_weight)
+    blk = (quad.d + 1) * n
+    # K = A^T A and G = A^T b in one batched product.
+    KG = np.matmul(At, Ab)                                   # (Ni, blk, blk + k)
+    factor = _CondensedCholesky(KG[:, :, :blk], quad.d, n, transversality)
+    G = KG[:, :, blk:]                                       # (Ni, blk, k)
+    A, b = Ab[:, :, :blk], Ab[:, :, blk:]
     nodes, r = _costate_map(quad, factor, A, At, b, G, n, k, refinements)
     if form == "schur":
         Hcc = b.reshape(-1, k).T @ b.reshape(-1, k)
-        local = nodes.reshape(-1, n * k)[quad.idx].reshape(quad.Ni, (quad.d + 1) * n, k)
+        local = nodes.reshape(-1, n * k)[quad.idx].reshape(quad.Ni, blk, k)
         H = Hcc + np.einsum("ibk,ibl->kl", G, local)
         R = factor_of(0.5 * (H + H.T))
     else:
@@ -293,31 +302,62 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
         # nonnegative and lets the weights be solved from R, at its condition
         # number rather than its square.
         R = _triangular_factor(r.reshape(-1, k), k)
-    return DirectReduction(R=R, costate_map=nodes, breaks=np.asarray(breaks, float),
-                           degree=quad.d)
+    return DirectReduction(R=R, costate_map=nodes, breaks=quad.breaks, degree=quad.d)
 
 
 # ---------------------------------------------------------------------------
 # The stages of reduce_direct: quadrature, blocks, residual rows, costate map
 # ---------------------------------------------------------------------------
 
-@dataclass
+@dataclass(eq=False)
 class _Quadrature:
-    """The costate mesh's quadrature nodes and node-basis tables."""
+    """The costate mesh's quadrature nodes and node-basis tables.
+
+    Everything here depends on the mesh and ``(d, q)`` only, so it is built
+    once per mesh (:func:`_quadrature` caches it): a pooled fit of
+    observations sampled on one grid, or repeated fits on new data at the
+    same sample times, reuse it, like the forward solvers' cached NLPs.
+    """
 
     d: int              # costate polynomial degree
     q: int              # Gauss-Legendre points per interval
     Ni: int             # intervals
+    breaks: np.ndarray  # (Ni+1,) the mesh (read-only)
     L: np.ndarray       # (q, d+1) node basis at the points, local node order
     D: np.ndarray       # (q, d+1) its derivative in the reference variable
     half: np.ndarray    # (Ni,) half-lengths of the intervals
     tq: np.ndarray      # (Ni q,) quadrature times
-    sw: np.ndarray      # (Ni q, 1, 1) square roots of the quadrature weights
+    sw: np.ndarray      # (Ni, q) square roots of the quadrature weights
+    sdT: np.ndarray     # (Ni, d+1, q) sqrt(w_j) D_a(xi_j) / half_i
     order: np.ndarray   # (d+1,) local node order
     idx: np.ndarray     # (Ni, d+1) global node of each interval's local node
+    idx_t: np.ndarray   # (d+1, Ni) global node of local node a (natural order)
+    tables: dict        # per-use caches (row tables, interpolation matrices)
+
+
+_QUADRATURES: OrderedDict = OrderedDict()
+#: Meshes whose quadrature tables are kept (least recently used dropped).
+QUADRATURE_CACHE_SIZE = 8
+_CACHE_LOCK = threading.Lock()
 
 
 def _quadrature(breaks: np.ndarray, d: int, q: int) -> _Quadrature:
+    breaks = np.ascontiguousarray(breaks, dtype=float)
+    key = (breaks.tobytes(), d, q)
+    with _CACHE_LOCK:
+        quad = _QUADRATURES.get(key)
+        if quad is not None:
+            _QUADRATURES.move_to_end(key)
+            return quad
+    quad = _build_quadrature(breaks, d, q)
+    with _CACHE_LOCK:
+        _QUADRATURES[key] = quad
+        while len(_QUADRATURES) > QUADRATURE_CACHE_SIZE:
+            _QUADRATURES.popitem(last=False)
+    return quad
+
+
+def _build_quadrature(breaks: np.ndarray, d: int, q: int) -> _Quadrature:
     Ni = breaks.shape[0] - 1
     xi, wq, _, L, D = reference_tables(d, q)
     # Local node order: the interval's two end nodes first, then its
@@ -327,16 +367,52 @@ def _quadrature(breaks: np.ndarray, d: int, q: int) -> _Quadrature:
     L, D = L[:, order], D[:, order]
     half = 0.5 * np.diff(breaks)                             # (Ni,)
     tq = ((breaks[:-1] + half)[:, None] + half[:, None] * xi[None, :]).ravel()
-    sw = np.sqrt(half[:, None] * wq[None, :]).reshape(-1, 1, 1)   # sqrt(quadrature weight)
+    sw = np.sqrt(half[:, None] * wq[None, :])                # sqrt(quadrature weight)
+    sdT = np.ascontiguousarray(((sw / half[:, None])[:, :, None] * D[None]).transpose(0, 2, 1))
     idx = np.arange(Ni)[:, None] * d + order[None, :]
-    return _Quadrature(d, q, Ni, L, D, half, tq, sw, order, idx)
+    idx_t = np.ascontiguousarray((np.arange(Ni)[:, None] * d + np.arange(d + 1)).T)
+    breaks = breaks.copy()
+    for a in (breaks, L, D, half, tq, sw, sdT, idx, idx_t):
+        a.setflags(write=False)  # cached: shared by every call on this mesh
+    return _Quadrature(d, q, Ni, breaks, L, D, half, tq, sw, sdT, order, idx, idx_t, {})
 
 
-def _blocks_at(evaluator: BlockEvaluator, obs, tq: np.ndarray, hamiltonian_weight):
-    """``Abar, Bbar`` (and ``phi, f`` for the Hamiltonian row) at ``tq``, checked finite."""
+def _samples_at(obs, quad: _Quadrature):
+    """The observation's state and input at the quadrature nodes.
+
+    Trajectories built from samples carry B-spline interpolants
+    (``make_interp_spline``) on knots fixed by their sample times; their
+    values at the nodes are then one sparse product with the B-spline
+    design matrix, which depends on the knots and the mesh only and is
+    cached with the mesh's tables once a second observation on the same
+    knots shows that it will be reused.  Any other interpolant is evaluated
+    as it is.
+    """
+    xs, us = obs.state_interpolant, obs.input_interpolant
+    if (type(xs) is BSpline and type(us) is BSpline and xs.k == us.k and xs.axis == 0
+            and us.axis == 0 and xs.c.ndim == 2 and us.c.ndim == 2
+            and (xs.t is us.t or np.array_equal(xs.t, us.t))):
+        key = ("bspline", xs.k, xs.t.tobytes())
+        design = quad.tables.get(key)
+        if isinstance(design, bool):
+            # Second observation on these knots: worth building the matrix.
+            design = BSpline.design_matrix(quad.tq, xs.t, xs.k).tocsr()
+            quad.tables[key] = design
+        elif design is None:
+            quad.tables[key] = True
+        if design is not None and not isinstance(design, bool):
+            n = xs.c.shape[1]
+            values = design @ np.concatenate([xs.c, us.c], axis=1)
+            return values[:, :n], values[:, n:]
+    return obs.state_at(quad.tq), obs.input_at(quad.tq)
+
+
+def _blocks_at(evaluator: BlockEvaluator, obs, quad: _Quadrature, hamiltonian_weight):
+    """``Abar, Bbar`` (and ``phi, f`` for the Hamiltonian row) at the nodes, checked finite."""
     hamiltonian = hamiltonian_weight is not None
-    abar, bbar, phi, f = evaluator(tq, obs.state_at(tq), obs.input_at(tq),
-                                   hamiltonian=hamiltonian)
+    tq = quad.tq
+    xq, uq = _samples_at(obs, quad)
+    abar, bbar, phi, f = evaluator(tq, xq, uq, hamiltonian=hamiltonian)
     _check_finite(tq, abar, "dphi/dx, dphi/du")
     _check_finite(tq, bbar, "df/dx, df/du")
     if hamiltonian and not (np.isfinite(phi).all() and np.isfinite(f).all()):
@@ -349,33 +425,46 @@ def _residual_rows(quad: _Quadrature, abar, bbar, phi, f, n: int, m: int, k: int
     """The weighted residual rows ``r_i = A_i P_i + b_i c`` of every interval.
 
     ``P_i`` are the interval's d + 1 node values (node-major) and the rows
-    (component of [costate equation; stationarity; Hamiltonian], quadrature
-    node j).  A_i's column (a, y) is sqrt(w_j) (L_a(xi_j) Bbar + s D_a(xi_j)
-    Cbar) e_y.  Everything after is a batched product of these small dense
-    blocks.  Returns ``A (Ni, rows q, (d+1) n)`` and ``b (Ni, rows q, k)``.
+    (quadrature node j, component of [costate equation; stationarity;
+    Hamiltonian]).  A_i's column (a, y) is sqrt(w_j) (L_a(xi_j) Bbar + s
+    D_a(xi_j) Cbar) e_y.  Everything after is a batched product of these
+    small dense blocks.
+
+    Returns ``At (Ni, (d+1) n, rows q)``, the transposed rows, and ``Ab (Ni,
+    rows q, (d+1) n + k)``, the rows ``[A_i | b_i]``.
     """
-    d, q, Ni, L, D, half, sw = quad.d, quad.q, quad.Ni, quad.L, quad.D, quad.half, quad.sw
+    d, q, Ni, sw = quad.d, quad.q, quad.Ni, quad.sw
     hamiltonian = hamiltonian_weight is not None
-    rows = n + m + hamiltonian
-    B = np.empty((Ni, rows, q, n))
-    b = np.empty((Ni, rows, q, k))
-    np.multiply(bbar.reshape(Ni, q, n + m, n).transpose(0, 2, 1, 3),
-                sw.reshape(Ni, 1, q, 1), out=B[:, :n + m])
-    np.multiply(abar.reshape(Ni, q, n + m, k).transpose(0, 2, 1, 3),
-                sw.reshape(Ni, 1, q, 1), out=b[:, :n + m])
+    rows, d1, blk = n + m + hamiltonian, d + 1, (d + 1) * n
+    # sqrt(w) Bbar^T per interval, laid out (component y, node j, row r), so
+    # that A^T's columns (a, y) are this array times the table L_a(xi_j)
+    # repeated over r: one product whose inner loop runs over all q rows
+    # (broadcasting over the five small axes of A itself is several times
+    # slower).
+    BT = np.empty((Ni, n, q, rows))
+    np.multiply(bbar.reshape(Ni, q, n + m, n).transpose(0, 3, 1, 2), sw[:, None, :, None],
+                out=BT[..., :n + m])
     if hamiltonian:
         eta = float(hamiltonian_weight)
-        np.multiply(f.reshape(Ni, q, n), eta * sw.reshape(Ni, q, 1), out=B[:, -1])
-        np.multiply(phi.reshape(Ni, q, k), eta * sw.reshape(Ni, q, 1), out=b[:, -1])
-    d1, blk = d + 1, (d + 1) * n
-    # L_a(xi_j) B: an outer product per (interval, row, node), as one batched
-    # matmul (broadcasting over five small axes is several times slower).
-    Lt = _tiled(L, Ni * rows)                                # (Ni rows q, d+1, 1)
-    A = np.matmul(Lt, B.reshape(-1, 1, n)).reshape(Ni, rows, q, d1, n)
-    sd = (sw.reshape(Ni, q) / half[:, None])[:, :, None] * D[None]   # sqrt(w) s D_a
+        np.multiply(f.reshape(Ni, q, n).transpose(0, 2, 1), eta * sw[:, None, :],
+                    out=BT[..., -1])
+    Lrep = quad.tables.get(("Lrep", rows))
+    if Lrep is None:
+        Lrep = np.repeat(quad.L.T, rows, axis=1)[None, :, None, :]  # (1, d+1, 1, q rows)
+        Lrep.setflags(write=False)
+        quad.tables[("Lrep", rows)] = Lrep
+    At = np.multiply(BT.reshape(Ni, 1, n, q * rows), Lrep)  # (Ni, d+1, n, q rows)
+    At5 = At.reshape(Ni, d1, n, q, rows)
     for y in range(n):   # p-dot enters row y (the costate equation) of component y only
-        A[:, y, :, :, y] += sd
-    return A.reshape(Ni, rows * q, blk), b.reshape(Ni, rows * q, k)
+        At5[:, :, y, :, y] += quad.sdT
+    At = At.reshape(Ni, blk, q * rows)
+    Ab = np.empty((Ni, q * rows, blk + k))
+    Ab[:, :, :blk] = At.transpose(0, 2, 1)
+    b = Ab.reshape(Ni, q, rows, blk + k)[..., blk:]
+    np.multiply(abar.reshape(Ni, q, n + m, k), sw[:, :, None, None], out=b[:, :, :n + m])
+    if hamiltonian:
+        np.multiply(phi.reshape(Ni, q, k), eta * sw[:, :, None], out=b[:, :, -1])
+    return At, Ab
 
 
 def _costate_map(quad: _Quadrature, factor, A, At, b, G, n: int, k: int, refinements: int):
@@ -386,12 +475,16 @@ def _costate_map(quad: _Quadrature, factor, A, At, b, G, n: int, k: int, refinem
     """
     Ni, blk, idx = quad.Ni, (quad.d + 1) * n, quad.idx
     nodes = -factor.solve(G)                                 # (n_nodes, n, k)
+    local = np.empty((Ni, blk, k))
+    local4 = local.reshape(Ni, quad.d + 1, n * k)
 
     def residuals(cm):
         # The weighted residual at every quadrature node for each unit weight
         # vector (columns k), the costate being cm @ e.
-        local = cm.reshape(-1, n * k)[idx].reshape(Ni, blk, k)
-        return A @ local + b                                 # (Ni, q rows, k)
+        np.take(cm.reshape(-1, n * k), idx, axis=0, out=local4, mode="clip")
+        r = np.matmul(A, local)
+        r += b
+        return r                                             # (Ni, q rows, k)
 
     r = residuals(nodes)
     for _ in range(refinements):
@@ -402,21 +495,6 @@ def _costate_map(quad: _Quadrature, factor, A, At, b, G, n: int, k: int, refinem
         nodes -= factor.solve(At @ r)
         r = residuals(nodes)
     return nodes, r
-
-
-def _tiled(L: np.ndarray, count: int) -> np.ndarray:
-    """``L (q, d+1)`` repeated ``count`` times as ``(count q, d+1, 1)`` (cached, read-only)."""
-    key = (L.shape, L.tobytes(), count)
-    out = _TILES.get(key)
-    if out is None:
-        if len(_TILES) > 8:
-            _TILES.clear()
-        out = _TILES[key] = np.tile(L, (count, 1))[:, :, None]
-        out.setflags(write=False)
-    return out
-
-
-_TILES: dict = {}
 
 
 def _check_finite(tq: np.ndarray, arr: np.ndarray, name: str) -> None:
