@@ -200,12 +200,24 @@ def table_breakdown(repeats):
     half = 0.5 * np.diff(breaks)
     tq = ((breaks[:-1] + half)[:, None] + half[:, None] * xi[None, :]).ravel()
     xq, uq = obs.state_at(tq), obs.input_at(tq)
+    # Observations of the same trajectory on sample grids that differ from
+    # each other (and from obs's), more of them than the mesh cache holds:
+    # every fit of these builds its quadrature and interpolation tables.
+    from invoc.ioc._residual_direct import QUADRATURE_CACHE_SIZE
+    rng = np.random.default_rng(5)
+    fresh = []
+    for _ in range(4 * QUADRATURE_CACHE_SIZE):
+        t = np.sort(np.concatenate([[obs.t0, obs.tf],
+                                    rng.uniform(obs.t0, obs.tf, len(obs) - 2)]))
+        fresh.append(Trajectory(t, obs.state_at(t), obs.input_at(t)))
+    cycle = iter(fresh * 10 ** 4)
     cases = [lambda: ev(tq, xq, uq), lambda: ev(obs.t, obs.x, obs.u),
              lambda: (obs.state_at(tq), obs.input_at(tq)),
              lambda: reduce_direct(ev, obs, breaks, 3, 3, True, None, refinements=0),
              lambda: reduce_direct(ev, obs, breaks, 3, 3, True, None),
              lambda: fit(problem, obs, method="residual", costates=False),
-             lambda: fit(problem, obs, method="residual")]
+             lambda: fit(problem, obs, method="residual"),
+             lambda: fit(problem, next(cycle), method="residual")]
     # Interleaved rounds, so that load from other processes hits every case
     # alike; CPU time of this thread (everything here runs on one thread) as
     # well as wall time, since on a shared machine a few-millisecond call is
@@ -216,12 +228,13 @@ def table_breakdown(repeats):
             for name, clock in (("wall", time.perf_counter), ("cpu", time.thread_time)):
                 rows[name].append([timed(fn, 5, clock)[0] for fn in cases])
     for name in ("wall", "cpu"):
-        jac, jac_s, interp, red0, red1, fit_nc, fit_full = np.min(rows[name], axis=0)
+        jac, jac_s, interp, red0, red1, fit_nc, fit_full, fit_new = np.min(rows[name], axis=0)
         _print_breakdown(name, tq.size, len(obs), jac, jac_s, interp, red0, red1, fit_nc,
-                         fit_full)
+                         fit_full, fit_new)
 
 
-def _print_breakdown(clock, nodes, samples, jac, jac_s, interp, red0, red1, fit_nc, fit_full):
+def _print_breakdown(clock, nodes, samples, jac, jac_s, interp, red0, red1, fit_nc, fit_full,
+                     fit_new):
     print(f"   [{clock} time, best of rounds]")
     print(f"   Jacobians (Abar, Bbar) at the {nodes} quadrature nodes, one mapped CasADi "
           f"call: {1e3 * jac:6.3f} ms   (baseline)")
@@ -232,8 +245,10 @@ def _print_breakdown(clock, nodes, samples, jac, jac_s, interp, red0, red1, fit_
     print(f"   reduction, one refinement (default):                    {1e3 * red1:6.3f} ms")
     print(f"   whole fit, costates=False:                              {1e3 * fit_nc:6.3f} ms")
     print(f"   whole fit (default, costates recovered):                {1e3 * fit_full:6.3f} ms")
+    print(f"   whole fit on new sample times (mesh tables built):      {1e3 * fit_new:6.3f} ms")
     print(f"   ratio fit / Jacobians at the nodes: {fit_full / jac:.1f} "
-          f"(costates=False {fit_nc / jac:.1f}; target <= 5)")
+          f"(costates=False {fit_nc / jac:.1f}; new sample times {fit_new / jac:.1f}; "
+          "target <= 5)")
 
 
 def first_fit_fresh_process():

@@ -179,3 +179,36 @@ def test_blocks_match_problem_jacobians(system, N):
     import pickle
     ev2 = pickle.loads(pickle.dumps(ev))
     np.testing.assert_array_equal(ev2(t, x, u)[0], abar)
+
+
+def test_mesh_tables_cached_and_reused_exactly(unicycle_short):
+    """The quadrature and B-spline tables cached per mesh give the values the
+    trajectory's own interpolants give, and a fit with them equals one that
+    builds everything afresh."""
+    from invoc.ioc import _residual_direct as rd
+    problem, obs = unicycle_short
+    rd._QUADRATURES.clear()
+    quad = rd._quadrature(obs.t, 3, 3)
+    assert rd._quadrature(obs.t.copy(), 3, 3) is quad          # keyed by value
+    assert rd._quadrature(obs.t, 3, 4) is not quad
+    # Another observation on the same sample times, different values.
+    other = Trajectory(obs.t, obs.x[::-1].copy(), obs.u + 0.3)
+    for traj in (obs, other, obs):
+        xq, uq = rd._samples_at(traj, quad)
+        np.testing.assert_allclose(xq, traj.state_at(quad.tq), rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(uq, traj.input_at(quad.tq), rtol=1e-14, atol=1e-14)
+    assert any(not isinstance(v, bool) and hasattr(v, "tocsr") for v in quad.tables.values())
+    ev = BlockEvaluator(problem)
+    warm = reduce_direct(ev, other, other.t, 3, 3, True, None)
+    rd._QUADRATURES.clear()
+    cold = reduce_direct(ev, other, other.t, 3, 3, True, None)
+    np.testing.assert_allclose(warm.H, cold.H, rtol=0, atol=1e-12 * np.abs(cold.H).max())
+    np.testing.assert_allclose(warm.costate_map, cold.costate_map, rtol=0,
+                               atol=1e-12 * np.abs(cold.costate_map).max())
+    # A solver's trajectory keeps its own (non-B-spline) interpolant.
+    solved = solve_forward(problem, [1.0, 0.6, 0.3, 0.8], [1.5, -2.0, 0.7])
+    q2 = rd._quadrature(solved.t, 3, 3)
+    for _ in range(2):
+        xq, _ = rd._samples_at(solved, q2)
+        np.testing.assert_array_equal(xq, solved.state_at(q2.tq))
+    assert all(isinstance(v, bool) or not hasattr(v, "tocsr") for v in q2.tables.values())

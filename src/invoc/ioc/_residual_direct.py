@@ -285,10 +285,10 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     # K = A^T A and G = A^T b in one batched product.
     KG = np.matmul(At, Ab)                                   # (Ni, blk, blk + k)
     factor = _CondensedCholesky(KG[:, :, :blk], quad.d, n, transversality)
-    G = KG[:, :, blk:]                                       # (Ni, blk, k)
-    A, b = Ab[:, :, :blk], Ab[:, :, blk:]
-    nodes, r = _costate_map(quad, factor, A, At, b, G, n, k, refinements)
+    G = np.ascontiguousarray(KG[:, :, blk:])                 # (Ni, blk, k)
+    nodes, r = _costate_map(quad, factor, Ab, At, G, n, k, refinements)
     if form == "schur":
+        b = Ab[:, :, blk:]
         Hcc = b.reshape(-1, k).T @ b.reshape(-1, k)
         local = nodes.reshape(-1, n * k)[quad.idx].reshape(quad.Ni, blk, k)
         H = Hcc + np.einsum("ibk,ibl->kl", G, local)
@@ -467,21 +467,22 @@ def _residual_rows(quad: _Quadrature, abar, bbar, phi, f, n: int, m: int, k: int
     return At, Ab
 
 
-def _costate_map(quad: _Quadrature, factor, A, At, b, G, n: int, k: int, refinements: int):
+def _costate_map(quad: _Quadrature, factor, Ab, At, G, n: int, k: int, refinements: int):
     """The costate at the nodes for each unit weight vector, and its residual rows.
 
-    Returns ``nodes (n_nodes, n, k)`` and the weighted residual ``r (Ni, rows
-    q, k)`` of the costate ``nodes @ e`` for each unit weight vector ``e``.
+    ``Ab (Ni, rows q, blk + k)`` holds the rows ``[A_i | b_i]``, ``At`` the
+    transposed ``A_i``.  Returns ``nodes (n_nodes, n, k)`` and the weighted
+    residual ``r (Ni, rows q, k)`` of the costate ``nodes @ e`` for each unit
+    weight vector ``e``.
     """
     Ni, blk, idx = quad.Ni, (quad.d + 1) * n, quad.idx
     nodes = -factor.solve(G)                                 # (n_nodes, n, k)
-    local = np.empty((Ni, blk, k))
-    local4 = local.reshape(Ni, quad.d + 1, n * k)
+    A, b = Ab[:, :, :blk], Ab[:, :, blk:]
 
     def residuals(cm):
         # The weighted residual at every quadrature node for each unit weight
         # vector (columns k), the costate being cm @ e.
-        np.take(cm.reshape(-1, n * k), idx, axis=0, out=local4, mode="clip")
+        local = cm.reshape(-1, n * k)[idx].reshape(Ni, blk, k)
         r = np.matmul(A, local)
         r += b
         return r                                             # (Ni, q rows, k)
