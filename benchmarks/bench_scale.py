@@ -10,14 +10,23 @@ Fits ``M`` = 100, 1,000 and 10,000 unicycle observations (1000 samples each,
   ``invoc.ioc.residual.CLUSTER_CHUNK``, at most two chunks per worker in
   flight.
 
-For each: wall time, time per observation, the peak resident memory of the
-client process and of the largest worker process during the fit (sampled
-every 20 ms with psutil), time(1,000) / time(100) and time(10,000) /
-time(1,000) (linear: 10; target, issue 16: <= 11 each), and, for the
-cluster, the number of tasks run against the number of chunks (each chunk's
-data is part of its task, so a task run is one shipment of its
+For each: wall time, CPU time (the client's plus, with workers, the
+workers' CPU time of the reductions), time per observation, the peak
+resident memory of the client process and of the largest worker process
+during the fit (sampled every 20 ms with psutil), time(1,000) / time(100)
+and time(10,000) / time(1,000) (linear: 10; target, issue 16: <= 11 each),
+and, for the cluster, the number of tasks run against the number of chunks
+(each chunk's data is part of its task, so a task run is one shipment of its
 observations: equal counts mean no observation was sent twice).  The weights
 of the three are compared (they must agree to rounding).
+
+The sizes are interleaved: each mode runs them up and back down (100, 1,000,
+10,000, 1,000, 100), and a size's time is the mean of its runs.  On a machine
+whose load drifts during the run, a linear drift then hits the smaller sizes'
+mean as it hits the largest one, where measuring the sizes one after the
+other put all of the drift into the last ratio (session 2 of issue 16:
+11.7 in one pass against 9.9 interleaved).  ``--quick`` measures 100, 1,000
+and 3,000 (time(3,000) / time(1,000); linear: 3).
 
 Observations: ``--distinct`` (default 50) collocation solves from random
 ``x0 ~ N(0, 5 I)`` with one set of weights, resampled on 1000 points and
@@ -28,7 +37,8 @@ reported separately ("data").
 The machine's load average is printed before and after: on a shared machine
 the absolute times move with the load, the ratios much less.
 
-Run:  python benchmarks/bench_scale.py [--sizes 100 1000 10000] [--distinct 50]
+Run:  python benchmarks/bench_scale.py [--sizes 100 1000 10000] [--distinct 50] [--quick]
+      [--modes process n_jobs=2 dask] [--no-interleave]
 """
 
 from __future__ import annotations
@@ -96,30 +106,41 @@ def mb(nbytes):
     return nbytes / 2 ** 20
 
 
+def schedule(sizes, interleave=True):
+    """The order the sizes are measured in: up and back down when interleaved."""
+    sizes = sorted(set(sizes))
+    return sizes + sizes[-2::-1] if interleave else sizes
+
+
 def run(label, problem, obs, sizes, **options):
     rows, weights = [], None
     for M in sizes:
         with PeakMemory() as mem:
+            cpu = time.process_time()
             start = time.perf_counter()
             res = fit(problem, obs[:M], method="residual", costates=False, **options)
             wall = time.perf_counter() - start
+            cpu = time.process_time() - cpu
+        if res.extra["workers"] > 1 or options.get("client") is not None:
+            cpu += res.extra["reduction_cpu_time"]      # the workers' share
         share = res.extra["reduction_cpu_time"] / max(res.extra["reduction_busy_time"], 1e-12)
-        rows.append((M, wall, mem.client(), mem.largest_child(),
-                     share))
-        weights = res.weights
-        print(f"{label:10s} {M:6d} {wall:9.2f} s {1e3 * wall / M:8.2f} ms/obs "
+        rows.append((M, wall, cpu, mem.client(), mem.largest_child(), share))
+        if M == max(sizes):
+            weights = res.weights
+        print(f"{label:10s} {M:6d} {wall:9.2f} s {cpu:9.2f} s {1e3 * wall / M:8.2f} ms/obs "
               f"client {mb(mem.client()):7.0f} MB  largest worker "
               f"{mb(mem.largest_child()):7.0f} MB  core share {share:4.2f}", flush=True)
     return rows, weights
 
 
 def ratios(rows):
-    t = {M: w for M, w, *_ in rows}
-    out = []
-    for a, b in ((100, 1000), (1000, 10000)):
-        if a in t and b in t:
-            out.append(f"time({b})/time({a}) = {t[b] / t[a]:.2f}")
-    return "; ".join(out)
+    """time(b) / time(a) of consecutive sizes, wall and CPU, each size's runs averaged."""
+    sizes = sorted({M for M, *_ in rows})
+    wall = {M: np.mean([w for m, w, *_ in rows if m == M]) for M in sizes}
+    cpu = {M: np.mean([c for m, _, c, *_ in rows if m == M]) for M in sizes}
+    return "; ".join(f"time({b})/time({a}) = {wall[b] / wall[a]:.2f} wall, "
+                     f"{cpu[b] / cpu[a]:.2f} CPU (linear {b / a:g})"
+                     for a, b in zip(sizes, sizes[1:]))
 
 
 def main(argv=None):
@@ -128,7 +149,13 @@ def main(argv=None):
     ap.add_argument("--distinct", type=int, default=50)
     ap.add_argument("--modes", nargs="+", default=["process", "n_jobs=2", "dask"],
                     choices=["process", "n_jobs=2", "dask"])
+    ap.add_argument("--quick", action="store_true", help="sizes 100, 1,000 and 3,000")
+    ap.add_argument("--no-interleave", dest="interleave", action="store_false",
+                    help="each size once, smallest first")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.sizes = [100, 1000, 3000]
+    order = schedule(args.sizes, args.interleave)
     warnings.simplefilter("error", invoc.IdentifiabilityWarning)
     print(f"invoc {invoc.__version__}, {os.cpu_count()} CPUs, load average "
           f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}")
@@ -139,13 +166,14 @@ def main(argv=None):
           f"made in {time.perf_counter() - start:.1f} s; data "
           f"{mb(psutil.Process().memory_info().rss - rss0):.0f} MB in the client")
     fit(problem, obs[:2], method="residual")                     # compile in the client
-    print(f"{'':10s} {'M':>6s} {'wall':>11s}")
+    print(f"sizes measured in the order {', '.join(map(str, order))}")
+    print(f"{'':10s} {'M':>6s} {'wall':>11s} {'CPU':>11s}")
     results = {}
     if "process" in args.modes:
-        results["process"] = run("process", problem, obs, args.sizes)
+        results["process"] = run("process", problem, obs, order)
     if "n_jobs=2" in args.modes:
         fit(problem, obs[:4], method="residual", n_jobs=2)        # start the workers
-        results["n_jobs=2"] = run("n_jobs=2", problem, obs, args.sizes, n_jobs=2)
+        results["n_jobs=2"] = run("n_jobs=2", problem, obs, order, n_jobs=2)
     if "dask" in args.modes:
         from distributed import Client, LocalCluster
         from invoc.ioc.residual import CLUSTER_CHUNK
@@ -156,16 +184,16 @@ def main(argv=None):
             fit(problem, obs[:4], method="residual", client=client)   # warm the workers
             from distributed import get_task_stream
             with get_task_stream(client) as ts:
-                results["dask"] = run("dask", problem, obs, args.sizes, client=client)
+                results["dask"] = run("dask", problem, obs, order, client=client)
             tasks = [t for t in ts.data if str(t["key"]).startswith("invoc-residual")]
             keys = [t["key"] for t in tasks]
-            chunks = sum(-(-M // max(1, min(CLUSTER_CHUNK, -(-M // 8)))) for M in args.sizes)
+            chunks = sum(-(-M // max(1, min(CLUSTER_CHUNK, -(-M // 8)))) for M in order)
             print(f"dask: {len(tasks)} tasks run ({len(set(keys))} distinct) for {chunks} "
                   f"chunks: each observation's data sent to a worker "
                   f"{'once' if len(set(keys)) == len(keys) == chunks else 'MORE THAN ONCE'}")
     print()
     for label, (rows, _) in results.items():
-        print(f"{label:10s} {ratios(rows)}   (linear: 10; target <= 11)")
+        print(f"{label:10s} {ratios(rows)}   (target, 10x sizes: <= 11)")
     labels = list(results)
     for other in labels[1:]:
         diff = np.abs(results[other][1] - results[labels[0]][1]).max()
