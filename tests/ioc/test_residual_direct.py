@@ -212,3 +212,26 @@ def test_mesh_tables_cached_and_reused_exactly(unicycle_short):
         xq, _ = rd._samples_at(solved, q2)
         np.testing.assert_array_equal(xq, solved.state_at(q2.tq))
     assert all(isinstance(v, bool) or not hasattr(v, "tocsr") for v in q2.tables.values())
+
+
+def test_bspline_tables_per_mesh_are_bounded(unicycle_short):
+    """Trajectories on one mesh but with their own knots keep at most
+    BSPLINE_TABLES entries, and each is still evaluated exactly."""
+    from scipy.interpolate import BSpline
+
+    from invoc.ioc import _residual_direct as rd
+    _, obs = unicycle_short
+    quad = rd._quadrature(obs.t, 3, 3)
+    rng = np.random.default_rng(1)
+    for _ in range(3 * rd.BSPLINE_TABLES):
+        inner = np.sort(rng.uniform(obs.t0, obs.tf, 6))
+        knots = np.r_[[obs.t0] * 4, inner, [obs.tf] * 4]
+        xs = BSpline(knots, rng.normal(size=(10, 3)), 3)
+        us = BSpline(knots, rng.normal(size=(10, 1)), 3)
+        traj = Trajectory.from_interpolants(obs.t, xs(obs.t), us(obs.t), None, xs, us, None,
+                                            quad_points=4, breaks=obs.t)
+        for _ in range(2):
+            xq, uq = rd._samples_at(traj, quad)
+            np.testing.assert_allclose(xq, xs(quad.tq), rtol=1e-13, atol=1e-13)
+            np.testing.assert_allclose(uq, us(quad.tq), rtol=1e-13, atol=1e-13)
+        assert sum(key[0] == "bspline" for key in quad.tables) <= rd.BSPLINE_TABLES

@@ -338,6 +338,8 @@ class _Quadrature:
 _QUADRATURES: OrderedDict = OrderedDict()
 #: Meshes whose quadrature tables are kept (least recently used dropped).
 QUADRATURE_CACHE_SIZE = 8
+#: B-spline knot vectors whose design matrix at the nodes is kept per mesh.
+BSPLINE_TABLES = 4
 _CACHE_LOCK = threading.Lock()
 
 
@@ -399,6 +401,11 @@ def _samples_at(obs, quad: _Quadrature):
             design = BSpline.design_matrix(quad.tq, xs.t, xs.k).tocsr()
             quad.tables[key] = design
         elif design is None:
+            # A few knot vectors per mesh (trajectories smoothed with their
+            # own knots would otherwise grow the table without bound).
+            seen = [kk for kk in quad.tables if kk[0] == "bspline"]
+            for old in seen[:max(0, len(seen) - BSPLINE_TABLES + 1)]:
+                quad.tables.pop(old, None)
             quad.tables[key] = True
         if design is not None and not isinstance(design, bool):
             n = xs.c.shape[1]
