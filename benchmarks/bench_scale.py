@@ -112,7 +112,13 @@ def schedule(sizes, interleave=True):
     return sizes + sizes[-2::-1] if interleave else sizes
 
 
-def run(label, problem, obs, sizes, **options):
+def child_pids():
+    return {p.pid for p in psutil.Process().children(recursive=True)}
+
+
+def run(label, problem, obs, sizes, exclude=(), **options):
+    """Fit the first M observations for each M of ``sizes``; ``exclude``: the
+    process ids of other modes' workers, left out of the worker memory."""
     rows, weights = [], None
     for M in sizes:
         with PeakMemory() as mem:
@@ -124,12 +130,13 @@ def run(label, problem, obs, sizes, **options):
         if res.extra["workers"] > 1 or options.get("client") is not None:
             cpu += res.extra["reduction_cpu_time"]      # the workers' share
         share = res.extra["reduction_cpu_time"] / max(res.extra["reduction_busy_time"], 1e-12)
-        rows.append((M, wall, cpu, mem.client(), mem.largest_child(), share))
+        worker = mem.largest_child(exclude)
+        rows.append((M, wall, cpu, mem.client(), worker, share))
         if M == max(sizes):
             weights = res.weights
         print(f"{label:10s} {M:6d} {wall:9.2f} s {cpu:9.2f} s {1e3 * wall / M:8.2f} ms/obs "
               f"client {mb(mem.client()):7.0f} MB  largest worker "
-              f"{mb(mem.largest_child()):7.0f} MB  core share {share:4.2f}", flush=True)
+              f"{mb(worker):7.0f} MB  core share {share:4.2f}", flush=True)
     return rows, weights
 
 
@@ -177,6 +184,8 @@ def main(argv=None):
     if "dask" in args.modes:
         from distributed import Client, LocalCluster
         from invoc.ioc.residual import CLUSTER_CHUNK
+        # joblib's workers from the n_jobs=2 mode stay alive: not the cluster's.
+        others = child_pids()
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                           host="127.0.0.1", dashboard_address=None, silence_logs=40) as cluster, \
                 Client(cluster) as client:
@@ -184,7 +193,8 @@ def main(argv=None):
             fit(problem, obs[:4], method="residual", client=client)   # warm the workers
             from distributed import get_task_stream
             with get_task_stream(client) as ts:
-                results["dask"] = run("dask", problem, obs, order, client=client)
+                results["dask"] = run("dask", problem, obs, order, exclude=others,
+                                      client=client)
             tasks = [t for t in ts.data if str(t["key"]).startswith("invoc-residual")]
             keys = [t["key"] for t in tasks]
             chunks = sum(-(-M // max(1, min(CLUSTER_CHUNK, -(-M // 8)))) for M in order)
