@@ -280,15 +280,12 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     n, m, k = evaluator.n, evaluator.m, evaluator.k
     quad = _quadrature(breaks, degree, points)
     abar, bbar, phi, f = _blocks_at(evaluator, obs, quad, hamiltonian_weight)
-    At, Ab = _residual_rows(quad, abar, bbar, phi, f, n, m, k, hamiltonian_weight)
+    At, A, b = _residual_rows(quad, abar, bbar, phi, f, n, m, k, hamiltonian_weight)
     blk = (quad.d + 1) * n
-    # K = A^T A and G = A^T b in one batched product.
-    KG = np.matmul(At, Ab)                                   # (Ni, blk, blk + k)
-    factor = _CondensedCholesky(KG[:, :, :blk], quad.d, n, transversality)
-    G = np.ascontiguousarray(KG[:, :, blk:])                 # (Ni, blk, k)
-    nodes, r = _costate_map(quad, factor, Ab, At, G, n, k, refinements)
+    factor = _CondensedCholesky(At @ A, quad.d, n, transversality)
+    G = At @ b                                               # (Ni, blk, k)
+    nodes, r = _costate_map(quad, factor, A, At, b, G, n, k, refinements)
     if form == "schur":
-        b = Ab[:, :, blk:]
         Hcc = b.reshape(-1, k).T @ b.reshape(-1, k)
         local = nodes.reshape(-1, n * k)[quad.idx].reshape(quad.Ni, blk, k)
         H = Hcc + np.einsum("ibk,ibl->kl", G, local)
@@ -465,26 +462,22 @@ def _residual_rows(quad: _Quadrature, abar, bbar, phi, f, n: int, m: int, k: int
     for y in range(n):   # p-dot enters row y (the costate equation) of component y only
         At5[:, :, y, :, y] += quad.sdT
     At = At.reshape(Ni, blk, q * rows)
-    Ab = np.empty((Ni, q * rows, blk + k))
-    Ab[:, :, :blk] = At.transpose(0, 2, 1)
-    b = Ab.reshape(Ni, q, rows, blk + k)[..., blk:]
+    A = np.ascontiguousarray(At.transpose(0, 2, 1))
+    b = np.empty((Ni, q, rows, k))
     np.multiply(abar.reshape(Ni, q, n + m, k), sw[:, :, None, None], out=b[:, :, :n + m])
     if hamiltonian:
         np.multiply(phi.reshape(Ni, q, k), eta * sw[:, :, None], out=b[:, :, -1])
-    return At, Ab
+    return At, A, b.reshape(Ni, q * rows, k)
 
 
-def _costate_map(quad: _Quadrature, factor, Ab, At, G, n: int, k: int, refinements: int):
+def _costate_map(quad: _Quadrature, factor, A, At, b, G, n: int, k: int, refinements: int):
     """The costate at the nodes for each unit weight vector, and its residual rows.
 
-    ``Ab (Ni, rows q, blk + k)`` holds the rows ``[A_i | b_i]``, ``At`` the
-    transposed ``A_i``.  Returns ``nodes (n_nodes, n, k)`` and the weighted
-    residual ``r (Ni, rows q, k)`` of the costate ``nodes @ e`` for each unit
-    weight vector ``e``.
+    Returns ``nodes (n_nodes, n, k)`` and the weighted residual ``r (Ni, rows
+    q, k)`` of the costate ``nodes @ e`` for each unit weight vector ``e``.
     """
     Ni, blk, idx = quad.Ni, (quad.d + 1) * n, quad.idx
     nodes = -factor.solve(G)                                 # (n_nodes, n, k)
-    A, b = Ab[:, :, :blk], Ab[:, :, blk:]
 
     def residuals(cm):
         # The weighted residual at every quadrature node for each unit weight
