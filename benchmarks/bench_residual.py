@@ -54,33 +54,37 @@ the current code to 3e-14 (relative) on LQR, unicycle and elastica at four
 transposes that scatter the Kronecker products into the interval blocks
 cost more than the batched products they replace.
 
-Third session (issue 16, 2026-12-15; CPU time of one thread, old and new
-code interleaved in one process, load average 6 on 2 cores): the fit went
-from 9.9 to 8.3 ms (0.84 of the time) against 0.91 ms for the Jacobians,
-ratio 10.9 -> 9.1 at that load.  What changed: everything that depends on
+Third session (issue 16, 2026-12-15; CPU time of one thread, the code
+before and after interleaved in one process, load average 4.6 on 2 cores):
+the fit went from 8.37 to 7.18 ms (0.86 of the time) against 0.89 ms for
+the Jacobians, ratio 9.4 -> 8.1; this script's table 3 in the same minutes
+gave 7.6 (CPU) and 7.8 (wall).  What changed: everything that depends on
 the sample times and the mesh only (quadrature nodes and weights, the
 node-basis tables, index arrays, and for trajectories made from samples the
 B-spline design matrix at the nodes) is cached per mesh (LRU of 8 meshes),
 so the state and input at the 2997 nodes are one sparse product (0.06 ms
-instead of 0.38 ms; built on the second observation seen on the same
-knots); the residual rows are node-major, ``A^T`` is one broadcast product
-whose inner loop runs over all rows of an interval, and ``K = A^T A`` and
-``G = A^T b`` are one batched product with ``[A | b]`` (0.19 instead of
-0.35 ms); the costate interpolant is one product for all intervals (0.13
-instead of 0.27 ms).  Where the time goes now (cProfile shares of the fit):
-the Jacobians 12 %, the condensation 24 % (batched 6 x 6 inverse 8 %,
-banded assembly 4 %, ``dpbtrf`` and the Schur products the rest), the two
-solves 16 % (``dpbtrs`` about 40 % of each), the two residual evaluations 6
-%, the rows 13 %, QR 2 %, pooling and normalization 6 %, the costate
-interpolant 2 %.  Tried and dropped this session: NumPy's batched
-``cholesky`` for the 6 x 6 blocks (slower than the entry-by-entry one,
-0.39-0.51 against 0.30 ms), one product ``[[0, Kii^-1], [I, -Kei Kii^-1]]``
+instead of 0.38 ms; the matrix is built on the second observation seen on
+the same knots); the residual rows are node-major and ``A^T`` is one
+broadcast product whose inner loop runs over all rows of an interval (rows
+and ``K``, ``G`` 1.1 instead of 1.5 ms); the costate interpolant is one
+product for all intervals (0.13 instead of 0.27 ms).  A fit on sample times
+not seen before builds its tables and costs 10-15 % more than a repeated
+one.  Where the time goes now (cProfile shares of the fit): the Jacobians
+12 %, the condensation 24 % (batched 6 x 6 inverse 8 %, banded assembly 4
+%, ``dpbtrf`` and the Schur products the rest), the two solves 16 %
+(``dpbtrs`` about 40 % of each), the two residual evaluations 6 %, the rows
+13 %, QR 2 %, pooling and normalization 6 %, the costate interpolant 2 %.
+Tried and dropped this session: NumPy's batched ``cholesky`` for the 6 x 6
+blocks (0.39-0.51 against 0.30 ms for the entry-by-entry one); ``K`` and
+``G`` as one product with ``[A | b]`` (faster alone, 0.19 against 0.30 ms,
+but the fit was slower: more memory traffic between the stages, 7.0 against
+6.7 ms for the reduction); one product ``[[0, Kii^-1], [I, -Kei Kii^-1]]``
 for both halves of a solve's condensation (its assembly cost more than it
-saved), the residual as one product with ``[A | b]`` and ``[P; I]`` (the
-longer inner dimension cost more than the addition it saved).  No single
-stage is more than a quarter of the fit and most are dominated by NumPy's
-per-call cost on arrays whose last axes have 3 to 16 entries; the 5x target
-needs a compiled per-interval kernel (see docs/residual.md).
+saved); the residual as one product with ``[A | b]`` and ``[P; I]`` (the
+longer inner dimension cost more than the addition it saved).  No stage is
+more than a quarter of the fit and most are NumPy's per-call cost on arrays
+whose last axes have 3 to 16 entries: the 5x target needs a compiled
+per-interval kernel (see docs/residual.md).
 
 Observations.  Forward solves are the slow part of making data, so the
 pooled unicycle set is built from ``--distinct`` (default 200) collocation
