@@ -40,7 +40,12 @@ def test_table_3_1_quick(tmp_path):
                                res["true_weights"], atol=1e-10)
     bilevel = df[df["method"] != "residual"]
     assert (bilevel["forward_problems"] > 0).all()
-    assert (bilevel["forward_problems"] <= 2 * 20).all()         # the quick caps hold
+    # One forward problem per candidate (one observation): Mombaur's count is bounded
+    # by its evaluation cap itself; the shooting runs add the retries.
+    mombaur = df[df["method"] == "mombaur"].iloc[0]
+    assert 0 < mombaur["forward_problems"] <= 20
+    assert (bilevel["shooting_runs"] >= bilevel["forward_problems"]).all()
+    assert (bilevel["shooting_runs"] <= 2 * bilevel["forward_problems"]).all()
     assert res["parameter_error"] < 1e-3 * bilevel["parameter_error"].min()
     md = (tmp_path / "table-3.1.md").read_text()
     for metric in ("parameter_error", "feature_error"):
@@ -62,19 +67,19 @@ def test_table_3_2_quick_ideal_cable_recovers_the_ideal_model(cable):
     _all_ok(df)
     # Quick mode as documented: residual and EIV on the lab and ideal data, one precision unit.
     assert set(df["key"]) == {"lab:residual", "lab:eiv", "ideal:residual", "ideal:eiv",
-                              "precision0:eiv", "design:6:2:1"}
+                              "precision2:eiv", "design:6:2:1"}
     ideal = df[df["key"] == "ideal:eiv"].iloc[0]
     np.testing.assert_allclose([ideal["c1"], ideal["c2"], ideal["c3"]], [1 / 1.3, 1.0, 1.0],
                                atol=1e-6)
     # Dense exact frames through the interpolating splines: close, not exact.
     ideal_res = df[df["key"] == "ideal:residual"].iloc[0]
     np.testing.assert_allclose([ideal_res["c1"], ideal_res["c3"]], [1 / 1.3, 1.0], atol=2e-2)
-    for key in ("lab:eiv", "precision0:eiv"):
+    for key in ("lab:eiv", "precision2:eiv"):
         r = df[df["key"] == key].iloc[0]
         assert np.isfinite(r["se1"]) and np.isfinite(r["se3"]) and r["se3"] > 0
     md = open(os.path.join(out, "table-3.2.md")).read()
     assert "| published, hardware | 0.77 | 0.4 | 0.3 |" in md and "(5.32e-01)" in md
-    assert "| 6 | 0, 1 |" in md                                  # the precision table's row
+    assert "| 12 | 0, 0.33, 0.67, 1 |" in md                     # the precision table's row
     # The design table: one placement, end frames, 6 markers; at the truth the standard
     # errors are positive and torsion (seen only through the two frames) the worse one.
     design = df[df["key"] == "design:6:2:1"].iloc[0]

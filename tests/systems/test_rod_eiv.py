@@ -37,7 +37,11 @@ def test_eiv_on_exact_sparse_markers_recovers_stiffnesses():
 
 def test_standard_errors_say_when_the_data_determine_a_stiffness_poorly():
     noise = {"position": 1e-3, "orientation": 1e-2}
-    sparse = invoc.fit(rod.problem(), _markers(6, (0.0, 1.0), 1e-3, 1e-2), method="eiv",
+    # (With frames at the ends only, 6 markers do not determine the torsion at
+    # all: the misfit falls toward c1 -> 0, where the twist m1 / c1 absorbs the
+    # end frames' noise; the docs say so.  One interior frame makes it a
+    # well-posed, if imprecise, fit.)
+    sparse = invoc.fit(rod.problem(), _markers(6, (0.0, 0.5, 1.0), 1e-3, 1e-2), method="eiv",
                        noise_levels=noise)
     rich = invoc.fit(rod.problem(), _markers(24, (0.0, 0.25, 0.5, 0.75, 1.0), 1e-3, 1e-2),
                      method="eiv", noise_levels=noise)
@@ -82,3 +86,25 @@ def test_design_standard_errors_are_the_fits_at_the_truth():
     np.testing.assert_allclose(se2, 2 * se, rtol=1e-10)
     rich = design_standard_errors(C, [A], np.linspace(0.05, 1.0, 20), np.linspace(0, 1, 5), noise)
     assert np.all(rich[[0, 2]] < se[[0, 2]]) and se[1] == 0.0
+
+
+def test_eiv_from_a_bad_start_reaches_the_truth_on_lab_like_data():
+    # Lab-like data (12 noisy markers, 4 noisy frames, no gravity so that the
+    # generating stiffnesses are the truth).  From a deliberately bad start a
+    # single Levenberg-Marquardt run ends in a wrong local minimum (checked:
+    # this is what makes the test able to fail); the scored multi-start of
+    # fit_eiv, the misfit deciding, reaches the truth within its standard errors.
+    from invoc.systems.rod._cable import CABLE_STIFFNESS, CableSetup, cable_trial
+    trial = cable_trial(np.random.default_rng(2), CableSetup(gravity=0.0))
+    problem, bad = rod.problem(steps=200), np.array([5.0, 1.0, 0.2])
+    single = invoc.fit(problem, trial.markers, method="eiv", initial_weights=bad,
+                       start_ratios=(), n_starts=1, raise_on_failure=False)
+    z = np.abs(single.weights - CABLE_STIFFNESS)[[0, 2]] / single.standard_errors[[0, 2]]
+    assert z.max() > 4
+    r = invoc.fit(problem, trial.markers, method="eiv", initial_weights=bad)
+    assert r.success and len(r.extra["starts"]) == 3
+    z = np.abs(r.weights - CABLE_STIFFNESS)[[0, 2]] / r.standard_errors[[0, 2]]
+    assert np.all(z < 2), (r.weights, r.standard_errors)
+    # The first passes weigh the residuals alike: the winner explains the data better.
+    assert (min(t["misfit"] for t in r.extra["starts"])
+            < single.extra["starts"][0]["misfit"])

@@ -36,7 +36,7 @@ def write_csv(path: str | os.PathLike, frame, *, index: bool = False) -> str:
 
 
 #: Metrics shown as counts and as seconds in the tables; every other one as an error.
-COUNT_METRICS = ("forward_problems",)
+COUNT_METRICS = ("forward_problems", "shooting_runs")
 SECONDS_METRICS = ("computation", "computation_s", "cpu_time")
 
 

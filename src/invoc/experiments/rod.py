@@ -50,7 +50,9 @@ PUBLISHED_3_2 = {
     "feature_error": (0.521, 0.618, 0.715, 0.532),
     "trajectory_error": (11.4, 12.3, 13.6, 12.5),
 }
-METRIC_LABELS = {"computation_s": "computation (s)", "forward_problems": "forward problems",
+METRIC_LABELS = {"computation_s": "computation (s)", "cpu_time": "CPU time (s)",
+                 "forward_problems": "forward problems",
+                 "shooting_runs": "shooting runs (with retries)",
                  "parameter_error": "parameter error", "feature_error": "feature error",
                  "trajectory_error": "trajectory error"}
 LABELS = {"mombaur": "Mombaur", "abbeel": "Abbeel", "ratliff": "Ratliff",
@@ -69,11 +71,21 @@ def _caps(quick: bool) -> dict:
             else {"mombaur": 60, "abbeel": 30, "ratliff": 30})
 
 
+#: What the tables count (part of the stored configurations: units counted
+#: otherwise are not reused).
+_COUNTS = "forward problems per candidate and observation; shooting runs with retries"
+
+
 def _caps_note(methods, quick: bool, caps=None) -> str:
     caps = _caps(quick) if caps is None else caps
     parts = [f"{LABELS[m]} {caps[m]} {'evaluations' if m == 'mombaur' else 'iterations'}"
              for m in methods if m in caps]
-    return (" Caps: " + ", ".join(parts) + ".") if parts else ""
+    if not parts:
+        return ""
+    return (" Caps: " + ", ".join(parts) + ". A forward problem is one candidate stiffness "
+            "at one observation's placement (Mombaur's: at most its evaluation cap per "
+            "observation); a shooting run is one Newton solve of it, a failed run "
+            "retried once from the last solution.")
 
 
 def _options(method: str, quick: bool, seed: int, caps=None) -> dict:
@@ -118,12 +130,13 @@ def table31_worker(unit: dict) -> dict:
     import invoc
     from ..systems import rod
     c, a, obs = draw_rod_trial(unit["seed"], unit["trial"])
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     r = invoc.fit(rod.problem(), obs, method=unit["method"], normalization_index=1,
                   **_options(unit["method"], unit["quick"], unit["seed"] + unit["trial"]))
-    elapsed = time.perf_counter() - start
+    elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
     fe, te, unstable = _prediction_errors(r.weights, [obs])
-    return {"computation_s": elapsed, "forward_problems": r.n_forward_solves,
+    return {"computation_s": elapsed, "cpu_time": cpu, "forward_problems": r.n_forward_solves,
+            "shooting_runs": r.extra.get("n_shooting_runs", 0),
             "parameter_error": parameter_error(r.weights, c, "unit"),
             "parameter_error_c2": float(np.sum((r.weights - c / c[1]) ** 2)),
             "feature_error": fe, "trajectory_error": te, "unstable_predictions": unstable,
@@ -170,7 +183,7 @@ def table_3_1(out: str, *, trials: int = 50, systems=None, methods=ROD_METHODS, 
     # A unit's result depends on its trial, method, seed and the caps only, so
     # neither the number of trials nor the methods are part of the stored
     # configuration: a larger run reuses a smaller one's units.
-    config = {"seed": seed, "quick": quick, "caps": _caps(quick)}
+    config = {"seed": seed, "quick": quick, "caps": _caps(quick), "counts": _COUNTS}
     with ResultStore(os.path.join(out, "results.sqlite")) as store:
         df = run_units("table-3.1", config, units, table31_worker, store=store, jobs=jobs,
                        progress=progress)
@@ -247,7 +260,7 @@ def table32_worker(unit: dict) -> dict:
     trials = _cable_trials(unit["config"], unit["seed"], unit["placements"],
                            unit.get("precision_index"))
     problem = rod.problem()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     if unit["method"] == "eiv":
         r = invoc.fit(problem, [t.markers for t in trials], method="eiv", normalization_index=1)
     else:
@@ -255,14 +268,15 @@ def table32_worker(unit: dict) -> dict:
         r = invoc.fit(problem, recon, method=unit["method"], normalization_index=1,
                       **_options(unit["method"], unit["quick"], unit["seed"],
                                  _caps_32(unit["quick"])))
-    elapsed = time.perf_counter() - start
+    elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
     recon = [rod.reconstruct(t.markers, smoothing=_smoothing(t)) for t in trials]
     fe, te, unstable = _prediction_errors(r.weights, recon)
     truth_obs = [rod.observation(t.truth.s, t.truth.R, t.truth.p, t.truth.u) for t in trials]
     _, te_truth, _ = _prediction_errors(r.weights, truth_obs)
     se = r.standard_errors if r.standard_errors is not None else np.full(3, np.nan)
-    return {"computation_s": elapsed, "forward_problems": r.n_forward_solves,
-            "feature_error": fe, "trajectory_error": te, "trajectory_error_truth": te_truth,
+    return {"computation_s": elapsed, "cpu_time": cpu, "forward_problems": r.n_forward_solves,
+            "shooting_runs": r.extra.get("n_shooting_runs", 0), "feature_error": fe,
+            "trajectory_error": te, "trajectory_error_truth": te_truth,
             "unstable_predictions": unstable, "success": bool(r.success),
             "c1": float(r.weights[0]), "c2": float(r.weights[1]), "c3": float(r.weights[2]),
             "se1": float(se[0]), "se3": float(se[2]),
@@ -288,7 +302,7 @@ def table_3_2(out: str, *, trials: int = 2, systems=None, methods=None, jobs: in
     errors-in-variables precision against markers and frames.  Quick mode:
     one placement, the lab and ideal configurations with the residual and
     errors-in-variables methods only, and the sparsest precision
-    configuration (the prior methods on the rod are exercised by
+    configuration with interior frames (the prior methods on the rod are exercised by
     ``table-3.1 --quick``).
     """
     os.makedirs(out, exist_ok=True)
@@ -305,7 +319,9 @@ def table_3_2(out: str, *, trials: int = 2, systems=None, methods=None, jobs: in
     # methods' shooting-bound units last: an interrupted run has the ablation.
     units = [unit(cfg, m) for cfg in configs for m in methods if m in ("residual", "eiv")]
     if "eiv" in methods:
-        for i in (range(1) if quick else range(len(PRECISION))):
+        # Quick: the first layout with interior frames (the end-frame-only ones
+        # send the fit down the zero-torsion valley, slow and uninformative).
+        for i in ((2,) if quick else range(len(PRECISION))):
             units.append(unit(f"precision{i}", "eiv", precision_index=i, placements=1))
     if "eiv" in methods:
         for n, nf, p in (DESIGN[:1] if quick else DESIGN):
@@ -316,7 +332,8 @@ def table_3_2(out: str, *, trials: int = 2, systems=None, methods=None, jobs: in
     # As in table-3.1, a unit depends on its configuration, method, seed,
     # placements and caps only: the stored configuration leaves the list of
     # methods out, so a run with more methods reuses a smaller one's units.
-    config = {"placements": trials, "seed": seed, "quick": quick, "caps": _caps_32(quick)}
+    config = {"placements": trials, "seed": seed, "quick": quick, "caps": _caps_32(quick),
+              "counts": _COUNTS}
     with ResultStore(os.path.join(out, "results.sqlite")) as store:
         df = run_units("table-3.2", config, units, table32_worker, store=store, jobs=jobs,
                        progress=progress)
@@ -328,7 +345,8 @@ def _table32_markdown(df, methods, placements, quick=False):
     from ..systems.rod._cable import CableSetup
     lab = df[df["config"] == "lab"]
     t2 = _method_table(lab, methods, PUBLISHED_3_2,
-                       ["computation_s", "forward_problems", "feature_error", "trajectory_error"],
+                       ["computation_s", "cpu_time", "forward_problems", "shooting_runs",
+                        "feature_error", "trajectory_error"],
                        f"Table 3.2 reproduced on the lab-like cable ({CableSetup().label()}; "
                        f"{placements} placement{'s' if placements != 1 else ''} pooled in "
                        "one fit; errors of the prediction at each placement against the "

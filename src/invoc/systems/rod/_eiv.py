@@ -28,10 +28,10 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from ...errors import IOCSolveError
+from ...errors import ForwardSolveError, IOCSolveError
 from ...ioc._uncertainty import constrained_least_squares_covariance
 from ...ioc.result import IOCResult
-from ._ioc import as_observations, fit_residual
+from ._ioc import as_observations, costate_for, fit_residual
 from ._observe import RodMarkers, RodObservation, markers, reconstruct
 from ._shape import MAX_NFEV, solve_shape
 
@@ -118,8 +118,14 @@ class _Misfit:
         return pos, ~pos
 
 
-def _initial_values(data, problem, normalization_index, normalization_value):
-    """Stiffnesses and costates from the spline reconstruction and the residual method."""
+#: Free-stiffness ratios ``c_j / c_fixed`` scanned for starting values (a 3 x 3
+#: grid in the two free stiffnesses, a factor 3 apart: wide enough to bracket a
+#: cable's torsion/bending ratio, coarse enough to cost a few seconds).
+START_RATIOS = (1.0 / 3.0, 1.0, 3.0)
+
+
+def _residual_start(data, problem, normalization_index, normalization_value):
+    """Stiffnesses from the spline reconstruction and the residual method, and the reconstructions."""
     obs = [reconstruct(d) for d in data]
     res = fit_residual(problem, obs, normalization_index=normalization_index,
                        normalization_value=normalization_value)
@@ -128,15 +134,93 @@ def _initial_values(data, problem, normalization_index, normalization_value):
     # (a torsion stiffness of 1e-2 makes the costate equations stiff).
     c0 = np.clip(np.asarray(res.weights, float), 0.2 * normalization_value,
                  5.0 * normalization_value)
-    # The residual method's costates (no shooting to the measured placement:
-    # from a poor start that can take many Newton steps, and the least
-    # squares below fits the placement anyway).
-    a0 = [np.asarray(a, float) for a in res.extra["initial_costates"]]
-    return c0, a0
+    c0[normalization_index] = normalization_value
+    return c0, obs
+
+
+#: Levenberg-Marquardt evaluations and Magnus steps of a start's score: a
+#: ranking, not a fit (200 sixth-order steps agree with 1000 to 1e-11).
+_SCORE_NFEV, _SCORE_STEPS = 20, 200
+
+
+def _profile(c, data, misfit, a_starts, max_nfev: int = _SCORE_NFEV):
+    """Each placement's costate fitted for fixed stiffnesses ``c``: (costates, summed misfit).
+
+    One small least-squares problem (6 unknowns) per placement, independent of
+    the others: the misfit profiled over the costates, the score of a start.
+    """
+    costates, total = [], 0.0
+    for i, a0 in enumerate(a_starts):
+        one = _Misfit([data[i]], min(misfit.steps, _SCORE_STEPS))
+        one.sigma = misfit.sigma
+
+        def fun(a, one=one):
+            return one._eval(np.concatenate([c, a]))[0]
+
+        def jac(a, one=one):
+            return one._eval(np.concatenate([c, a]))[1][:, 3:]
+        try:
+            sol = least_squares(fun, np.asarray(a0, float), jac=jac, method="lm",
+                                x_scale="jac", xtol=1e-8, ftol=1e-8, max_nfev=max_nfev)
+        except (ValueError, ForwardSolveError):
+            # A start outside the chart or a shape the integrator refuses: this
+            # candidate is scored as hopeless, the others decide.
+            return None, np.inf
+        costates.append(sol.x)
+        total += 2.0 * float(sol.cost)
+    return costates, total
+
+
+def _starting_points(data, problem, misfit, normalization_index, normalization_value,
+                     initial_weights, initial_costates, start_ratios):
+    """Candidate starts ``(score, c, costates)``, best (smallest profiled misfit) first.
+
+    Candidates: the given ``initial_weights`` (else the residual method on the
+    spline reconstruction) and the grid of ``start_ratios``; each with every
+    placement's costate fitted for its stiffnesses (from ``initial_costates``
+    where given, else the residual method's costate for those stiffnesses).
+    """
+    c_res, recon = _residual_start(data, problem, normalization_index, normalization_value)
+    first = c_res if initial_weights is None else np.array(initial_weights, float)
+    first[normalization_index] = normalization_value
+    cands = [first]
+    free = [j for j in range(3) if j != normalization_index]
+    for r1 in start_ratios:
+        for r2 in start_ratios:
+            c = np.full(3, float(normalization_value))
+            c[free] = normalization_value * np.array([r1, r2])
+            cands.append(c)
+    out = []
+    for k, c in enumerate(cands):
+        if k == 0 and initial_costates is not None:
+            costates, score = _profile(c, data, misfit, initial_costates)
+            out.append((score, k, c, costates if costates is not None else initial_costates))
+            continue
+        # Two costate starts per placement: the residual method's, and its moment
+        # with zero force.  The force is the reconstruction's least reliable
+        # part (it comes from the derivative of the curvature, that is the third
+        # of the smoothed positions), and a wrong one can lead the fit to
+        # another equilibrium at the same placement; the misfit picks.
+        costates, score = [], 0.0
+        for i, o in enumerate(recon):
+            a_res = costate_for(o, c)
+            best = (np.inf, a_res)
+            for a0 in (a_res, np.concatenate([a_res[:3], np.zeros(3)])):
+                if not np.any(a0[[1, 2, 4, 5]] != 0):
+                    continue                       # outside the chart
+                got, sc = _profile(c, [data[i]], misfit, [a0])
+                if got is not None and sc < best[0]:
+                    best = (sc, got[0])
+            score += best[0]
+            costates.append(best[1])
+        out.append((score, k, c, costates))
+    out.sort(key=lambda t: (t[0], t[1]))
+    return [(score, c, a) for score, _, c, a in out]
 
 
 def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: int = 1,
             normalization_value: float = 1.0, initial_weights=None, initial_costates=None,
+            start_ratios=START_RATIOS, n_starts: int = 3,
             least_squares_options: dict | None = None,
             raise_on_failure: bool = True) -> IOCResult:
     """Learn the rod's stiffnesses from raw markers and frames, with standard errors.
@@ -155,12 +239,23 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
     normalization_index, normalization_value
         The fixed stiffness (default ``c2 = 1``).
     initial_weights : array_like (3,), optional
+        A starting stiffness (default: the residual method on the spline
+        reconstruction, :func:`~invoc.systems.rod.reconstruct`); it competes
+        with the ``start_ratios`` grid (Notes).
     initial_costates : list of array_like (6,), optional
-        Starting values; default from :func:`~invoc.systems.rod.reconstruct`
-        and the residual method.
+        Starting costates for ``initial_weights`` (default: the residual
+        method's costate for each candidate stiffness).
+    start_ratios : sequence of float
+        Ratios ``c_j / c_fixed`` of the two free stiffnesses whose grid
+        (``len(start_ratios)**2`` points) also supplies candidate starts;
+        ``()`` for the given (or residual) start only.
+    n_starts : int
+        Joint fits run from the best ``n_starts`` candidates; the smallest
+        misfit decides.
     least_squares_options : dict, optional
-        Passed to :func:`scipy.optimize.least_squares` (method ``"lm"``;
-        defaults ``xtol = ftol = gtol = 1e-12``, ``max_nfev = 100``).
+        Passed to :func:`scipy.optimize.least_squares` for the joint fits
+        (method ``"lm"``; defaults ``xtol = ftol = gtol = 1e-12``,
+        ``max_nfev = 200``).
     raise_on_failure : bool
 
     Returns
@@ -169,7 +264,23 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
         ``weights``, ``standard_errors`` (0 for the fixed stiffness),
         ``covariance``, ``goodness_of_fit`` (mean squared normalized residual:
         about 1 when the model explains the data), ``noise_levels``,
-        ``extra["initial_costates"]`` and ``extra["costate_standard_errors"]``.
+        ``extra["initial_costates"]`` and ``extra["costate_standard_errors"]``,
+        ``extra["starts"]`` (each joint fit's start, final misfit and
+        status).
+
+    Notes
+    -----
+    The misfit is not convex in the stiffnesses: sparse noisy markers give
+    the spline reconstruction (and so the residual method's start) a poor
+    torsion stiffness, and Levenberg-Marquardt from there can end in a
+    wrong local minimum or wander.  The start is therefore chosen by the
+    data: every candidate stiffness (the given or residual one and the
+    grid) is scored by the misfit with each placement's costate fitted for
+    it (six unknowns per placement, a few evaluations), and the joint fit
+    in ``(c, a_1..a_M)`` is run from the ``n_starts`` best.  The joint fit
+    is Levenberg-Marquardt in the logarithms of the free stiffnesses,
+    bounded to ratios within ``e^{+-5}``; from a scored start it converges
+    in a few dozen evaluations, and ``max_nfev = 200`` is a guard.
     """
     start = time.perf_counter()
     obs = as_observations(observations, kinds=(RodMarkers, RodObservation), method="eiv")
@@ -182,51 +293,75 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
         raise ValueError(f"normalization_index must be 0, 1 or 2, got {normalization_index!r}")
     if not np.isfinite(normalization_value) or normalization_value <= 0:
         raise ValueError(f"normalization_value must be positive, got {normalization_value!r}")
+    if isinstance(n_starts, bool) or not isinstance(n_starts, (int, np.integer)) or n_starts < 1:
+        raise ValueError(f"n_starts must be a positive integer, got {n_starts!r}")
+    start_ratios = tuple(float(r) for r in start_ratios)
+    if any(not np.isfinite(r) or r <= 0 for r in start_ratios):
+        raise ValueError(f"start_ratios must be positive and finite, got {start_ratios!r}")
     sig = _noise(noise_levels)
     M = len(data)
-    if initial_weights is None or initial_costates is None:
-        c0, a0 = _initial_values(data, problem, normalization_index, normalization_value)
     if initial_weights is not None:
-        c0 = problem.check_weights(initial_weights, "initial_weights")
+        initial_weights = problem.check_weights(initial_weights, "initial_weights")
     if initial_costates is not None:
-        a0 = [np.asarray(a, float) for a in initial_costates]
-        if len(a0) != M or any(a.shape != (6,) for a in a0):
+        initial_costates = [np.asarray(a, float) for a in initial_costates]
+        if len(initial_costates) != M or any(a.shape != (6,) for a in initial_costates):
             raise ValueError(f"initial_costates must be {M} 6-vectors")
-    c0 = np.array(c0, float)
-    c0[normalization_index] = normalization_value
-    theta0 = np.concatenate([c0] + list(a0))
     # Unknowns: log of the two free stiffnesses (positive without bounds, and
     # scale-free) and the costates; Levenberg-Marquardt (MINPACK).
     cfree = np.array([j for j in range(3) if j != normalization_index])
     misfit = _Misfit(data, problem.steps)
     pos_rows, rot_rows = misfit.groups()
-    opts = {"xtol": 1e-12, "ftol": 1e-12, "gtol": 1e-12, "max_nfev": 100}
+    opts = {"xtol": 1e-12, "ftol": 1e-12, "gtol": 1e-12, "max_nfev": 200}
     opts.update(least_squares_options or {})
+    c_fixed = np.zeros(3)
+    c_fixed[normalization_index] = normalization_value
 
     def full(x):
-        th = theta0.copy()
+        th = np.concatenate([c_fixed, x[2:]])
         # Stiffness ratios beyond e^{+-5} (150) are not a cable's, and a torsion
         # stiffness of 1e-6 makes the costate equations so stiff that one
-        # integration takes minutes: the search stays inside.
-        th[cfree] = np.exp(np.clip(x[:2], -_LOG_RATIO, _LOG_RATIO))
-        th[3:] = x[2:]
+        # integration takes minutes: the search stays inside (and the
+        # Jacobian below is that of the clipped map, zero beyond the bound).
+        th[cfree] = normalization_value * np.exp(np.clip(x[:2], -_LOG_RATIO, _LOG_RATIO))
         return th
 
     def jac(x):
         th = full(x)
         J = misfit._eval(th)[1]
-        return np.hstack([J[:, cfree] * th[cfree], J[:, 3:]])
+        inside = np.abs(x[:2]) < _LOG_RATIO
+        return np.hstack([J[:, cfree] * th[cfree] * inside, J[:, 3:]])
 
-    def solve(x0):
-        return least_squares(lambda x: misfit._eval(full(x))[0], x0, jac=jac, method="lm",
-                             x_scale="jac", **opts)
+    def solve(c, costates):
+        x0 = np.concatenate([np.log(np.asarray(c, float)[cfree] / normalization_value),
+                             *costates])
+        x0[:2] = np.clip(x0[:2], -_LOG_RATIO, _LOG_RATIO)
+        try:
+            return least_squares(lambda x: misfit._eval(full(x))[0], x0, jac=jac,
+                                 method="lm", x_scale="jac", **opts)
+        except ForwardSolveError as exc:        # a shape the integrator refuses
+            return exc
 
-    x0 = np.concatenate([np.log(theta0[cfree]), theta0[3:]])
+    misfit.sigma = (1e-3, 1e-2) if sig is None else sig    # a first pass: relative weights
+    cands = _starting_points(data, problem, misfit, normalization_index, normalization_value,
+                             initial_weights, initial_costates, start_ratios)
+    tried = []
+    for score, c, costates in cands[:n_starts]:
+        sol = solve(c, costates)
+        ok = not isinstance(sol, Exception)
+        tried.append({"weights": np.array(c), "profiled_misfit": score,
+                      "misfit": 2.0 * float(sol.cost) if ok else np.inf,
+                      "status": (sol.message if ok else f"failed: {sol}"),
+                      "success": bool(ok and sol.success), "sol": sol if ok else None})
+    finite = [t for t in tried if t["sol"] is not None]
+    if not finite:
+        raise IOCSolveError("rod errors-in-variables fit: every start failed: "
+                            + "; ".join(t["status"] for t in tried))
+    # The misfit decides; a converged fit beats an unconverged one of equal misfit.
+    best = min(finite, key=lambda t: (t["misfit"], not t["success"]))
+    sol = best["sol"]
     if sig is None:
-        misfit.sigma = (1e-3, 1e-2)          # a first pass: relative weights only
-        sol = solve(x0)
         r = sol.fun
-        dof = max(r.size - x0.size, 1) / r.size
+        dof = max(r.size - sol.x.size, 1) / r.size
 
         def group_sigma(mask, scale):
             if not mask.any():
@@ -234,15 +369,22 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
             return scale * float(np.sqrt(np.sum(r[mask] ** 2) / (mask.sum() * dof)))
         sig = (group_sigma(pos_rows, 1e-3), group_sigma(rot_rows, 1e-2))
         sig = tuple(max(v, 1e-14) for v in sig)
-        x0 = sol.x
         estimated = True
+        misfit.sigma = sig
+        th = full(sol.x)
+        sol = solve(th[:3], [th[3 + 6 * i: 9 + 6 * i] for i in range(M)])
+        if isinstance(sol, Exception):
+            raise IOCSolveError(f"rod errors-in-variables fit: the reweighted fit failed: {sol}")
     else:
         estimated = False
-    misfit.sigma = sig
-    sol = solve(x0)
     success = bool(sol.success)
+    message = f"least squares: {sol.message}"
+    if np.any(np.abs(sol.x[:2]) >= _LOG_RATIO):
+        success = False
+        message += (f" (a stiffness ratio at the search bound e^+-{_LOG_RATIO:g}: no "
+                    "interior minimum)")
     if not success and raise_on_failure:
-        raise IOCSolveError(f"rod errors-in-variables fit did not converge: {sol.message}")
+        raise IOCSolveError(f"rod errors-in-variables fit did not converge: {message}")
     theta = full(sol.x)
     r, J = misfit._eval(theta)
     unc = constrained_least_squares_covariance(J, np.zeros((0, theta.size)),
@@ -251,17 +393,18 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
     gof = float(np.mean(r ** 2))
     return IOCResult(
         weights=theta[:3].copy(), method="eiv", success=success,
-        message=f"least squares: {sol.message}",
-        normalization=f"c[{normalization_index}] = {normalization_value:g}",
+        message=message, normalization=f"c[{normalization_index}] = {normalization_value:g}",
         residual=gof, n_forward_solves=0, n_iterations=int(sol.nfev),
         elapsed=time.perf_counter() - start, basis_names=problem.basis_names,
         noise_levels={"position": sig[0], "orientation": sig[1]}, goodness_of_fit=gof,
         standard_errors=se[:3].copy(), covariance=unc.covariance[:3, :3].copy(),
         options={"noise_levels": noise_levels, "normalization_index": normalization_index,
-                 "normalization_value": normalization_value},
+                 "normalization_value": normalization_value, "start_ratios": start_ratios,
+                 "n_starts": n_starts},
         extra={"initial_costates": [theta[3 + 6 * i: 9 + 6 * i].copy() for i in range(M)],
                "costate_standard_errors": [se[3 + 6 * i: 9 + 6 * i] for i in range(M)],
-               "noise_estimated": estimated, "initial_weights": c0,
+               "noise_estimated": estimated, "initial_weights": best["weights"],
+               "starts": [{k: v for k, v in t.items() if k != "sol"} for t in tried],
                "standard_errors_message": unc.message, "n_measurements": int(r.size)})
 
 

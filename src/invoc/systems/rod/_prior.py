@@ -55,22 +55,41 @@ def feature_error(pred, obs: RodObservation) -> float:
 
 
 class RodForward:
-    """Counted, warm-started shooting solves from each observation's placement."""
+    """Counted shooting solves from each observation's placement.
+
+    Two counts, because a forward problem may take two shooting runs:
+
+    ``n_solves``
+        Forward problems posed: one per candidate stiffness and
+        observation (what the dissertation's tables count, and what
+        Mombaur's evaluation cap bounds: at most ``max_evaluations``
+        times the number of observations).
+    ``n_shooting_runs``
+        Newton shooting runs: the start from the residual method's
+        costate for the candidate and, when that fails, the retry from the
+        last solution for the same observation.
+
+    ``failures`` records each failed run; ``n_failed`` counts the forward
+    problems that no run solved.
+    """
 
     def __init__(self, observations: list[RodObservation], steps: int):
         self.obs, self.steps = observations, steps
         self.last = [None] * len(observations)
         self.n_solves = 0
+        self.n_shooting_runs = 0
+        self.n_failed = 0
         self.failures: list[dict] = []
 
     def solve(self, c, i: int, u_offset=None, c_model=None):
         """The equilibrium for stiffnesses ``c`` at observation i's placement, or None."""
         o = self.obs[i]
+        self.n_solves += 1
         starts = [costate_for(o, c if c_model is None else c_model)]
         if self.last[i] is not None:
             starts.append(self.last[i])
         for a0 in starts:
-            self.n_solves += 1
+            self.n_shooting_runs += 1
             try:
                 a, _, _ = shoot(c, o.b, a0, tol=1e-10, max_iterations=15, steps=self.steps,
                                 u_offset=u_offset)
@@ -80,6 +99,7 @@ class RodForward:
                 continue
             self.last[i] = a
             return shape
+        self.n_failed += 1
         return None
 
     def solve_all(self, c):
@@ -110,10 +130,11 @@ def _result(method, c, t0, fwd, normalization_index, history, success, message, 
     w = c / c[normalization_index]
     return IOCResult(weights=w, method=method, success=success, message=message,
                      normalization=f"c[{normalization_index}] = 1",
-                     n_forward_solves=fwd.n_solves, n_failed_forward_solves=len(fwd.failures),
+                     n_forward_solves=fwd.n_solves, n_failed_forward_solves=fwd.n_failed,
                      n_iterations=len(history), history=history,
                      elapsed=time.perf_counter() - t0, basis_names=("u1^2", "u2^2", "u3^2"),
-                     extra=dict(extra, failures=fwd.failures))
+                     extra=dict(extra, failures=fwd.failures,
+                                n_shooting_runs=fwd.n_shooting_runs))
 
 
 def fit_mombaur(problem, observations, *, initial_weights=None, seed=0,
@@ -123,6 +144,11 @@ def fit_mombaur(problem, observations, *, initial_weights=None, seed=0,
 
     The searched weights are ``c_j = c_fixed exp(theta_j)`` for the two free
     stiffnesses (positive); termination as :func:`invoc.ioc.mombaur.fit_mombaur`.
+    ``max_evaluations`` caps the Nelder-Mead evaluations (SciPy never
+    exceeds it), each one forward problem per observation, so
+    ``n_forward_solves <= max_evaluations * len(observations)``; the
+    shooting runs (with the retries of :class:`RodForward`) are
+    ``extra["n_shooting_runs"]``.
     """
     t0 = time.perf_counter()
     obs = as_observations(observations, method="mombaur")
