@@ -54,6 +54,34 @@ the current code to 3e-14 (relative) on LQR, unicycle and elastica at four
 transposes that scatter the Kronecker products into the interval blocks
 cost more than the batched products they replace.
 
+Third session (issue 16, 2026-12-15; CPU time of one thread, old and new
+code interleaved in one process, load average 6 on 2 cores): the fit went
+from 9.9 to 8.3 ms (0.84 of the time) against 0.91 ms for the Jacobians,
+ratio 10.9 -> 9.1 at that load.  What changed: everything that depends on
+the sample times and the mesh only (quadrature nodes and weights, the
+node-basis tables, index arrays, and for trajectories made from samples the
+B-spline design matrix at the nodes) is cached per mesh (LRU of 8 meshes),
+so the state and input at the 2997 nodes are one sparse product (0.06 ms
+instead of 0.38 ms; built on the second observation seen on the same
+knots); the residual rows are node-major, ``A^T`` is one broadcast product
+whose inner loop runs over all rows of an interval, and ``K = A^T A`` and
+``G = A^T b`` are one batched product with ``[A | b]`` (0.19 instead of
+0.35 ms); the costate interpolant is one product for all intervals (0.13
+instead of 0.27 ms).  Where the time goes now (cProfile shares of the fit):
+the Jacobians 12 %, the condensation 24 % (batched 6 x 6 inverse 8 %,
+banded assembly 4 %, ``dpbtrf`` and the Schur products the rest), the two
+solves 16 % (``dpbtrs`` about 40 % of each), the two residual evaluations 6
+%, the rows 13 %, QR 2 %, pooling and normalization 6 %, the costate
+interpolant 2 %.  Tried and dropped this session: NumPy's batched
+``cholesky`` for the 6 x 6 blocks (slower than the entry-by-entry one,
+0.39-0.51 against 0.30 ms), one product ``[[0, Kii^-1], [I, -Kei Kii^-1]]``
+for both halves of a solve's condensation (its assembly cost more than it
+saved), the residual as one product with ``[A | b]`` and ``[P; I]`` (the
+longer inner dimension cost more than the addition it saved).  No single
+stage is more than a quarter of the fit and most are dominated by NumPy's
+per-call cost on arrays whose last axes have 3 to 16 entries; the 5x target
+needs a compiled per-interval kernel (see docs/residual.md).
+
 Observations.  Forward solves are the slow part of making data, so the
 pooled unicycle set is built from ``--distinct`` (default 200) collocation
 solves from random initial states ``x0 ~ N(0, 5 I)`` with one set of true
@@ -200,12 +228,24 @@ def table_breakdown(repeats):
     half = 0.5 * np.diff(breaks)
     tq = ((breaks[:-1] + half)[:, None] + half[:, None] * xi[None, :]).ravel()
     xq, uq = obs.state_at(tq), obs.input_at(tq)
+    # Observations of the same trajectory on sample grids that differ from
+    # each other (and from obs's), more of them than the mesh cache holds:
+    # every fit of these builds its quadrature and interpolation tables.
+    from invoc.ioc._residual_direct import QUADRATURE_CACHE_SIZE
+    rng = np.random.default_rng(5)
+    fresh = []
+    for _ in range(4 * QUADRATURE_CACHE_SIZE):
+        t = np.sort(np.concatenate([[obs.t0, obs.tf],
+                                    rng.uniform(obs.t0, obs.tf, len(obs) - 2)]))
+        fresh.append(Trajectory(t, obs.state_at(t), obs.input_at(t)))
+    cycle = iter(fresh * 10 ** 4)
     cases = [lambda: ev(tq, xq, uq), lambda: ev(obs.t, obs.x, obs.u),
              lambda: (obs.state_at(tq), obs.input_at(tq)),
              lambda: reduce_direct(ev, obs, breaks, 3, 3, True, None, refinements=0),
              lambda: reduce_direct(ev, obs, breaks, 3, 3, True, None),
              lambda: fit(problem, obs, method="residual", costates=False),
-             lambda: fit(problem, obs, method="residual")]
+             lambda: fit(problem, obs, method="residual"),
+             lambda: fit(problem, next(cycle), method="residual")]
     # Interleaved rounds, so that load from other processes hits every case
     # alike; CPU time of this thread (everything here runs on one thread) as
     # well as wall time, since on a shared machine a few-millisecond call is
@@ -216,12 +256,13 @@ def table_breakdown(repeats):
             for name, clock in (("wall", time.perf_counter), ("cpu", time.thread_time)):
                 rows[name].append([timed(fn, 5, clock)[0] for fn in cases])
     for name in ("wall", "cpu"):
-        jac, jac_s, interp, red0, red1, fit_nc, fit_full = np.min(rows[name], axis=0)
+        jac, jac_s, interp, red0, red1, fit_nc, fit_full, fit_new = np.min(rows[name], axis=0)
         _print_breakdown(name, tq.size, len(obs), jac, jac_s, interp, red0, red1, fit_nc,
-                         fit_full)
+                         fit_full, fit_new)
 
 
-def _print_breakdown(clock, nodes, samples, jac, jac_s, interp, red0, red1, fit_nc, fit_full):
+def _print_breakdown(clock, nodes, samples, jac, jac_s, interp, red0, red1, fit_nc, fit_full,
+                     fit_new):
     print(f"   [{clock} time, best of rounds]")
     print(f"   Jacobians (Abar, Bbar) at the {nodes} quadrature nodes, one mapped CasADi "
           f"call: {1e3 * jac:6.3f} ms   (baseline)")
@@ -232,8 +273,10 @@ def _print_breakdown(clock, nodes, samples, jac, jac_s, interp, red0, red1, fit_
     print(f"   reduction, one refinement (default):                    {1e3 * red1:6.3f} ms")
     print(f"   whole fit, costates=False:                              {1e3 * fit_nc:6.3f} ms")
     print(f"   whole fit (default, costates recovered):                {1e3 * fit_full:6.3f} ms")
+    print(f"   whole fit on new sample times (mesh tables built):      {1e3 * fit_new:6.3f} ms")
     print(f"   ratio fit / Jacobians at the nodes: {fit_full / jac:.1f} "
-          f"(costates=False {fit_nc / jac:.1f}; target <= 5)")
+          f"(costates=False {fit_nc / jac:.1f}; new sample times {fit_new / jac:.1f}; "
+          "target <= 5)")
 
 
 def first_fit_fresh_process():
