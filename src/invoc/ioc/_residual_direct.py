@@ -222,8 +222,9 @@ def _triangular_factor(rows: np.ndarray, k: int) -> np.ndarray:
     return np.triu(qr[:k, :k])
 
 
-def _assemble_vector(Vb: np.ndarray, step: int, size: int) -> np.ndarray:
-    """Sum overlapping row blocks ``Vb[i]`` (``(blk, k)``, at row ``i * step``)."""
+def _assemble_vector(Vb: np.ndarray, step: int, size: int, minus=None) -> np.ndarray:
+    """Sum overlapping row blocks ``Vb[i]`` (``(blk, k)``, at row ``i * step``),
+    less the blocks ``minus[i]`` if given."""
     Ni, blk, k = Vb.shape
     V = np.zeros((size, k))
     for parity in (0, 1):
@@ -235,6 +236,8 @@ def _assemble_vector(Vb: np.ndarray, step: int, size: int) -> np.ndarray:
             V[parity * step:], shape=(cnt, blk, k),
             strides=(2 * step * V.strides[0], V.strides[0], V.strides[1]), writeable=True)
         view += Vb[parity::2]
+        if minus is not None:
+            view -= minus[parity::2]
     return V
 
 
@@ -572,17 +575,16 @@ class _CondensedCholesky:
         scale = max(diag.max(), shared.max()) if Ni > 1 else diag.max()
         e = 2 * n
         if d > 1:
-            Kie = Kb[:, e:, :e]                               # (Ni, (d-1) n, 2n)
+            Kei = Kb[:, :e, e:]                               # (Ni, 2n, (d-1) n)
             Kinv = _spd_inverse(Kb[:, e:, e:], scale)
-            self.Z = np.matmul(Kinv, Kie)                     # Kii^-1 Kie
+            self.Z = np.matmul(Kinv, Kb[:, e:, :e])           # Kii^-1 Kie
             # [Kii^-1; Kei Kii^-1]: both halves of a solve's condensation in
             # one product.
             ni = Kinv.shape[1]
             self.V = np.empty((Ni, ni + 2 * n, ni))
             self.V[:, :ni] = Kinv
-            self.V[:, ni:] = self.Z.transpose(0, 2, 1)
-            S = Kb[:, :e, :e] - np.matmul(
-                np.ascontiguousarray(Kie.transpose(0, 2, 1)), self.Z)
+            np.matmul(Kei, Kinv, out=self.V[:, ni:])
+            S = Kb[:, :e, :e] - np.matmul(Kei, self.Z)
         else:
             S = Kb
         size = (Ni + 1) * n
@@ -611,13 +613,13 @@ class _CondensedCholesky:
         """``X (n_nodes, n, k)`` with ``K X = G``, ``G`` given per interval ``(Ni, blk, k)``."""
         d, n, Ni = self.d, self.n, self.Ni
         k = Gb.shape[2]
-        ge = Gb[:, :2 * n]
+        minus = None
         if d > 1:
             ni = self.V.shape[2]
             YW = np.matmul(self.V, Gb[:, 2 * n:])
             Y = YW[:, :ni]                                    # interior part, end nodes at 0
-            ge = ge - YW[:, ni:]
-        rhs = _assemble_vector(ge, n, (Ni + 1) * n)
+            minus = YW[:, ni:]                                # Kei Kii^-1 G_i
+        rhs = _assemble_vector(Gb[:, :2 * n], n, (Ni + 1) * n, minus)
         if self.tail is not None:
             rhs[-n:] = rhs[-n:][self.tail]
         Xe = np.zeros(((Ni + 1) * n, k))
