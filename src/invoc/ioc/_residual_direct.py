@@ -149,8 +149,12 @@ class DirectReduction:
         nodes, n, k = self.costate_map.shape
         P = (self.costate_map.reshape(-1, k) @ weights).reshape(nodes, n)
         Ni = (nodes - 1) // d
-        # Node values of every interval, local node first: (d+1, Ni n).
-        vals = P[np.arange(d + 1)[:, None] + d * np.arange(Ni)].reshape(d + 1, Ni * n)
+        # Node values of every interval, local node first: (d+1, Ni n) (a
+        # strided view of P, neighbours sharing their end node, then copied).
+        st = P.strides
+        vals = np.lib.stride_tricks.as_strided(P, shape=(d + 1, Ni, n),
+                                               strides=(st[0], d * st[0], st[1]))
+        vals = vals.reshape(d + 1, Ni * n)
         # Monomial coefficients in sigma = (t - b_i) / h_i on [0, 1] from one
         # shared inverse Vandermonde matrix (one product for all intervals),
         # then rescaled to powers of t - b_i (highest power first, as PPoly

@@ -620,7 +620,8 @@ def _costate_trajectories(obs_list, reductions, weights, points) -> list:
         interp = red.costate_interpolant(weights)
         p = np.asarray(interp(obs.t))
         breaks = np.asarray(getattr(red, "breaks", obs.breaks), float)
-        breaks = np.union1d(breaks, obs.breaks)
+        if not (breaks.shape == obs.breaks.shape and np.array_equal(breaks, obs.breaks)):
+            breaks = np.union1d(breaks, obs.breaks)
         out.append(Trajectory.from_interpolants(
             obs.t, obs.x, obs.u, p, obs.state_interpolant, obs.input_interpolant, interp,
             quad_points=max(obs.quad_points, points), breaks=breaks))
