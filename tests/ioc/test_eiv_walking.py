@@ -17,7 +17,7 @@ import numpy as np
 
 from invoc.errors import IdentifiabilityWarning
 from invoc.systems.walking import (MOMBAUR_WEIGHTS, fit_walks_eiv, gate_goals, observe_walk,
-                                   synthetic_walks, walk_cramer_rao, walking)
+                                   subject_weights, synthetic_walks, walk_cramer_rao, walking)
 
 
 def test_eiv_on_positions_and_heading_within_four_cramer_rao_sd():
@@ -43,3 +43,31 @@ def test_eiv_on_positions_and_heading_within_four_cramer_rao_sd():
     ratio = res.standard_errors[1:] / sd
     assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
     assert 0.7 < res.goodness_of_fit < 1.3
+
+
+def test_holding_the_weights_first_converges_where_the_one_step_solve_did_not():
+    # Walk 0 of table-4.1's subject 0 (seed [0, 0]): a 3.6 s walk with a
+    # 45 degree turn.  Measured: the one-step solve (weights free from the
+    # start) ran into IPOPT's iteration limit from unit weights (300
+    # iterations, misfit 152) and even from the subject's true weights (150
+    # iterations, misfit 1100, every input weight at 0); with the weights
+    # held first it converges from both.  The reference is again the
+    # Cramer-Rao bound at the true weights.
+    rng = np.random.default_rng([0, 0])               # the draws of walk_subject
+    c = subject_weights(rng)
+    goal = gate_goals(8, rng)[:1]
+    problem = walking()
+    walk = synthetic_walks(c, goal, problem=problem)[0]
+    samples = observe_walk(walk, rng)
+    cov, _ = walk_cramer_rao(walk, c, samples.t, noise=(0.01, 0.01))
+    sd = np.sqrt(np.diag(cov))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", IdentifiabilityWarning)
+        res = fit_walks_eiv(problem, samples, initial_weights=c,
+                            ipopt_options={"max_iter": 100})
+    assert res.success, res.message
+    held, free = res.extra["starts_tried"]
+    assert "weights held: Solve_Succeeded" in held, held
+    assert 0.7 < res.goodness_of_fit < 1.3
+    z = (res.weights[1:] - c[1:]) / sd
+    assert np.all(np.abs(z) < 4.0), (res.weights, c, sd, z)

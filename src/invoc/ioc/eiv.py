@@ -288,7 +288,8 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
             degree: int = 6, normalization: str = "first", normalization_index: int = 0,
             normalization_value: float = 1.0, nonnegative: bool = False, transversality: bool | None = None,
             final_time: str | None = None, initial_weights=None, initial_trajectories=None,
-            initial_costates: str = "residual", input_regularization: float = 1e-8, ipopt_options: dict | None = None,
+            initial_costates: str = "residual", hold_weights_first: bool = False,
+            input_regularization: float = 1e-8, ipopt_options: dict | None = None,
             raise_on_failure: bool = True, client=None) -> IOCResult:
     """Errors-in-variables IOC on samples of some or all channels.
 
@@ -353,6 +354,21 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         quadrotor's flatness reconstruction: the residual costates for unit
         weights led IPOPT to a restoration failure, zero costates converged).
         The residual method's own start always has its own costates.
+    hold_weights_first : bool
+        Solve the full problem from each start in two steps: first with the
+        weights held at the start's values (the trajectories, inputs and
+        costates settle on extremals of that cost that fit the samples as
+        well as it allows: a point that satisfies every constraint), then
+        with the weights free from there.  Default False.  The start's
+        trajectories satisfy the necessary conditions only in least squares,
+        and from such an infeasible start IPOPT's first steps can leave for a
+        degenerate extremal: measured on a noisy 3.6 s walk
+        (:mod:`invoc.systems.walking`, positions and heading at 100 Hz), the
+        one-step solve from unit weights hit 300 iterations (misfit 152) and
+        from the true weights 150 (misfit 1100); with the weights held first
+        both converged at the noise level (136 and 26 + 7 iterations).  The
+        held step costs 8-26 iterations on the walks where the one-step
+        solve converges, with the same estimate.
     input_regularization : float
         Smallest weight of ``mean(u^2)`` in the initialization fit (1) only
         (not in the final problem).  The weight is raised from it until the
@@ -409,7 +425,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
     starts = _starts(problem, inputs, grids, init.fits, initial_weights, normalization_value,
                      initial_costates)
     solution = _solve(problem, inputs, grids, sigma, opts, init.fits, starts, nonnegative,
-                      normalization_value, raise_on_failure)
+                      normalization_value, raise_on_failure, hold_weights_first)
     options = dict(noise_levels=noise_levels, intervals=intervals, degree=degree,
                    normalization=normalization, normalization_index=inputs.normalization_index,
                    normalization_value=normalization_value,
@@ -744,12 +760,15 @@ class _Solution:
 
 
 def _solve(problem, inputs: _Inputs, grids, sigma, opts, fits, starts, nonnegative,
-           normalization_value, raise_on_failure) -> _Solution:
+           normalization_value, raise_on_failure, hold_weights_first=False) -> _Solution:
     """Stage (3): the full errors-in-variables problem, from each start in turn.
 
     Built once per structure (meshes, sample times, channels, conditions,
     IPOPT options) and cached on the problem with the data as parameters,
-    solved from each start until one converges at the noise level.
+    solved from each start until one converges at the noise level.  With
+    ``hold_weights_first`` each start is first made feasible by the same
+    NLP with the weights held at the start (their bounds set equal), so no
+    second NLP is built.
     """
     k = problem.n_basis
     data, end_mask, index = inputs.data, inputs.end_mask, inputs.normalization_index
@@ -793,6 +812,8 @@ def _solve(problem, inputs: _Inputs, grids, sigma, opts, fits, starts, nonnegati
         c0[index] = normalization_value
         w0 = np.concatenate([c0] + [np.concatenate([X.ravel(), U.ravel(), P.ravel()])
                                     for (X, U, _), P in zip(fits, P0s)])
+        if hold_weights_first:
+            w0 = _held_start(solver, w0, pvals, lbx, ubx, c0, k, start_kind, tried)
         sol, st = solve_nlp(solver, x0=w0, p=pvals, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
         ok = bool(st.get("success", False))
         tried.append(f"{start_kind.split(':')[0]}: {st.get('return_status')} "
@@ -809,6 +830,21 @@ def _solve(problem, inputs: _Inputs, grids, sigma, opts, fits, starts, nonnegati
                             f"status {st.get('return_status', 'unknown')!r}; tried "
                             f"{'; '.join(tried)}")
     return _Solution(success, sol, st, start_kind, c0, tried, blocks, jac, pvals, not fresh)
+
+
+def _held_start(solver, w0, pvals, lbx, ubx, c0, k, start_kind, tried) -> np.ndarray:
+    """The start ``w0`` moved onto the constraints with the weights held at ``c0``.
+
+    Returns the held solve's solution when it converged, else ``w0``
+    unchanged (the one-step solve is then tried from the start as given).
+    """
+    lb, ub = lbx.copy(), ubx.copy()
+    lb[:k] = ub[:k] = c0
+    sol, st = solve_nlp(solver, x0=w0, p=pvals, lbx=lb, ubx=ub, lbg=0.0, ubg=0.0)
+    ok = bool(st.get("success", False))
+    tried.append(f"{start_kind.split(':')[0]} with the weights held: {st.get('return_status')} "
+                 f"({st.get('iter_count')} iterations, objective {float(sol['f']):.3g})")
+    return np.asarray(sol["x"], float).ravel() if ok else w0
 
 
 def _build_result(problem, inputs: _Inputs, sigma, init: _Initialization, solution: _Solution,

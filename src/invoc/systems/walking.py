@@ -415,7 +415,7 @@ EIV_INTERVALS_PER_SECOND = 6.0
 
 def fit_walks_eiv(problem: OptimalControlProblem, samples, *, noise=(POSITION_NOISE,
                   HEADING_NOISE), intervals_per_second: float = EIV_INTERVALS_PER_SECOND,
-                  degree: int = 6, ipopt_options: dict | None = None,
+                  degree: int = 6, initial_weights=None, ipopt_options: dict | None = None,
                   raise_on_failure: bool = True):
     """Errors-in-variables IOC on sampled walks (positions, and the heading when measured).
 
@@ -423,7 +423,13 @@ def fit_walks_eiv(problem: OptimalControlProblem, samples, *, noise=(POSITION_NO
     what the samples say without the cost: each walk smoothed and completed
     by :func:`walk_from_samples` (velocities, turning rate and accelerations
     from the splines), unit weights with the costates that fit them best,
-    and a mesh sized to each walk's duration.  Weights are kept nonnegative
+    and a mesh sized to each walk's duration.  The solve holds the weights
+    at the start first (``hold_weights_first`` of
+    :func:`~invoc.ioc.eiv.fit_eiv`): measured on the 7 walks of a synthetic
+    subject, the one-step solve from unit weights ran into IPOPT's
+    iteration limit on one of them (misfit 152, the input weights at 0),
+    the two-step solve converged on all 7 at the noise level (the other six
+    to the same estimates).  Weights are kept nonnegative
     (the walking problem with a negative weight has no minimum; measured:
     from the residual method's start on noisy samples, where some weights
     come out negative, IPOPT stopped at a stationary point with negative
@@ -442,6 +448,8 @@ def fit_walks_eiv(problem: OptimalControlProblem, samples, *, noise=(POSITION_NO
         Collocation intervals per second of each walk (at least 10 per walk).
     degree : int
         Collocation points per interval.
+    initial_weights : array_like, shape (5,), optional
+        Starting weights (default all ones).
     ipopt_options : dict, optional
         Passed on (IPOPT's ``max_iter`` defaults to 300 here).
     raise_on_failure : bool
@@ -466,8 +474,9 @@ def fit_walks_eiv(problem: OptimalControlProblem, samples, *, noise=(POSITION_NO
     levels = np.ones(problem.n_states + problem.n_inputs)   # unmeasured: no misfit
     levels[:2], levels[2] = noise[0], noise[1]
     return fit_eiv(problem, obs, noise_levels=levels, intervals=intervals, degree=degree,
-                   nonnegative=True, initial_weights=np.ones(problem.n_basis),
-                   initial_trajectories=starts,
+                   nonnegative=True, initial_trajectories=starts, hold_weights_first=True,
+                   initial_weights=np.ones(problem.n_basis) if initial_weights is None
+                   else initial_weights,
                    ipopt_options=dict({"max_iter": 300}, **(ipopt_options or {})),
                    raise_on_failure=raise_on_failure)
 
