@@ -332,8 +332,11 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         Default (None): ``"free"`` for a problem with ``tf="free"``.  Then
         each observation's horizon ends at its last sample (the time the
         walker, say, reached the goal), which must lie in ``tf_bounds``.
-    initial_weights : array_like (k,), optional
-        Start from these weights instead of the residual method's.
+    initial_weights : array_like (k,) or (s, k), optional
+        Start from these weights instead of the residual method's; with
+        several rows, from each in turn until one converges at the noise
+        level (with ``hold_weights_first``, in the order of their held
+        misfits).
     initial_trajectories : Trajectory or list of them, optional
         One full-state trajectory per observation (e.g. a reconstruction
         from the measured channels by differential flatness) to start from
@@ -366,9 +369,12 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         (:mod:`invoc.systems.walking`, positions and heading at 100 Hz), the
         one-step solve from unit weights hit 300 iterations (misfit 152) and
         from the true weights 150 (misfit 1100); with the weights held first
-        both converged at the noise level (136 and 26 + 7 iterations).  The
-        held step costs 8-26 iterations on the walks where the one-step
-        solve converges, with the same estimate.
+        both converged at the noise level (8 + 136 and 26 + 6 iterations).  The
+        held step costs 5-26 iterations on walks where the one-step solve
+        converges, with the same estimate.  Every start is held before any
+        full solve, and the full solves begin with the start whose held
+        misfit is least (the held misfit says how near a start is: 14.5 for
+        unit weights, 0.98 for the true weights on that walk).
     input_regularization : float
         Smallest weight of ``mean(u^2)`` in the initialization fit (1) only
         (not in the final problem).  The weight is raised from it until the
@@ -719,8 +725,16 @@ def _starts(problem, inputs: _Inputs, grids, fits, initial_weights,
                                   inputs.final_time, zero=initial_costates == "zero")
     unit = np.ones(k) * normalization_value
     if initial_weights is not None:
-        c_given = problem.check_weights(initial_weights, "initial_weights")
-        return [("given weights", c_given, costates_for(c_given))]
+        rows = np.asarray(initial_weights, float)
+        if rows.ndim == 1:
+            c_given = problem.check_weights(rows, "initial_weights")
+            return [("given weights", c_given, costates_for(c_given))]
+        if rows.ndim != 2 or rows.shape[0] == 0:
+            raise ValueError(f"initial_weights must have shape (k,) or (starts, k), got "
+                             f"{rows.shape}")
+        checked = [problem.check_weights(r, f"initial_weights[{i}]") for i, r in enumerate(rows)]
+        return [(f"given weights {i}", c, lambda c=c: costates_for(c))   # only if tried
+                for i, c in enumerate(checked)]
     starts = []
     try:
         from .residual import fit_residual
@@ -806,14 +820,28 @@ def _solve(problem, inputs: _Inputs, grids, sigma, opts, fits, starts, nonnegati
         lbx[:k] = 0.0
     lbx[index] = ubx[index] = normalization_value
     tried, best = [], None
-    for start_kind, c0, P0s in starts:
+
+    def prepared(start):
+        start_kind, c0, P0s = start
         P0s = P0s() if callable(P0s) else P0s
         c0 = np.maximum(c0, 0.0) if nonnegative else np.asarray(c0, float).copy()
         c0[index] = normalization_value
         w0 = np.concatenate([c0] + [np.concatenate([X.ravel(), U.ravel(), P.ravel()])
                                     for (X, U, _), P in zip(fits, P0s)])
-        if hold_weights_first:
-            w0 = _held_start(solver, w0, pvals, lbx, ubx, c0, k, start_kind, tried)
+        return start_kind, c0, w0
+
+    if hold_weights_first:
+        # Every start held first; the full solves then begin with the start
+        # whose held extremals fit the samples best (unconverged holds last).
+        held = []
+        for i, start in enumerate(starts):
+            start_kind, c0, w0 = prepared(start)
+            w0, misfit = _held_start(solver, w0, pvals, lbx, ubx, c0, k, start_kind, tried)
+            held.append((misfit, i, start_kind, c0, w0))
+        queue = [(kind, c0, w0) for _, _, kind, c0, w0 in sorted(held, key=lambda h: h[:2])]
+    else:
+        queue = (prepared(start) for start in starts)
+    for start_kind, c0, w0 in queue:
         sol, st = solve_nlp(solver, x0=w0, p=pvals, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
         ok = bool(st.get("success", False))
         tried.append(f"{start_kind.split(':')[0]}: {st.get('return_status')} "
@@ -832,11 +860,12 @@ def _solve(problem, inputs: _Inputs, grids, sigma, opts, fits, starts, nonnegati
     return _Solution(success, sol, st, start_kind, c0, tried, blocks, jac, pvals, not fresh)
 
 
-def _held_start(solver, w0, pvals, lbx, ubx, c0, k, start_kind, tried) -> np.ndarray:
+def _held_start(solver, w0, pvals, lbx, ubx, c0, k, start_kind, tried):
     """The start ``w0`` moved onto the constraints with the weights held at ``c0``.
 
-    Returns the held solve's solution when it converged, else ``w0``
-    unchanged (the one-step solve is then tried from the start as given).
+    Returns ``(w, misfit)``: the held solve's solution and misfit when it
+    converged, else ``w0`` unchanged (the full solve is then tried from the
+    start as given) and an infinite misfit.
     """
     lb, ub = lbx.copy(), ubx.copy()
     lb[:k] = ub[:k] = c0
@@ -844,7 +873,7 @@ def _held_start(solver, w0, pvals, lbx, ubx, c0, k, start_kind, tried) -> np.nda
     ok = bool(st.get("success", False))
     tried.append(f"{start_kind.split(':')[0]} with the weights held: {st.get('return_status')} "
                  f"({st.get('iter_count')} iterations, objective {float(sol['f']):.3g})")
-    return np.asarray(sol["x"], float).ravel() if ok else w0
+    return (np.asarray(sol["x"], float).ravel(), float(sol["f"])) if ok else (w0, np.inf)
 
 
 def _build_result(problem, inputs: _Inputs, sigma, init: _Initialization, solution: _Solution,

@@ -422,14 +422,25 @@ def fit_walks_eiv(problem: OptimalControlProblem, samples, *, noise=(POSITION_NO
     The errors-in-variables NLP (:func:`invoc.ioc.eiv.fit_eiv`) started from
     what the samples say without the cost: each walk smoothed and completed
     by :func:`walk_from_samples` (velocities, turning rate and accelerations
-    from the splines), unit weights with the costates that fit them best,
-    and a mesh sized to each walk's duration.  The solve holds the weights
-    at the start first (``hold_weights_first`` of
-    :func:`~invoc.ioc.eiv.fit_eiv`): measured on the 7 walks of a synthetic
-    subject, the one-step solve from unit weights ran into IPOPT's
-    iteration limit on one of them (misfit 152, the input weights at 0),
-    the two-step solve converged on all 7 at the noise level (the other six
-    to the same estimates).  Weights are kept nonnegative
+    from the splines), two starting weights with the costates that fit
+    them best (unit weights and the published weights of Mombaur et al.,
+    :data:`MOMBAUR_WEIGHTS`), and a mesh sized to each walk's duration.
+    Each start is first solved with the weights held at it
+    (``hold_weights_first`` of :func:`~invoc.ioc.eiv.fit_eiv`), and the
+    full solve begins from the one whose held extremals fit the samples
+    best.  Measured on 21 noisy walks of three synthetic subjects: from unit
+    weights alone the one-step solve ran into IPOPT's iteration limit on
+    one walk (misfit 152, every input weight at 0) and the held two-step
+    solve on another (misfit 11.6); from the residual method's nonnegative
+    weights on the smoothed walk (held misfit 8.1) that walk's full solve
+    had not converged after 6 minutes (stopped); with the published weights
+    as the second start both converged at the noise level (held misfits
+    1.05 and 1.97 against 14.5 and 15.2 for unit weights; 6 full
+    iterations each).  The synthetic
+    subjects' weights lie within about 20% of the published ones, so on
+    them that start is near the truth by construction; on walks whose
+    weights are far from it the held misfit ranks it last.
+    Weights are kept nonnegative
     (the walking problem with a negative weight has no minimum; measured:
     from the residual method's start on noisy samples, where some weights
     come out negative, IPOPT stopped at a stationary point with negative
@@ -448,8 +459,9 @@ def fit_walks_eiv(problem: OptimalControlProblem, samples, *, noise=(POSITION_NO
         Collocation intervals per second of each walk (at least 10 per walk).
     degree : int
         Collocation points per interval.
-    initial_weights : array_like, shape (5,), optional
-        Starting weights (default all ones).
+    initial_weights : array_like, shape (5,) or (starts, 5), optional
+        Starting weights (default the two rows ``[1, 1, 1, 1, 1]`` and
+        :data:`MOMBAUR_WEIGHTS`).
     ipopt_options : dict, optional
         Passed on (IPOPT's ``max_iter`` defaults to 300 here).
     raise_on_failure : bool
@@ -475,8 +487,8 @@ def fit_walks_eiv(problem: OptimalControlProblem, samples, *, noise=(POSITION_NO
     levels[:2], levels[2] = noise[0], noise[1]
     return fit_eiv(problem, obs, noise_levels=levels, intervals=intervals, degree=degree,
                    nonnegative=True, initial_trajectories=starts, hold_weights_first=True,
-                   initial_weights=np.ones(problem.n_basis) if initial_weights is None
-                   else initial_weights,
+                   initial_weights=np.vstack([np.ones(problem.n_basis), MOMBAUR_WEIGHTS])
+                   if initial_weights is None else initial_weights,
                    ipopt_options=dict({"max_iter": 300}, **(ipopt_options or {})),
                    raise_on_failure=raise_on_failure)
 
