@@ -430,16 +430,17 @@ def fit_walks_eiv(problem: OptimalControlProblem, samples, *, noise=(POSITION_NO
     full solve begins from the one whose held extremals fit the samples
     best.  Measured on 21 noisy walks of three synthetic subjects: from unit
     weights alone the one-step solve ran into IPOPT's iteration limit on
-    one walk (misfit 152, every input weight at 0) and the held two-step
-    solve on another (misfit 11.6); from the residual method's nonnegative
-    weights on the smoothed walk (held misfit 8.1) that walk's full solve
-    had not converged after 6 minutes (stopped); with the published weights
-    as the second start both converged at the noise level (held misfits
-    1.05 and 1.97 against 14.5 and 15.2 for unit weights; 6 full
-    iterations each).  The synthetic
-    subjects' weights lie within about 20% of the published ones, so on
-    them that start is near the truth by construction; on walks whose
-    weights are far from it the held misfit ranks it last.
+    one of the first subject's 7 walks (misfit 152, every input weight at
+    0), the held two-step solve on one of the other 14 (misfit 11.6); with
+    the two starts held and ranked all 21 converged.  On that second walk
+    the full solve from the residual method's nonnegative weights on the
+    smoothed walk (held misfit 8.1) had not converged after 6 minutes
+    (stopped); from the published weights both difficult walks converged
+    at the noise level (held misfits 1.05 and 1.97 against 14.5 and 15.2
+    for unit weights; 6 full iterations each).  The synthetic subjects'
+    weights lie within about 20% of the published ones, so on them that
+    start is near the truth by construction; on walks whose weights are
+    far from it the held misfit ranks it last.
     Weights are kept nonnegative
     (the walking problem with a negative weight has no minimum; measured:
     from the residual method's start on noisy samples, where some weights
