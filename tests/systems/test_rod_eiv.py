@@ -37,10 +37,10 @@ def test_eiv_on_exact_sparse_markers_recovers_stiffnesses():
 
 def test_standard_errors_say_when_the_data_determine_a_stiffness_poorly():
     noise = {"position": 1e-3, "orientation": 1e-2}
-    # (With frames at the ends only, 6 markers do not determine the torsion at
-    # all: the misfit falls toward c1 -> 0, where the twist m1 / c1 absorbs the
-    # end frames' noise; the docs say so.  One interior frame makes it a
-    # well-posed, if imprecise, fit.)
+    # (With frames at the ends only, this rod's 6 markers leave the torsion
+    # undetermined: the misfit falls toward c1 -> 0, where the twist m1 / c1
+    # absorbs the end frames' noise; the docs say so.  One interior frame makes
+    # it a well-posed, if imprecise, fit.)
     sparse = invoc.fit(rod.problem(), _markers(6, (0.0, 0.5, 1.0), 1e-3, 1e-2), method="eiv",
                        noise_levels=noise)
     rich = invoc.fit(rod.problem(), _markers(24, (0.0, 0.25, 0.5, 0.75, 1.0), 1e-3, 1e-2),
