@@ -170,6 +170,15 @@ def _method_table(df, methods, published, metrics, title):
             cells.append((f"{format_metric(g.mean(), metric)} / {format_metric(g.median(), metric)}"
                           if len(g) else "n/a") + pub_s + fail_s)
         lines.append(f"| {METRIC_LABELS[metric]} | " + " | ".join(cells) + " |")
+    # A learned stiffness whose prediction cannot be solved (shooting fails, or
+    # c <= 0) has no feature or trajectory error: say how many means leave out.
+    missing = {m: int(pd.to_numeric(ok[ok["method"] == m].get("trajectory_error"),
+                                    errors="coerce").isna().sum()) for m in methods}
+    missing = {m: n for m, n in missing.items() if n}
+    if missing and "trajectory_error" in metrics:
+        lines += ["", "No prediction (shooting for the learned stiffnesses failed, or a "
+                  "stiffness <= 0), left out of the feature and trajectory errors: "
+                  + ", ".join(f"{LABELS[m]} {n}" for m, n in missing.items()) + "."]
     return "\n".join(lines) + "\n"
 
 
