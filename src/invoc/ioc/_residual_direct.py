@@ -335,7 +335,6 @@ class _Quadrature:
     sdT: np.ndarray     # (Ni, d+1, q) sqrt(w_j) D_a(xi_j) / half_i
     order: np.ndarray   # (d+1,) local node order
     idx: np.ndarray     # (Ni, d+1) global node of each interval's local node
-    idx_t: np.ndarray   # (d+1, Ni) global node of local node a (natural order)
     tables: dict        # per-use caches (row tables, interpolation matrices)
 
 
@@ -376,11 +375,10 @@ def _build_quadrature(breaks: np.ndarray, d: int, q: int) -> _Quadrature:
     sw = np.sqrt(half[:, None] * wq[None, :])                # sqrt(quadrature weight)
     sdT = np.ascontiguousarray(((sw / half[:, None])[:, :, None] * D[None]).transpose(0, 2, 1))
     idx = np.arange(Ni)[:, None] * d + order[None, :]
-    idx_t = np.ascontiguousarray((np.arange(Ni)[:, None] * d + np.arange(d + 1)).T)
     breaks = breaks.copy()
-    for a in (breaks, L, D, half, tq, sw, sdT, idx, idx_t):
+    for a in (breaks, L, D, half, tq, sw, sdT, idx):
         a.setflags(write=False)  # cached: shared by every call on this mesh
-    return _Quadrature(d, q, Ni, breaks, L, D, half, tq, sw, sdT, order, idx, idx_t, {})
+    return _Quadrature(d, q, Ni, breaks, L, D, half, tq, sw, sdT, order, idx, {})
 
 
 def _samples_at(obs, quad: _Quadrature):
@@ -441,8 +439,8 @@ def _residual_rows(quad: _Quadrature, abar, bbar, phi, f, n: int, m: int, k: int
     D_a(xi_j) Cbar) e_y.  Everything after is a batched product of these
     small dense blocks.
 
-    Returns ``At (Ni, (d+1) n, rows q)``, the transposed rows, and ``Ab (Ni,
-    rows q, (d+1) n + k)``, the rows ``[A_i | b_i]``.
+    Returns ``At (Ni, (d+1) n, rows q)``, ``A (Ni, rows q, (d+1) n)`` (its
+    transpose, contiguous) and ``b (Ni, rows q, k)``.
     """
     d, q, Ni, sw = quad.d, quad.q, quad.Ni, quad.sw
     hamiltonian = hamiltonian_weight is not None
