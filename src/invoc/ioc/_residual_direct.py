@@ -175,8 +175,9 @@ def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
     """
     Ni, blk, _ = Kb.shape
     u = blk - 1
-    ab = np.zeros((blk, size))
-    rs = ab.strides[1]
+    # 2 step spare columns, so that every parity's blocks below are a
+    # reshaped slice of a row (each window 2 step long, the last one too).
+    ab = np.zeros((blk, size + 2 * step))
     for parity in (0, 1):
         cnt = len(range(parity, Ni, 2))
         if cnt == 0:
@@ -185,13 +186,11 @@ def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
         for delta in range(blk):
             # Diagonal ``delta`` of each block goes to row u - delta, columns
             # i*step + delta ...; blocks of one parity never overlap
-            # (2 * step >= blk), so a strided view adds each entry once.
-            row = ab[u - delta]
-            view = np.lib.stride_tricks.as_strided(
-                row[parity * step + delta:], shape=(cnt, blk - delta),
-                strides=(2 * step * rs, rs), writeable=True)
-            view += np.diagonal(sub, offset=delta, axis1=1, axis2=2)
-    return ab
+            # (2 * step >= blk), so one view adds each entry once.
+            start = parity * step + delta
+            view = ab[u - delta, start:start + 2 * step * cnt].reshape(cnt, 2 * step)
+            view[:, :blk - delta] += np.diagonal(sub, offset=delta, axis1=1, axis2=2)
+    return ab[:, :size]
 
 
 def _permute_tail(ab: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -230,19 +229,18 @@ def _assemble_vector(Vb: np.ndarray, step: int, size: int, minus=None) -> np.nda
     """Sum overlapping row blocks ``Vb[i]`` (``(blk, k)``, at row ``i * step``),
     less the blocks ``minus[i]`` if given."""
     Ni, blk, k = Vb.shape
-    V = np.zeros((size, k))
+    V = np.zeros((size + 2 * step, k))                       # spare rows, as above
     for parity in (0, 1):
         cnt = len(range(parity, Ni, 2))
         if cnt == 0:
             continue
         # Within one parity no two blocks share a row: += adds each once.
-        view = np.lib.stride_tricks.as_strided(
-            V[parity * step:], shape=(cnt, blk, k),
-            strides=(2 * step * V.strides[0], V.strides[0], V.strides[1]), writeable=True)
+        start = parity * step
+        view = V[start:start + 2 * step * cnt].reshape(cnt, 2 * step, k)[:, :blk]
         view += Vb[parity::2]
         if minus is not None:
             view -= minus[parity::2]
-    return V
+    return V[:size]
 
 
 def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: int,
