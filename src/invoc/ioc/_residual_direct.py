@@ -149,8 +149,12 @@ class DirectReduction:
         nodes, n, k = self.costate_map.shape
         P = (self.costate_map.reshape(-1, k) @ weights).reshape(nodes, n)
         Ni = (nodes - 1) // d
-        # Node values of every interval, local node first: (d+1, Ni n).
-        vals = P[np.arange(d + 1)[:, None] + d * np.arange(Ni)].reshape(d + 1, Ni * n)
+        # Node values of every interval, local node first: (d+1, Ni n) (a
+        # strided view of P, neighbours sharing their end node, then copied).
+        st = P.strides
+        vals = np.lib.stride_tricks.as_strided(P, shape=(d + 1, Ni, n),
+                                               strides=(st[0], d * st[0], st[1]))
+        vals = vals.reshape(d + 1, Ni * n)
         # Monomial coefficients in sigma = (t - b_i) / h_i on [0, 1] from one
         # shared inverse Vandermonde matrix (one product for all intervals),
         # then rescaled to powers of t - b_i (highest power first, as PPoly
@@ -171,8 +175,9 @@ def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
     """
     Ni, blk, _ = Kb.shape
     u = blk - 1
-    ab = np.zeros((blk, size))
-    rs = ab.strides[1]
+    # 2 step spare columns, so that every parity's blocks below are a
+    # reshaped slice of a row (each window 2 step long, the last one too).
+    ab = np.zeros((blk, size + 2 * step))
     for parity in (0, 1):
         cnt = len(range(parity, Ni, 2))
         if cnt == 0:
@@ -181,13 +186,11 @@ def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
         for delta in range(blk):
             # Diagonal ``delta`` of each block goes to row u - delta, columns
             # i*step + delta ...; blocks of one parity never overlap
-            # (2 * step >= blk), so a strided view adds each entry once.
-            row = ab[u - delta]
-            view = np.lib.stride_tricks.as_strided(
-                row[parity * step + delta:], shape=(cnt, blk - delta),
-                strides=(2 * step * rs, rs), writeable=True)
-            view += np.diagonal(sub, offset=delta, axis1=1, axis2=2)
-    return ab
+            # (2 * step >= blk), so one view adds each entry once.
+            start = parity * step + delta
+            view = ab[u - delta, start:start + 2 * step * cnt].reshape(cnt, 2 * step)
+            view[:, :blk - delta] += np.diagonal(sub, offset=delta, axis1=1, axis2=2)
+    return ab[:, :size]
 
 
 def _permute_tail(ab: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -222,20 +225,22 @@ def _triangular_factor(rows: np.ndarray, k: int) -> np.ndarray:
     return np.triu(qr[:k, :k])
 
 
-def _assemble_vector(Vb: np.ndarray, step: int, size: int) -> np.ndarray:
-    """Sum overlapping row blocks ``Vb[i]`` (``(blk, k)``, at row ``i * step``)."""
+def _assemble_vector(Vb: np.ndarray, step: int, size: int, minus=None) -> np.ndarray:
+    """Sum overlapping row blocks ``Vb[i]`` (``(blk, k)``, at row ``i * step``),
+    less the blocks ``minus[i]`` if given."""
     Ni, blk, k = Vb.shape
-    V = np.zeros((size, k))
+    V = np.zeros((size + 2 * step, k))                       # spare rows, as above
     for parity in (0, 1):
         cnt = len(range(parity, Ni, 2))
         if cnt == 0:
             continue
         # Within one parity no two blocks share a row: += adds each once.
-        view = np.lib.stride_tricks.as_strided(
-            V[parity * step:], shape=(cnt, blk, k),
-            strides=(2 * step * V.strides[0], V.strides[0], V.strides[1]), writeable=True)
+        start = parity * step
+        view = V[start:start + 2 * step * cnt].reshape(cnt, 2 * step, k)[:, :blk]
         view += Vb[parity::2]
-    return V
+        if minus is not None:
+            view -= minus[parity::2]
+    return V[:size]
 
 
 def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: int,
@@ -328,7 +333,6 @@ class _Quadrature:
     sdT: np.ndarray     # (Ni, d+1, q) sqrt(w_j) D_a(xi_j) / half_i
     order: np.ndarray   # (d+1,) local node order
     idx: np.ndarray     # (Ni, d+1) global node of each interval's local node
-    idx_t: np.ndarray   # (d+1, Ni) global node of local node a (natural order)
     tables: dict        # per-use caches (row tables, interpolation matrices)
 
 
@@ -369,11 +373,10 @@ def _build_quadrature(breaks: np.ndarray, d: int, q: int) -> _Quadrature:
     sw = np.sqrt(half[:, None] * wq[None, :])                # sqrt(quadrature weight)
     sdT = np.ascontiguousarray(((sw / half[:, None])[:, :, None] * D[None]).transpose(0, 2, 1))
     idx = np.arange(Ni)[:, None] * d + order[None, :]
-    idx_t = np.ascontiguousarray((np.arange(Ni)[:, None] * d + np.arange(d + 1)).T)
     breaks = breaks.copy()
-    for a in (breaks, L, D, half, tq, sw, sdT, idx, idx_t):
+    for a in (breaks, L, D, half, tq, sw, sdT, idx):
         a.setflags(write=False)  # cached: shared by every call on this mesh
-    return _Quadrature(d, q, Ni, breaks, L, D, half, tq, sw, sdT, order, idx, idx_t, {})
+    return _Quadrature(d, q, Ni, breaks, L, D, half, tq, sw, sdT, order, idx, {})
 
 
 def _samples_at(obs, quad: _Quadrature):
@@ -434,8 +437,8 @@ def _residual_rows(quad: _Quadrature, abar, bbar, phi, f, n: int, m: int, k: int
     D_a(xi_j) Cbar) e_y.  Everything after is a batched product of these
     small dense blocks.
 
-    Returns ``At (Ni, (d+1) n, rows q)``, the transposed rows, and ``Ab (Ni,
-    rows q, (d+1) n + k)``, the rows ``[A_i | b_i]``.
+    Returns ``At (Ni, (d+1) n, rows q)``, ``A (Ni, rows q, (d+1) n)`` (its
+    transpose, contiguous) and ``b (Ni, rows q, k)``.
     """
     d, q, Ni, sw = quad.d, quad.q, quad.Ni, quad.sw
     hamiltonian = hamiltonian_weight is not None
@@ -572,17 +575,16 @@ class _CondensedCholesky:
         scale = max(diag.max(), shared.max()) if Ni > 1 else diag.max()
         e = 2 * n
         if d > 1:
-            Kie = Kb[:, e:, :e]                               # (Ni, (d-1) n, 2n)
+            Kei = Kb[:, :e, e:]                               # (Ni, 2n, (d-1) n)
             Kinv = _spd_inverse(Kb[:, e:, e:], scale)
-            self.Z = np.matmul(Kinv, Kie)                     # Kii^-1 Kie
+            self.Z = np.matmul(Kinv, Kb[:, e:, :e])           # Kii^-1 Kie
             # [Kii^-1; Kei Kii^-1]: both halves of a solve's condensation in
             # one product.
             ni = Kinv.shape[1]
             self.V = np.empty((Ni, ni + 2 * n, ni))
             self.V[:, :ni] = Kinv
-            self.V[:, ni:] = self.Z.transpose(0, 2, 1)
-            S = Kb[:, :e, :e] - np.matmul(
-                np.ascontiguousarray(Kie.transpose(0, 2, 1)), self.Z)
+            np.matmul(Kei, Kinv, out=self.V[:, ni:])
+            S = Kb[:, :e, :e] - np.matmul(Kei, self.Z)
         else:
             S = Kb
         size = (Ni + 1) * n
@@ -611,13 +613,13 @@ class _CondensedCholesky:
         """``X (n_nodes, n, k)`` with ``K X = G``, ``G`` given per interval ``(Ni, blk, k)``."""
         d, n, Ni = self.d, self.n, self.Ni
         k = Gb.shape[2]
-        ge = Gb[:, :2 * n]
+        minus = None
         if d > 1:
             ni = self.V.shape[2]
             YW = np.matmul(self.V, Gb[:, 2 * n:])
             Y = YW[:, :ni]                                    # interior part, end nodes at 0
-            ge = ge - YW[:, ni:]
-        rhs = _assemble_vector(ge, n, (Ni + 1) * n)
+            minus = YW[:, ni:]                                # Kei Kii^-1 G_i
+        rhs = _assemble_vector(Gb[:, :2 * n], n, (Ni + 1) * n, minus)
         if self.tail is not None:
             rhs[-n:] = rhs[-n:][self.tail]
         Xe = np.zeros(((Ni + 1) * n, k))
