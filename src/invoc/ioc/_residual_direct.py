@@ -175,8 +175,9 @@ def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
     """
     Ni, blk, _ = Kb.shape
     u = blk - 1
-    ab = np.zeros((blk, size))
-    rs = ab.strides[1]
+    # 2 step spare columns, so that every parity's blocks below are a
+    # reshaped slice of a row (each window 2 step long, the last one too).
+    ab = np.zeros((blk, size + 2 * step))
     for parity in (0, 1):
         cnt = len(range(parity, Ni, 2))
         if cnt == 0:
@@ -185,13 +186,11 @@ def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
         for delta in range(blk):
             # Diagonal ``delta`` of each block goes to row u - delta, columns
             # i*step + delta ...; blocks of one parity never overlap
-            # (2 * step >= blk), so a strided view adds each entry once.
-            row = ab[u - delta]
-            view = np.lib.stride_tricks.as_strided(
-                row[parity * step + delta:], shape=(cnt, blk - delta),
-                strides=(2 * step * rs, rs), writeable=True)
-            view += np.diagonal(sub, offset=delta, axis1=1, axis2=2)
-    return ab
+            # (2 * step >= blk), so one view adds each entry once.
+            start = parity * step + delta
+            view = ab[u - delta, start:start + 2 * step * cnt].reshape(cnt, 2 * step)
+            view[:, :blk - delta] += np.diagonal(sub, offset=delta, axis1=1, axis2=2)
+    return ab[:, :size]
 
 
 def _permute_tail(ab: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -230,19 +229,18 @@ def _assemble_vector(Vb: np.ndarray, step: int, size: int, minus=None) -> np.nda
     """Sum overlapping row blocks ``Vb[i]`` (``(blk, k)``, at row ``i * step``),
     less the blocks ``minus[i]`` if given."""
     Ni, blk, k = Vb.shape
-    V = np.zeros((size, k))
+    V = np.zeros((size + 2 * step, k))                       # spare rows, as above
     for parity in (0, 1):
         cnt = len(range(parity, Ni, 2))
         if cnt == 0:
             continue
         # Within one parity no two blocks share a row: += adds each once.
-        view = np.lib.stride_tricks.as_strided(
-            V[parity * step:], shape=(cnt, blk, k),
-            strides=(2 * step * V.strides[0], V.strides[0], V.strides[1]), writeable=True)
+        start = parity * step
+        view = V[start:start + 2 * step * cnt].reshape(cnt, 2 * step, k)[:, :blk]
         view += Vb[parity::2]
         if minus is not None:
             view -= minus[parity::2]
-    return V
+    return V[:size]
 
 
 def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: int,
@@ -335,7 +333,6 @@ class _Quadrature:
     sdT: np.ndarray     # (Ni, d+1, q) sqrt(w_j) D_a(xi_j) / half_i
     order: np.ndarray   # (d+1,) local node order
     idx: np.ndarray     # (Ni, d+1) global node of each interval's local node
-    idx_t: np.ndarray   # (d+1, Ni) global node of local node a (natural order)
     tables: dict        # per-use caches (row tables, interpolation matrices)
 
 
@@ -376,11 +373,10 @@ def _build_quadrature(breaks: np.ndarray, d: int, q: int) -> _Quadrature:
     sw = np.sqrt(half[:, None] * wq[None, :])                # sqrt(quadrature weight)
     sdT = np.ascontiguousarray(((sw / half[:, None])[:, :, None] * D[None]).transpose(0, 2, 1))
     idx = np.arange(Ni)[:, None] * d + order[None, :]
-    idx_t = np.ascontiguousarray((np.arange(Ni)[:, None] * d + np.arange(d + 1)).T)
     breaks = breaks.copy()
-    for a in (breaks, L, D, half, tq, sw, sdT, idx, idx_t):
+    for a in (breaks, L, D, half, tq, sw, sdT, idx):
         a.setflags(write=False)  # cached: shared by every call on this mesh
-    return _Quadrature(d, q, Ni, breaks, L, D, half, tq, sw, sdT, order, idx, idx_t, {})
+    return _Quadrature(d, q, Ni, breaks, L, D, half, tq, sw, sdT, order, idx, {})
 
 
 def _samples_at(obs, quad: _Quadrature):
@@ -441,8 +437,8 @@ def _residual_rows(quad: _Quadrature, abar, bbar, phi, f, n: int, m: int, k: int
     D_a(xi_j) Cbar) e_y.  Everything after is a batched product of these
     small dense blocks.
 
-    Returns ``At (Ni, (d+1) n, rows q)``, the transposed rows, and ``Ab (Ni,
-    rows q, (d+1) n + k)``, the rows ``[A_i | b_i]``.
+    Returns ``At (Ni, (d+1) n, rows q)``, ``A (Ni, rows q, (d+1) n)`` (its
+    transpose, contiguous) and ``b (Ni, rows q, k)``.
     """
     d, q, Ni, sw = quad.d, quad.q, quad.Ni, quad.sw
     hamiltonian = hamiltonian_weight is not None
