@@ -23,7 +23,7 @@ def _feed(monitor, pairs):
 
 
 def test_monitor_stops_after_window_iterations_without_progress():
-    m = StallMonitor(2, 3)
+    m = StallMonitor(3)
     m.reset(3)
     # Progress (violation halves, then objective drops), then a cycle going nowhere.
     pairs = [(10.0, 1.0), (10.0, 0.4), (9.0, 0.4), (9.5, 0.3), (9.2, 0.35), (9.4, 0.3),
@@ -35,7 +35,7 @@ def test_monitor_stops_after_window_iterations_without_progress():
 
 
 def test_monitor_counts_a_small_objective_decrease_as_no_progress():
-    m = StallMonitor(1, 1, rtol=1e-6)
+    m = StallMonitor(1, rtol=1e-6)
     m.reset(2)
     assert _feed(m, [(1.0, 0.0), (1.0 - 1e-9, 0.0), (1.0 - 2e-9, 0.0)]) == [0, 0, 1]
 

@@ -38,6 +38,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..forward import default_method
+
 __all__ = ["Protocol", "DISSERTATION", "IMPROVED", "PROTOCOLS", "get_protocol",
            "INNER_LOOP_FORWARD", "BILEVEL_METHODS"]
 
@@ -104,7 +106,6 @@ class Protocol:
 
     def options(self, method: str, problem) -> dict:
         """The protocol's options of ``method`` on ``problem``."""
-        from ..forward import default_method
         opts = dict(self.method_options.get(method, {}))
         if method in BILEVEL_METHODS and default_method(problem) == "collocation":
             opts["forward_options"] = {**self.bilevel_forward, **opts.get("forward_options", {})}

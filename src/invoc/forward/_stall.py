@@ -36,8 +36,9 @@ class StallMonitor(ca.Callback):
 
     Parameters
     ----------
-    nx, ng : int
-        Sizes of the NLP's variables and constraints.
+    ng : int
+        Number of the NLP's constraints (the only iterate the monitor reads,
+        besides the objective).
     rtol : float
         Relative objective decrease that counts as progress.
 
@@ -52,9 +53,9 @@ class StallMonitor(ca.Callback):
         The longest run of iterations without progress in the last solve.
     """
 
-    def __init__(self, nx: int, ng: int, rtol: float = 1e-9):
+    def __init__(self, ng: int, rtol: float = 1e-9):
         ca.Callback.__init__(self)
-        self.nx, self.ng, self.rtol = int(nx), int(ng), float(rtol)
+        self.ng, self.rtol = int(ng), float(rtol)
         self.window: int | None = None
         self.reset(None)
         self.construct("stall_monitor", {})

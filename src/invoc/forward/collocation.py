@@ -295,10 +295,9 @@ class _Transcription:
         J = scale * ca.mtimes(ca.mtimes(c.T, Phi), ca.DM(grid.quad_w))
         nlp = {"x": ca.vertcat(*variables), "p": c, "f": J, "g": ca.vec(defect)}
         opts = {"expand": True, "print_time": False, "ipopt": dict(ipopt_options)}
-        nx = n * (Nc + 1) + m * Nc + (1 if self.free_tf else 0)
         # The monitor is kept on the transcription: CasADi holds only a
         # reference to the callback.
-        self.monitor = StallMonitor(nx, n * Nc) if monitored else None
+        self.monitor = StallMonitor(n * Nc) if monitored else None
         if monitored:
             opts["iteration_callback"] = self.monitor
         apply_solver_threads()
