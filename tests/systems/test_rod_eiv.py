@@ -10,6 +10,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import invoc
+from invoc.ioc import profile_intervals
 from invoc.systems import rod
 
 C = np.array([0.77, 1.0, 1.0])
@@ -35,21 +36,67 @@ def test_eiv_on_exact_sparse_markers_recovers_stiffnesses():
     assert r.standard_errors[1] == 0.0
 
 
+#: 200 sixth-order Magnus steps agree with 1000 to 1e-11, far below the
+#: noise of these fits, at a fifth of the cost.
+FAST = rod.problem(steps=200)
+NOISE = {"position": 1e-3, "orientation": 1e-2}
+
+
 def test_standard_errors_say_when_the_data_determine_a_stiffness_poorly():
-    noise = {"position": 1e-3, "orientation": 1e-2}
-    # (With frames at the ends only, this rod's 6 markers leave the torsion
-    # undetermined: the misfit falls toward c1 -> 0, where the twist m1 / c1
-    # absorbs the end frames' noise; the docs say so.  One interior frame makes
-    # it a well-posed, if imprecise, fit.)
-    sparse = invoc.fit(rod.problem(), _markers(6, (0.0, 0.5, 1.0), 1e-3, 1e-2), method="eiv",
-                       noise_levels=noise)
-    rich = invoc.fit(rod.problem(), _markers(24, (0.0, 0.25, 0.5, 0.75, 1.0), 1e-3, 1e-2),
-                     method="eiv", noise_levels=noise)
+    # 6 markers with one interior frame: a well-posed, if imprecise, fit
+    # (with the end frames only, see the next test).
+    sparse = invoc.fit(FAST, _markers(6, (0.0, 0.5, 1.0), 1e-3, 1e-2), method="eiv",
+                       noise_levels=NOISE)
+    rich = invoc.fit(FAST, _markers(24, (0.0, 0.25, 0.5, 0.75, 1.0), 1e-3, 1e-2),
+                     method="eiv", noise_levels=NOISE)
     assert np.all(rich.standard_errors[[0, 2]] < sparse.standard_errors[[0, 2]])
     # Torsion is seen only through the frames: its standard error is the larger.
     assert rich.standard_errors[0] > rich.standard_errors[2]
     for r in (sparse, rich):     # the estimates lie within 4 standard errors
         assert np.all(np.abs(r.weights - C)[[0, 2]] < 4 * r.standard_errors[[0, 2]])
+
+
+def test_profile_interval_flags_torsion_seen_through_end_frames_only():
+    # With frames at the ends only the torsion is seen through the end frames'
+    # relative twist, modulo whole turns: the misfit falls towards c1 -> 0,
+    # where the twist m1 / c1 absorbs the frames' noise, and has a minimum per
+    # winding.  The fit lands in that valley; its Gauss-Newton interval,
+    # linearized there, is narrow and excludes the truth (checked: this is
+    # what makes the test able to fail).  The profile likelihood says that
+    # the data do not determine the torsion.
+    # (The fit starts from the residual method's stiffnesses only: the default
+    # multi-start lands in the same valley, all three of its joint fits at the
+    # same misfit 5.547, checked, at six times the cost.)
+    m = _markers(6, (0.0, 1.0), 1e-3, 1e-2)
+    r = invoc.fit(FAST, m, method="eiv", noise_levels=NOISE, start_ratios=(), n_starts=1)
+    lo, hi = r.confidence_intervals(0.95)[0]
+    assert not lo <= C[0] <= hi and hi < 0.1
+    (torsion,) = profile_intervals(FAST, m, r, weights=[0])
+    assert torsion.status == "poorly determined" and not torsion.determined
+    assert torsion.lower < C[0] < torsion.upper             # covers the truth
+    assert torsion.upper / torsion.lower > 10                # over more than a decade
+    assert torsion.width_ratio > 10
+
+
+def test_profile_interval_matches_gauss_newton_where_the_layout_determines_the_stiffnesses():
+    # 24 markers, five frames, orientations to 2e-3 rad: the misfit is nearly
+    # quadratic in both free stiffnesses, so the profile interval (re-fits,
+    # no linearization) and the Gauss-Newton interval (curvature at the
+    # solution, another computation) must agree: widths within 20%, ends
+    # within 30% of the half-width (the bending profile is slightly skewed by
+    # its coupling to the torsion: measured 23% on its lower end, 10% above).
+    noise = {"position": 1e-3, "orientation": 2e-3}
+    m = _markers(24, (0.0, 0.25, 0.5, 0.75, 1.0), 1e-3, 2e-3)
+    r = invoc.fit(FAST, m, method="eiv", noise_levels=noise, profile=True)
+    torsion, fixed, bending = r.extra["profile_intervals"]
+    assert fixed.status == "fixed"
+    for p in (torsion, bending):
+        half = 0.5 * (p.gauss_newton[1] - p.gauss_newton[0])
+        assert p.status == "determined", p
+        assert abs(p.width_ratio - 1.0) < 0.2, p
+        assert abs(p.lower - p.gauss_newton[0]) < 0.3 * half
+        assert abs(p.upper - p.gauss_newton[1]) < 0.3 * half
+        assert abs(p.estimate - C[p.index]) < 4 * r.standard_errors[p.index]
 
 
 def test_reconstruction_of_dense_exact_markers_is_close():

@@ -16,6 +16,7 @@ from .discrete_eiv import fit_discrete_eiv
 from .discrete_residual import fit_discrete_residual
 from .eiv import fit_eiv
 from .mombaur import fit_mombaur
+from .profile import ProfileInterval, profile_intervals
 from .ratliff import fit_ratliff
 from .residual import fit_residual
 from .result import IOCResult
@@ -23,7 +24,8 @@ from .result import IOCResult
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
 
-__all__ = ["fit", "IOCResult", "METHODS", "check_observations"]
+__all__ = ["fit", "IOCResult", "METHODS", "check_observations", "profile_intervals",
+           "ProfileInterval"]
 
 #: method name -> function; each takes ``(problem, observations, **options)``
 #: and returns an IOCResult.

@@ -290,7 +290,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
             final_time: str | None = None, initial_weights=None, initial_trajectories=None,
             initial_costates: str = "residual", hold_weights_first: bool = False,
             input_regularization: float = 1e-8, ipopt_options: dict | None = None,
-            raise_on_failure: bool = True, client=None) -> IOCResult:
+            raise_on_failure: bool = True, client=None, profile: bool = False) -> IOCResult:
     """Errors-in-variables IOC on samples of some or all channels.
 
     Parameters
@@ -395,6 +395,13 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         residual start (2) and diagnostics (milliseconds per observation).
         The weights are those of the local fit (the tests hold them within
         1e-12).  See ``docs/scale.md``.
+    profile : bool
+        Also compute each free weight's profile-likelihood interval and
+        identifiability flag (:func:`invoc.ioc.profile.profile_intervals`,
+        95%), stored in ``extra["profile_intervals"]``: the honest
+        uncertainty where the standard errors' linearization is not valid.
+        Each profile point is a re-solve of the NLP with that weight held
+        (a few dozen per weight); default False.
 
     Returns
     -------
@@ -410,7 +417,10 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
         from the curvature of the misfit under the constraints and the
         normalization, :mod:`invoc.ioc._uncertainty`; 0 for the fixed
         weight, NaN with ``extra["standard_errors_message"]`` saying why when
-        undetermined) and ``extra["start"]`` (which initialization was used).
+        undetermined), ``extra["start"]`` (which initialization was used),
+        ``extra["decision_vector"]`` (the NLP's solution, the warm start of
+        the profile re-fits) and, with ``profile``,
+        ``extra["profile_intervals"]``.
     """
     start_time = time.perf_counter()
     if client is not None:
@@ -436,8 +446,13 @@ def fit_eiv(problem, observations, *, noise_levels=None, intervals: int | None =
                    normalization=normalization, normalization_index=inputs.normalization_index,
                    normalization_value=normalization_value,
                    nonnegative=nonnegative, transversality=inputs.transversality,
-                   final_time=inputs.final_time)
-    return _build_result(problem, inputs, sigma, init, solution, options, start_time)
+                   final_time=inputs.final_time, ipopt_options=ipopt_options)
+    result = _build_result(problem, inputs, sigma, init, solution, options, start_time)
+    if profile:
+        from .profile import profile_intervals
+        result.extra["profile_intervals"] = profile_intervals(problem, observations, result)
+        result.elapsed = time.perf_counter() - start_time
+    return result
 
 
 # ---------------------------------------------------------------------------
@@ -773,6 +788,45 @@ class _Solution:
     cached: bool     # whether the NLP came from the problem's cache
 
 
+def _full_nlp(problem, inputs: _Inputs, grids, opts):
+    """The full errors-in-variables NLP, built once per structure and cached on the problem.
+
+    Its key is everything it depends on besides the data values (meshes,
+    sample times, channels, conditions, IPOPT options).  Returns
+    ``((blocks, w, params, g, solver, jac, misfit), fresh)``: ``jac`` gives
+    the Jacobians of the normalized residuals and of the constraints (for
+    the weights' covariance), ``misfit`` the objective, both functions of
+    ``(w, params)``.
+    """
+    k = problem.n_basis
+    data, end_mask = inputs.data, inputs.end_mask
+
+    def build_full():
+        c = ca.MX.sym("c", k)
+        blocks = [_Block(problem, g, d, c, transversality=end_mask,
+                         free_final_time=inputs.free_final_time, optimality=True, input_reg=0.0)
+                  for g, d in zip(grids, data)]
+        J = sum(b.sq for b in blocks) / sum(b.n_values for b in blocks)
+        g_all = ca.vertcat(*[b.g for b in blocks])
+        w = ca.vertcat(c, *[v for b in blocks for v in b.vars])
+        params = ca.vertcat(*[v for b in blocks for v in b.params])
+        solver = _nlpsol("eiv", {"x": w, "p": params, "f": J, "g": g_all}, opts)
+        resid = ca.vertcat(*[b.resid for b in blocks])
+        jac = ca.Function("eiv_jacobians", [w, params],
+                          [ca.jacobian(resid, w), ca.jacobian(g_all, w)])
+        misfit = ca.Function("eiv_misfit", [w, params], [J])
+        try:
+            jac, misfit = jac.expand(), misfit.expand()
+        except RuntimeError:     # not expandable (MX-only nodes): keep MX
+            pass
+        return blocks, w, params, g_all, solver, jac, misfit
+
+    full_key = ("eiv", tuple(_structure_key(g, d) for g, d in zip(grids, data)),
+                tuple(bool(v) for v in end_mask), bool(inputs.free_final_time),
+                _options_key(opts))
+    return _cached_solver(problem, full_key, build_full)
+
+
 def _solve(problem, inputs: _Inputs, grids, sigma, opts, fits, starts, nonnegative,
            normalization_value, raise_on_failure, hold_weights_first=False) -> _Solution:
     """Stage (3): the full errors-in-variables problem, from each start in turn.
@@ -785,34 +839,8 @@ def _solve(problem, inputs: _Inputs, grids, sigma, opts, fits, starts, nonnegati
     second NLP is built.
     """
     k = problem.n_basis
-    data, end_mask, index = inputs.data, inputs.end_mask, inputs.normalization_index
-
-    def build_full():
-        c = ca.MX.sym("c", k)
-        blocks = [_Block(problem, g, d, c, transversality=end_mask,
-                         free_final_time=inputs.free_final_time, optimality=True, input_reg=0.0)
-                  for g, d in zip(grids, data)]
-        J = sum(b.sq for b in blocks) / sum(b.n_values for b in blocks)
-        g_all = ca.vertcat(*[b.g for b in blocks])
-        w = ca.vertcat(c, *[v for b in blocks for v in b.vars])
-        params = ca.vertcat(*[v for b in blocks for v in b.params])
-        solver = _nlpsol("eiv", {"x": w, "p": params, "f": J, "g": g_all}, opts)
-        # Jacobians of the misfit and the constraints, for the weights'
-        # covariance (built with the solver, reused with it).
-        resid = ca.vertcat(*[b.resid for b in blocks])
-        jac = ca.Function("eiv_jacobians", [w, params],
-                          [ca.jacobian(resid, w), ca.jacobian(g_all, w)])
-        try:
-            jac = jac.expand()
-        except RuntimeError:     # not expandable (MX-only nodes): keep MX
-            pass
-        return blocks, w, params, g_all, solver, jac
-
-    full_key = ("eiv", tuple(_structure_key(g, d) for g, d in zip(grids, data)),
-                tuple(bool(v) for v in end_mask), bool(inputs.free_final_time),
-                _options_key(opts))
-    (blocks, w, params, g_all, solver, jac), fresh = _cached_solver(problem, full_key,
-                                                                    build_full)
+    data, index = inputs.data, inputs.normalization_index
+    (blocks, w, params, g_all, solver, jac, _), fresh = _full_nlp(problem, inputs, grids, opts)
     pvals = np.concatenate([_Block.param_values(d, sigma) for d in data])
     lbx = np.full(w.shape[0], -np.inf)
     ubx = np.full(w.shape[0], np.inf)
@@ -935,7 +963,7 @@ def _build_result(problem, inputs: _Inputs, sigma, init: _Initialization, soluti
                "initialization_solvers_cached": int(sum(not b for b in init.built)),
                "initialization_failures": init.failures,
                "initialization_regularization": init.regularization,
-               "standard_errors_message": unc.message})
+               "standard_errors_message": unc.message, "decision_vector": wopt.copy()})
 
 
 def _identifiability(problem, trajectories, index, value, transversality, final_time):
@@ -973,3 +1001,68 @@ def _identifiability(problem, trajectories, index, value, transversality, final_
             f"errors-in-variables IOC: at the estimated trajectories {res.message}"),
             stacklevel=4)    # the caller of invoc.fit
     return res
+
+
+class _EIVProfiler:
+    """The errors-in-variables NLP with one weight held: :class:`invoc.ioc.profile.Profiler`.
+
+    Rebuilt from the problem, the observations and the result's options (the
+    NLP itself comes from the problem's cache); the result's solution is the
+    first warm start, and the misfit there must be the result's (else the
+    observations are not the ones fitted).
+    """
+
+    def __init__(self, problem, observations, result):
+        o = result.options
+        inputs = _check_inputs(problem, observations, "first", o["normalization_index"],
+                               o["normalization_value"], o["transversality"], o["final_time"])
+        sigma = _noise_levels(problem, inputs.data, o["noise_levels"])
+        grids = _grids(problem, inputs, o["intervals"], o["degree"])
+        opts = check_ipopt_options(o.get("ipopt_options"),
+                                   dict(DEFAULT_IPOPT_OPTIONS, max_iter=200))
+        (blocks, w, _, _, self.solver, _, misfit), _ = _full_nlp(problem, inputs, grids, opts)
+        self.pvals = np.concatenate([_Block.param_values(d, sigma) for d in inputs.data])
+        wopt = result.extra.get("decision_vector")
+        if wopt is None or np.size(wopt) != w.shape[0]:
+            raise ValueError("result has no errors-in-variables solution for these "
+                             "observations (extra['decision_vector'] missing or of another "
+                             "size): profile the result of fit_eiv on them")
+        self.n_values = sum(b.n_values for b in blocks)
+        f0 = float(misfit(wopt, self.pvals))
+        if not np.isclose(f0, result.goodness_of_fit, rtol=1e-6, atol=1e-12):
+            raise ValueError(f"observations: the misfit at the result's solution is {f0:.6g}, "
+                             f"not the fit's {result.goodness_of_fit:.6g}; profile the "
+                             "observations the result was fitted on")
+        self.f0 = f0
+        k = problem.n_basis
+        index = inputs.normalization_index
+        self.lbx = np.full(w.shape[0], -np.inf)
+        self.ubx = np.full(w.shape[0], np.inf)
+        if o["nonnegative"]:
+            self.lbx[:k] = 0.0
+        self.lbx[index] = self.ubx[index] = o["normalization_value"]
+        self.weights = np.asarray(result.weights, float).copy()
+        self.fixed = (index,)
+        self.names = tuple(problem.basis_names)
+        self.standard_errors = np.asarray(result.standard_errors, float)
+        span = 100.0 * np.maximum(np.abs(self.weights), abs(o["normalization_value"]))
+        self.limits = np.column_stack([self.weights - span, self.weights + span])
+        if o["nonnegative"]:
+            self.limits[:, 0] = np.maximum(self.limits[:, 0], 0.0)
+        self.warm = np.asarray(wopt, float)
+
+    def misfit(self, j, value, warm):
+        lb, ub = self.lbx.copy(), self.ubx.copy()
+        lb[j] = ub[j] = value
+        x0 = np.asarray(warm, float).copy()
+        x0[j] = value
+        sol, st = solve_nlp(self.solver, x0=x0, p=self.pvals, lbx=lb, ubx=ub, lbg=0.0, ubg=0.0)
+        if not st.get("success", False):
+            return np.inf, None
+        # The objective is the mean over the measured values: S = R * f.
+        return self.n_values * (float(sol["f"]) - self.f0), np.asarray(sol["x"], float).ravel()
+
+
+def eiv_profiler(problem, observations, result) -> _EIVProfiler:
+    """The profiler of :func:`invoc.ioc.profile.profile_intervals` for a :func:`fit_eiv` result."""
+    return _EIVProfiler(problem, observations, result)

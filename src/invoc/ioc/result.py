@@ -84,7 +84,11 @@ class IOCResult:
         weight fixed by the normalization, NaN where the data do not
         determine a weight.  They describe the spread of the estimate over
         repeated noise draws at the given (or estimated) noise levels; they do
-        not include a model error (check ``goodness_of_fit`` first).
+        not include a model error (check ``goodness_of_fit`` first).  They
+        linearize the misfit at the solution: where the data determine a
+        weight poorly that can mislead, and the profile-likelihood intervals
+        (:func:`invoc.ioc.profile_intervals`, or ``profile=True`` of
+        ``method="eiv"``: ``extra["profile_intervals"]``) say so.
     covariance : ndarray, shape (k, k), or None
         The estimate's covariance (Gauss-Newton: from the curvature of the
         misfit at the solution, under the necessary conditions and the

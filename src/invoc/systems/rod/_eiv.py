@@ -35,7 +35,7 @@ from ._ioc import as_observations, costate_for, fit_residual
 from ._observe import RodMarkers, RodObservation, markers, reconstruct
 from ._shape import MAX_NFEV, solve_shape
 
-__all__ = ["fit_eiv", "design_standard_errors"]
+__all__ = ["fit_eiv", "design_standard_errors", "eiv_profiler"]
 
 #: Bound on |log(c_j / c_fixed)| during the search.
 _LOG_RATIO = 5.0
@@ -116,6 +116,41 @@ class _Misfit:
             pos += [True] * (3 * d.marker_s.size) + [False] * (3 * d.frame_s.size)
         pos = np.array(pos)
         return pos, ~pos
+
+
+class _LogChart:
+    """The unknowns ``x = (log(c_free / c_fixed), a_1..a_M)`` of the joint fit and their map to theta.
+
+    Stiffness ratios beyond ``e^{+-5}`` (150) are not a cable's, and a
+    torsion stiffness of 1e-6 makes the costate equations so stiff that one
+    integration takes minutes: the search stays inside (the map clips, and
+    :meth:`jacobian` is that of the clipped map, zero beyond the bound).
+    """
+
+    def __init__(self, misfit: _Misfit, normalization_index: int, normalization_value: float):
+        self.misfit = misfit
+        self.cfree = np.array([j for j in range(3) if j != normalization_index])
+        self.value = float(normalization_value)
+        self.c_fixed = np.zeros(3)
+        self.c_fixed[normalization_index] = normalization_value
+
+    def theta(self, x):
+        th = np.concatenate([self.c_fixed, x[2:]])
+        th[self.cfree] = self.value * np.exp(np.clip(x[:2], -_LOG_RATIO, _LOG_RATIO))
+        return th
+
+    def x(self, theta):
+        return np.concatenate([np.log(np.asarray(theta[:3], float)[self.cfree] / self.value),
+                               theta[3:]])
+
+    def residuals(self, x):
+        return self.misfit._eval(self.theta(x))[0]
+
+    def jacobian(self, x):
+        th = self.theta(x)
+        J = self.misfit._eval(th)[1]
+        inside = np.abs(x[:2]) < _LOG_RATIO
+        return np.hstack([J[:, self.cfree] * th[self.cfree] * inside, J[:, 3:]])
 
 
 #: Free-stiffness ratios ``c_j / c_fixed`` scanned for starting values (a 3 x 3
@@ -222,7 +257,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
             normalization_value: float = 1.0, initial_weights=None, initial_costates=None,
             start_ratios=START_RATIOS, n_starts: int = 3,
             least_squares_options: dict | None = None,
-            raise_on_failure: bool = True) -> IOCResult:
+            raise_on_failure: bool = True, profile: bool = False) -> IOCResult:
     """Learn the rod's stiffnesses from raw markers and frames, with standard errors.
 
     Called as ``invoc.fit(rod.problem(), markers, method="eiv")``.
@@ -257,6 +292,14 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
         (method ``"lm"``; defaults ``xtol = ftol = gtol = 1e-12``,
         ``max_nfev = 200``).
     raise_on_failure : bool
+    profile : bool
+        Also compute the free stiffnesses' profile-likelihood intervals and
+        identifiability flags (:func:`invoc.ioc.profile.profile_intervals`,
+        95%) into ``extra["profile_intervals"]``: the honest uncertainty
+        where the standard errors' linearization fails (one placement with
+        frames at the ends only leaves the torsion undetermined).  Each
+        profile point is a Levenberg-Marquardt re-fit with that stiffness
+        held; default False.
 
     Returns
     -------
@@ -266,7 +309,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
         about 1 when the model explains the data), ``noise_levels``,
         ``extra["initial_costates"]`` and ``extra["costate_standard_errors"]``,
         ``extra["starts"]`` (each joint fit's start, final misfit and
-        status).
+        status) and, with ``profile``, ``extra["profile_intervals"]``.
 
     Notes
     -----
@@ -313,23 +356,8 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
     pos_rows, rot_rows = misfit.groups()
     opts = {"xtol": 1e-12, "ftol": 1e-12, "gtol": 1e-12, "max_nfev": 200}
     opts.update(least_squares_options or {})
-    c_fixed = np.zeros(3)
-    c_fixed[normalization_index] = normalization_value
-
-    def full(x):
-        th = np.concatenate([c_fixed, x[2:]])
-        # Stiffness ratios beyond e^{+-5} (150) are not a cable's, and a torsion
-        # stiffness of 1e-6 makes the costate equations so stiff that one
-        # integration takes minutes: the search stays inside (and the
-        # Jacobian below is that of the clipped map, zero beyond the bound).
-        th[cfree] = normalization_value * np.exp(np.clip(x[:2], -_LOG_RATIO, _LOG_RATIO))
-        return th
-
-    def jac(x):
-        th = full(x)
-        J = misfit._eval(th)[1]
-        inside = np.abs(x[:2]) < _LOG_RATIO
-        return np.hstack([J[:, cfree] * th[cfree] * inside, J[:, 3:]])
+    chart = _LogChart(misfit, normalization_index, normalization_value)
+    full, jac = chart.theta, chart.jacobian
 
     def solve(c, costates):
         x0 = np.concatenate([np.log(np.asarray(c, float)[cfree] / normalization_value),
@@ -391,7 +419,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
                                                [normalization_index], range(theta.size))
     se = unc.standard_errors
     gof = float(np.mean(r ** 2))
-    return IOCResult(
+    result = IOCResult(
         weights=theta[:3].copy(), method="eiv", success=success,
         message=message, normalization=f"c[{normalization_index}] = {normalization_value:g}",
         residual=gof, n_forward_solves=0, n_iterations=int(sol.nfev),
@@ -406,6 +434,75 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
                "noise_estimated": estimated, "initial_weights": best["weights"],
                "starts": [{k: v for k, v in t.items() if k != "sol"} for t in tried],
                "standard_errors_message": unc.message, "n_measurements": int(r.size)})
+    if profile:
+        from ...ioc.profile import profile_intervals
+        result.extra["profile_intervals"] = profile_intervals(problem, observations, result)
+        result.elapsed = time.perf_counter() - start
+    return result
+
+
+#: Levenberg-Marquardt evaluations of one profile re-fit (from a neighbouring
+#: profile point it converges in a few).
+_PROFILE_NFEV = 40
+
+
+class _RodProfiler:
+    """The rod's misfit re-fitted with one stiffness held: :class:`invoc.ioc.profile.Profiler`.
+
+    The other free stiffness (in its logarithm) and every placement's
+    costate are re-fitted by Levenberg-Marquardt at the result's noise
+    levels; the search range is the fit's, ratios within ``e^{+-5}``.
+    """
+
+    def __init__(self, problem, observations, result):
+        obs = as_observations(observations, kinds=(RodMarkers, RodObservation), method="eiv")
+        data = [_as_markers(o) for o in obs]
+        index = int(result.options["normalization_index"])
+        value = float(result.options["normalization_value"])
+        costates = result.extra.get("initial_costates")
+        if costates is None or len(costates) != len(data):
+            raise ValueError(f"observations: {len(data)} placements, but the result has "
+                             f"{0 if costates is None else len(costates)} costates; profile "
+                             "the observations the result was fitted on")
+        # A ranking-grade integration is exact enough here (200 sixth-order
+        # steps agree with 1000 to 1e-11) and five times cheaper.
+        rod_misfit = _Misfit(data, min(problem.steps, _SCORE_STEPS))
+        rod_misfit.sigma = (result.noise_levels["position"], result.noise_levels["orientation"])
+        self.chart = _LogChart(rod_misfit, index, value)
+        theta = np.concatenate([result.weights] + [np.asarray(a, float) for a in costates])
+        self.warm = self.chart.x(theta)
+        r = rod_misfit._eval(theta)[0]
+        self.s0 = float(r @ r)
+        if not np.isclose(np.mean(r ** 2), result.goodness_of_fit, rtol=1e-6, atol=1e-12):
+            raise ValueError(f"observations: the misfit at the result's solution is "
+                             f"{np.mean(r ** 2):.6g}, not the fit's {result.goodness_of_fit:.6g}; "
+                             "profile the observations the result was fitted on")
+        self.weights = np.asarray(result.weights, float).copy()
+        self.fixed = (index,)
+        self.names = tuple(problem.basis_names)
+        self.standard_errors = np.asarray(result.standard_errors, float)
+        self.limits = np.array([[value * np.exp(-_LOG_RATIO), value * np.exp(_LOG_RATIO)]] * 3)
+
+    def misfit(self, j, value, warm):
+        pos = int(np.flatnonzero(self.chart.cfree == j)[0])
+        held = float(np.log(value / self.chart.value))
+
+        def x_of(z):
+            return np.insert(z, pos, held)
+        try:
+            sol = least_squares(lambda z: self.chart.residuals(x_of(z)),
+                                np.delete(np.asarray(warm, float), pos),
+                                jac=lambda z: np.delete(self.chart.jacobian(x_of(z)), pos, axis=1),
+                                method="lm", x_scale="jac", xtol=1e-10, ftol=1e-10, gtol=1e-10,
+                                max_nfev=_PROFILE_NFEV)
+        except (ForwardSolveError, ValueError):
+            return np.inf, None
+        return 2.0 * float(sol.cost) - self.s0, x_of(sol.x)
+
+
+def eiv_profiler(problem, observations, result) -> _RodProfiler:
+    """The profiler of :func:`invoc.ioc.profile.profile_intervals` for a rod :func:`fit_eiv` result."""
+    return _RodProfiler(problem, observations, result)
 
 
 def design_standard_errors(c, costates, marker_s, frame_s, noise_levels: dict, *,

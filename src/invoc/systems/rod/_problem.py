@@ -27,6 +27,9 @@ class RodProblem:
         Magnus steps of the forward integrations.
     ioc_methods : dict
         ``method -> "module:function"``, read by :func:`invoc.fit`.
+    ioc_profilers : dict
+        ``method -> "module:function"`` building the profile re-fits of
+        :func:`invoc.ioc.profile_intervals`.
     """
 
     n_basis = 3
@@ -40,6 +43,7 @@ class RodProblem:
         "abbeel": "invoc.systems.rod._prior:fit_abbeel",
         "ratliff": "invoc.systems.rod._prior:fit_ratliff",
     }
+    ioc_profilers = {"eiv": "invoc.systems.rod._eiv:eiv_profiler"}
 
     def __init__(self, steps: int | None = None):
         from ._shape import DEFAULT_STEPS
