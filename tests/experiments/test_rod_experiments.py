@@ -77,7 +77,14 @@ def test_table_3_2_quick_ideal_cable_recovers_the_ideal_model(cable):
     for key in ("lab:eiv", "precision2:eiv"):
         r = df[df["key"] == key].iloc[0]
         assert np.isfinite(r["se1"]) and np.isfinite(r["se3"]) and r["se3"] > 0
+    # The precision unit's profile: quick mode profiles the bending stiffness
+    # only, locally (scan=0).
+    prof = df[df["key"] == "precision2:eiv"].iloc[0]
+    assert prof["status1"] == "not profiled"
+    assert prof["lower3"] < prof["c3"] < prof["upper3"] and prof["bounded3"] == "11"
+    assert prof["status3"] in ("determined", "poorly determined")
     md = open(os.path.join(out, "table-3.2.md")).read()
+    assert "Profile-likelihood intervals (95%)" in md and f"| {prof['c3']:.3f} | [" in md
     assert "| published, hardware | 0.77 | 0.4 | 0.3 |" in md and "(5.32e-01)" in md
     assert "| 12 | 0, 0.33, 0.67, 1 |" in md                     # the precision table's row
     # The design table: one placement, end frames, 6 markers; at the truth the standard

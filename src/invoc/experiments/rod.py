@@ -283,7 +283,10 @@ def table32_worker(unit: dict) -> dict:
     truth_obs = [rod.observation(t.truth.s, t.truth.R, t.truth.p, t.truth.u) for t in trials]
     _, te_truth, _ = _prediction_errors(r.weights, truth_obs)
     se = r.standard_errors if r.standard_errors is not None else np.full(3, np.nan)
-    return {"computation_s": elapsed, "cpu_time": cpu, "forward_problems": r.n_forward_solves,
+    profile = (_profile_columns(problem, [t.markers for t in trials], r, unit["quick"])
+               if unit["method"] == "eiv" and "precision_index" in unit else {})
+    return {**profile, "computation_s": elapsed, "cpu_time": cpu,
+            "forward_problems": r.n_forward_solves,
             "shooting_runs": r.extra.get("n_shooting_runs", 0), "feature_error": fe,
             "trajectory_error": te, "trajectory_error_truth": te_truth,
             "unstable_predictions": unstable, "success": bool(r.success),
@@ -291,6 +294,34 @@ def table32_worker(unit: dict) -> dict:
             "se1": float(se[0]), "se3": float(se[2]),
             "stiffness_error": float(np.linalg.norm(r.weights - CABLE_STIFFNESS)),
             "goodness_of_fit": r.goodness_of_fit}
+
+
+def _profile_columns(problem, markers, r, quick: bool) -> dict:
+    """Profile-likelihood intervals (95%) of a precision fit's c1 and c3, as table columns.
+
+    Quick mode: the bending stiffness only, up to its first crossings
+    (``scan=0``), a smoke test of the path; the torsion's profile on sparse
+    layouts reaches the stiff ends of the search range and costs a minute.
+    """
+    from ..ioc import profile_intervals
+    from ..systems.rod._cable import CABLE_STIFFNESS
+    cpu = time.process_time()
+    intervals = (profile_intervals(problem, markers, r, weights=[2], scan=0.0) if quick
+                 else profile_intervals(problem, markers, r))
+    row = {"profile_cpu_time": time.process_time() - cpu}
+    for j in (1, 3):
+        row.update({f"lower{j}": np.nan, f"upper{j}": np.nan, f"bounded{j}": "",
+                    f"status{j}": "not profiled"})
+    for p in intervals:
+        if p.status == "fixed":
+            continue
+        j = p.index + 1
+        row.update({f"lower{j}": p.lower, f"upper{j}": p.upper,
+                    f"bounded{j}": f"{int(p.lower_bounded)}{int(p.upper_bounded)}",
+                    f"status{j}": p.status, f"width_ratio{j}": p.width_ratio,
+                    f"covers{j}": bool(p.lower <= CABLE_STIFFNESS[p.index] <= p.upper),
+                    f"profile_fits{j}": int(len(p.points) - 1)})
+    return row
 
 
 def _caps_32(quick: bool) -> dict:
@@ -308,10 +339,12 @@ def table_3_2(out: str, *, trials: int = 2, systems=None, methods=None, jobs: in
     every method on the lab data (Tables 3.2 and 3.3; the prior methods
     capped as :func:`_caps_32` says, stated in the table), the residual and
     errors-in-variables methods in every ablation configuration, and the
-    errors-in-variables precision against markers and frames.  Quick mode:
-    one placement, the lab and ideal configurations with the residual and
-    errors-in-variables methods only, and the sparsest precision
-    configuration with interior frames (the prior methods on the rod are exercised by
+    errors-in-variables precision against markers and frames, with the
+    profile-likelihood intervals of the same fits.
+    Quick mode: one placement, the lab and ideal configurations with the
+    residual and errors-in-variables methods only, and the sparsest precision
+    configuration with interior frames, its profile for the bending
+    stiffness only (the prior methods on the rod are exercised by
     ``table-3.1 --quick``).
     """
     os.makedirs(out, exist_ok=True)
@@ -330,6 +363,9 @@ def table_3_2(out: str, *, trials: int = 2, systems=None, methods=None, jobs: in
     if "eiv" in methods:
         # Quick: the first layout with interior frames (the end-frame-only ones
         # send the fit down the zero-torsion valley, slow and uninformative).
+        # With their profile-likelihood intervals (each profile point a
+        # re-fit): the honest uncertainty where the standard error is not (the
+        # end-frame-only layouts' torsion).
         for i in ((2,) if quick else range(len(PRECISION))):
             units.append(unit(f"precision{i}", "eiv", precision_index=i, placements=1))
     if "eiv" in methods:
@@ -342,7 +378,7 @@ def table_3_2(out: str, *, trials: int = 2, systems=None, methods=None, jobs: in
     # placements and caps only: the stored configuration leaves the list of
     # methods out, so a run with more methods reuses a smaller one's units.
     config = {"placements": trials, "seed": seed, "quick": quick, "caps": _caps_32(quick),
-              "counts": _COUNTS}
+              "counts": _COUNTS, "precision": "with profile intervals"}
     with ResultStore(os.path.join(out, "results.sqlite")) as store:
         df = run_units("table-3.2", config, units, table32_worker, store=store, jobs=jobs,
                        progress=progress)
@@ -394,7 +430,7 @@ def _table32_markdown(df, methods, placements, quick=False):
             lines.append(f"| {cfg} | {m} | {cell(r, 1)} | {cell(r, 3)} | "
                          f"{r['stiffness_error']:.2e} | {r['trajectory_error_truth']:.2e} | "
                          f"{gof_s} |")
-    prec = ok[ok["config"].str.startswith("precision")]
+    prec = ok[ok["config"].str.startswith("precision") & (ok["method"] == "eiv")]
     if len(prec):
         lines += ["", "Precision the data buy (errors-in-variables, one placement, noise "
                   "only: no gravity): standard errors of the learned torsion and bending "
@@ -404,6 +440,37 @@ def _table32_markdown(df, methods, placements, quick=False):
             n, fs = PRECISION[int(r["precision_index"])]
             lines.append(f"| {n} | {', '.join(f'{v:.2g}' for v in fs)} | {cell(r, 1)} | "
                          f"{cell(r, 3)} |")
+    prof = prec[prec["status3"].fillna("not profiled") != "not profiled"] \
+        if "status3" in prec else prec.iloc[:0]
+    if len(prof):
+        lines += ["", "Profile-likelihood intervals (95%) of the same precision fits "
+                  "(`invoc.ioc.profile_intervals`: the misfit re-fitted with the stiffness "
+                  "held, within chi2_1(0.95) = 3.84 of the optimum; no linearization) beside "
+                  "the Gauss-Newton interval c -+ 1.96 s.e.; 'unbounded' where the profile "
+                  "stays inside up to the search bound c / c2 = e^+-5; the flag is the "
+                  "profile's (`determined` / `poorly determined`).", "",
+                  "| markers | frames at | c1 | profile c1 | GN c1 | c1 flag | c3 | profile c3 "
+                  "| GN c3 | c3 flag | CPU s |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        prof = prof.assign(cpu_time=prof["cpu_time"] + prof["profile_cpu_time"])
+
+        def interval(r, j):
+            if not r[f"bounded{j}"]:
+                return "-"
+            lo = f"{r[f'lower{j}']:.3g}" if r[f"bounded{j}"][0] == "1" else "unbounded"
+            hi = f"{r[f'upper{j}']:.3g}" if r[f"bounded{j}"][1] == "1" else "unbounded"
+            return f"[{lo}, {hi}]"
+
+        def gn(r, j):
+            c, se = r[f"c{j}"], r[f"se{j}"]
+            return f"[{c - 1.96 * se:.3g}, {c + 1.96 * se:.3g}]"
+        for _, r in prof.sort_values("config").iterrows():
+            n, fs = PRECISION[int(r["precision_index"])]
+            cells = []
+            for j in (1, 3):
+                cells += [f"{r[f'c{j}']:.3f}", interval(r, j), gn(r, j), r[f"status{j}"]]
+            lines.append(f"| {n} | {', '.join(f'{v:.2g}' for v in fs)} | "
+                         + " | ".join(cells) + f" | {r['cpu_time']:.0f} |")
     design = ok[ok["method"] == "design"]
     if len(design):
         lines += ["", "Precision a layout buys (no fit: the errors-in-variables standard errors "
