@@ -15,7 +15,7 @@ import pytest
 from _residual_cases import elastica_observation
 
 from invoc import Trajectory, solve_forward
-from invoc.ioc._residual_blocks import BlockEvaluator
+from invoc.ioc._residual_blocks import GROUP, BlockEvaluator
 from invoc.ioc._residual_direct import (_assemble_banded, reduce_direct, reference_tables)
 from invoc.systems import linear_quadratic, unicycle
 
@@ -146,16 +146,19 @@ def test_banded_assembly_matches_dense():
 
 @pytest.mark.parametrize("system", ["lqr", "unicycle"])
 @pytest.mark.parametrize("N", [1, 37, 2500])
-def test_blocks_match_problem_jacobians(system, N):
-    """Against ``problem.eval_jacobians`` (CasADi's own mapped call): LQR has a
-    constant Bbar (broadcast), the unicycle none; 2500 samples span two chunks."""
+@pytest.mark.parametrize("group", [1, GROUP, 64])
+def test_blocks_match_problem_jacobians(system, N, group):
+    """Against ``problem.eval_jacobians`` (CasADi's own mapped call, one sample
+    per lane): LQR has a constant Bbar (broadcast), the unicycle none; 2500
+    samples span two chunks; 1, 37 and 2500 samples leave the last lanes of a
+    group padded."""
     rng = np.random.default_rng(2)
     if system == "lqr":
         problem = linear_quadratic(rng.normal(size=(3, 3)), rng.normal(size=(3, 2)))
     else:
         problem = unicycle()
     n, m = problem.n_states, problem.n_inputs
-    ev = BlockEvaluator(problem)
+    ev = BlockEvaluator(problem, group=group)
     assert ev.constant == ((False, True) if system == "lqr" else (False, False))
     t = rng.uniform(0, 10, N)
     x, u = rng.normal(size=(N, n)), rng.normal(size=(N, m))
@@ -178,7 +181,18 @@ def test_blocks_match_problem_jacobians(system, N):
     np.testing.assert_array_equal(p1, phi[j])
     import pickle
     ev2 = pickle.loads(pickle.dumps(ev))
+    assert ev2.group == group
     np.testing.assert_array_equal(ev2(t, x, u)[0], abar)
+    # The outputs are fresh arrays: a later call does not overwrite them.
+    before = abar.copy()
+    ev(t + 1.0, x + 1.0, u + 1.0)
+    np.testing.assert_array_equal(abar, before)
+
+
+@pytest.mark.parametrize("group", [0, 3, 128, 2.5])
+def test_block_evaluator_rejects_bad_group(group):
+    with pytest.raises(ValueError, match="group"):
+        BlockEvaluator(unicycle(), group=group)
 
 
 def test_mesh_tables_cached_and_reused_exactly(unicycle_short):

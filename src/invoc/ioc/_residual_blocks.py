@@ -21,6 +21,15 @@ the evaluation, hence two Functions.  A block that does not depend on
 ``(t, x, u)`` at all (``Bbar`` of a linear system) is evaluated once and
 broadcast.
 
+Each lane of the mapped call evaluates :data:`GROUP` consecutive samples (the
+Function called on ``GROUP`` samples' symbols, its outputs concatenated), so
+the outputs lie in memory exactly as with one sample per lane: CasADi's
+serial map pays a fixed cost per lane (about 0.2 us, several times what a
+small system's Jacobians cost to evaluate), and grouping eight samples per
+lane halved the evaluation of the unicycle's and the 5x3 LQR's blocks on
+3000 samples (issue 16; ``benchmarks/bench_residual.py``).  The values are
+the same operations on the same numbers as one sample per lane.
+
 The evaluator pickles (it carries serialized CasADi Functions, not the
 problem's symbolic expressions), so that joblib worker processes can use it.
 """
@@ -41,6 +50,9 @@ __all__ = ["BlockEvaluator"]
 #: time proportional to N, so a few chunk sizes are built once and reused for
 #: any observation length (the last chunk is padded).
 CHUNK = 2048
+#: Samples per lane of the mapped call (a power of two: every chunk size is a
+#: multiple of it).
+GROUP = 8
 
 
 class BlockEvaluator:
@@ -50,9 +62,16 @@ class BlockEvaluator:
     ----------
     problem : OptimalControlProblem
         Only its compiled ``jacobians``, ``phi`` and ``f`` Functions are used.
+    group : int
+        Samples per lane of the mapped call (default :data:`GROUP`; 1 maps
+        the Function over the samples one by one).  A power of two up to 64.
     """
 
-    def __init__(self, problem: "OptimalControlProblem"):
+    def __init__(self, problem: "OptimalControlProblem", group: int = GROUP):
+        if (isinstance(group, bool) or not isinstance(group, (int, np.integer))
+                or not 1 <= group <= 64 or group & (group - 1)):
+            raise ValueError(f"group must be a power of two from 1 to 64, got {group!r}")
+        self.group = int(group)
         n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
         t = ca.SX.sym("t")
         x = ca.SX.sym("x", n)
@@ -84,12 +103,14 @@ class BlockEvaluator:
         self._constants = None
 
     def __getstate__(self):
-        return {"n": self.n, "m": self.m, "k": self.k, "time_invariant": self.time_invariant,
+        return {"n": self.n, "m": self.m, "k": self.k, "group": self.group,
+                "time_invariant": self.time_invariant,
                 "constant": self.constant,
                 "functions": {key: fn.serialize() for key, fn in self.functions.items()}}
 
     def __setstate__(self, state):
         self.n, self.m, self.k = state["n"], state["m"], state["k"]
+        self.group = state.get("group", GROUP)
         self.time_invariant = state["time_invariant"]
         self.constant = tuple(state["constant"])
         self.functions = {key: ca.Function.deserialize(s)
@@ -112,10 +133,31 @@ class BlockEvaluator:
         r = self.n + self.m
         return res[0].reshape(r, self.k), res[1].reshape(r, self.n), res[2], res[3]
 
+    def _grouped(self, fn: ca.Function) -> ca.Function:
+        """``fn`` on ``group`` samples at once: inputs ``t (g,)``, ``x (n, g)``,
+        ``u (m, g)``; each output the samples' outputs side by side, which in
+        CasADi's column-major memory is the samples' outputs one after the
+        other, as a map over single samples writes them."""
+        g = self.group
+        if g == 1:
+            return fn
+        t = ca.SX.sym("t", g)
+        x = ca.SX.sym("x", self.n, g)
+        u = ca.SX.sym("u", self.m, g)
+        outs = [fn(t[j], x[:, j], u[:, j]) for j in range(g)]
+        outs = [o if isinstance(o, (list, tuple)) else [o] for o in outs]
+        return ca.Function(f"{fn.name()}_x{g}", [t, x, u],
+                           [ca.horzcat(*[o[i] for o in outs]) for i in range(fn.n_out())])
+
     def _make_buffers(self, fn: ca.Function, size: int):
         # The buffers of one mapped call, allocated once: the Function reads
         # its inputs from and writes its outputs into these arrays.
-        fmap = fn if size == 1 else fn.map(size)
+        if size == 1:
+            fmap = fn
+        else:
+            lanes = size // self.group
+            fmap = self._grouped(fn)
+            fmap = fmap if lanes == 1 else fmap.map(lanes)
         buf, evaluate = fmap.buffer()
         args = [np.zeros(size), np.zeros(size * self.n), np.zeros(size * self.m)]
         res = [np.zeros(fmap.nnz_out(i)) for i in range(fmap.n_out())]
@@ -126,14 +168,17 @@ class BlockEvaluator:
         # The buffer object must outlive every evaluate() call.
         return _Call(buf, evaluate), args, res
 
-    def _chunk(self, hamiltonian: bool, N: int):
+    @staticmethod
+    def _chunk_size(N: int) -> int:
         # One full-size chunk, and power-of-two sizes for short observations
         # (so a 100-sample observation does not pay for 2048 lanes).
-        size = CHUNK if N >= CHUNK else max(64, 1 << (N - 1).bit_length())
+        return CHUNK if N >= CHUNK else max(64, 1 << (N - 1).bit_length())
+
+    def _buffers_for(self, hamiltonian: bool, size: int):
         key = (hamiltonian, size)
         if key not in self._buffers:
             self._buffers[key] = self._make_buffers(self.functions[hamiltonian], size)
-        return size, self._buffers[key]
+        return self._buffers[key]
 
     def _constant_blocks(self):
         if self._constants is None:
@@ -162,15 +207,23 @@ class BlockEvaluator:
         const_a, const_b = self.constant
         if const_a or const_b:
             ca_, cb_ = self._constant_blocks()
-        abar = np.broadcast_to(ca_, (N, r, k)) if const_a else np.empty((N, r, k))
-        bbar = np.broadcast_to(cb_, (N, r, n)) if const_b else np.empty((N, r, n))
-        targets = [(a, w) for a, w, const in ((abar, k, const_a), (bbar, n, const_b))
-                   if not const]
-        phi = np.empty((N, k)) if hamiltonian else None
-        f = np.empty((N, n)) if hamiltonian else None
+        # The chunks, the last one padded; the outputs are allocated padded
+        # to their total and the mapped call writes each chunk straight into
+        # place (no copy out of the buffers).
+        sizes, covered = [], 0
+        while covered < N:
+            sizes.append(self._chunk_size(N - covered))
+            covered += sizes[-1]
+        abar = np.broadcast_to(ca_, (N, r, k)) if const_a else np.empty((covered, r, k))
+        bbar = np.broadcast_to(cb_, (N, r, n)) if const_b else np.empty((covered, r, n))
+        outputs = [a for a, const in ((abar, const_a), (bbar, const_b)) if not const]
+        phi = f = None
+        if hamiltonian:
+            phi, f = np.empty((covered, k)), np.empty((covered, n))
+            outputs += [phi, f]
         start = 0
-        while start < N:
-            size, (evaluate, args, res) = self._chunk(hamiltonian, N - start)
+        for size in sizes:
+            evaluate, args, res = self._buffers_for(hamiltonian, size)
             stop = min(start + size, N)
             L = stop - start
             args[0][:L] = t[start:stop]
@@ -181,14 +234,17 @@ class BlockEvaluator:
                 args[0][L:] = t[stop - 1]
                 args[1][L * n:] = np.tile(x[stop - 1], size - L)
                 args[2][L * m:] = np.tile(u[stop - 1], size - L)
+            for i, a in enumerate(outputs):
+                evaluate.buf.set_res(i, memoryview(a[start:start + size].reshape(-1)))
             evaluate()
-            for i, (a, w) in enumerate(targets):
-                a[start:stop] = res[i][:L * r * w].reshape(L, r, w)
-            if hamiltonian:
-                j = len(targets)
-                phi[start:stop] = res[j][:L * k].reshape(L, k)
-                f[start:stop] = res[j + 1][:L * n].reshape(L, n)
-            start = stop
+            # Point the buffer back at its own arrays: it must never hold
+            # the address of an array that may be freed.
+            for i, a in enumerate(res):
+                evaluate.buf.set_res(i, memoryview(a))
+            start += size
+        abar, bbar = (a if const else a[:N] for a, const in ((abar, const_a), (bbar, const_b)))
+        if hamiltonian:
+            phi, f = phi[:N], f[:N]
         return abar, bbar, phi, f
 
 

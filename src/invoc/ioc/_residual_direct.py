@@ -478,27 +478,24 @@ def _costate_map(quad: _Quadrature, factor, A, At, b, G, n: int, k: int, refinem
 
     Returns ``nodes (n_nodes, n, k)`` and the weighted residual ``r (Ni, rows
     q, k)`` of the costate ``nodes @ e`` for each unit weight vector ``e``.
+    The iterations work on each interval's own node values ``(Ni, (d+1) n,
+    k)`` (the shared end nodes held twice, equal), which is what the
+    residual rows multiply; the global node array is assembled once at the
+    end.
     """
-    Ni, blk, idx = quad.Ni, (quad.d + 1) * n, quad.idx
-    nodes = -factor.solve(G)                                 # (n_nodes, n, k)
-
-    def residuals(cm):
-        # The weighted residual at every quadrature node for each unit weight
-        # vector (columns k), the costate being cm @ e.
-        local = cm.reshape(-1, n * k)[idx].reshape(Ni, blk, k)
-        r = np.matmul(A, local)
-        r += b
-        return r                                             # (Ni, q rows, k)
-
-    r = residuals(nodes)
+    local = factor.solve_local(G)
+    np.negative(local, out=local)
+    r = np.matmul(A, local)
+    r += b
     for _ in range(refinements):
         # Corrected semi-normal equations (Bjorck): the gradient of the
         # squared residual in P, from the residual itself rather than from
         # K and G, drives one correction solve with the same factor.  This
         # recovers the accuracy that forming K = A^T A loses.
-        nodes -= factor.solve(At @ r)
-        r = residuals(nodes)
-    return nodes, r
+        local -= factor.solve_local(At @ r)
+        r = np.matmul(A, local)
+        r += b
+    return factor.nodes(local), r
 
 
 def _check_finite(tq: np.ndarray, arr: np.ndarray, name: str) -> None:
@@ -609,8 +606,13 @@ class _CondensedCholesky:
             raise LinAlgError(f"pivot {pivots.min():.3e} of the costate block at node "
                               f"{j // n * d} is at rounding level")
 
-    def solve(self, Gb: np.ndarray) -> np.ndarray:
-        """``X (n_nodes, n, k)`` with ``K X = G``, ``G`` given per interval ``(Ni, blk, k)``."""
+    def solve_local(self, Gb: np.ndarray) -> np.ndarray:
+        """``X`` with ``K X = G`` as each interval's node values ``(Ni, blk, k)``.
+
+        ``G`` is given per interval ``(Ni, blk, k)``; the result is in the
+        blocks' local node order (first node, last node, interior nodes),
+        neighbours sharing their end node holding the same values.
+        """
         d, n, Ni = self.d, self.n, self.Ni
         k = Gb.shape[2]
         minus = None
@@ -628,14 +630,25 @@ class _CondensedCholesky:
             raise ValueError(f"dpbtrs failed with info={info}")
         if self.tail is not None:
             Xe[-n:][self.tail] = Xe[-n:].copy()
-        Xe = Xe.reshape(Ni + 1, n, k)
+        # Each interval's two end nodes: a view (consecutive in memory).
+        st = Xe.strides
+        pairs = np.lib.stride_tricks.as_strided(Xe, shape=(Ni, 2 * n, k),
+                                                strides=(n * st[0], st[0], st[1]))
+        if d == 1:
+            return pairs.copy()
+        out = np.empty((Ni, (d + 1) * n, k))
+        out[:, :2 * n] = pairs
+        np.matmul(self.Z, pairs, out=out[:, 2 * n:])
+        np.subtract(Y, out[:, 2 * n:], out=out[:, 2 * n:])
+        return out
+
+    def nodes(self, local: np.ndarray) -> np.ndarray:
+        """Node values ``(Ni d + 1, n, k)`` from the intervals' ``(Ni, blk, k)``."""
+        d, n, Ni = self.d, self.n, self.Ni
+        k = local.shape[2]
         out = np.empty((Ni * d + 1, n, k))
-        out[::d] = Xe
+        out[:-1:d] = local[:, :n].reshape(Ni, n, k)
+        out[-1] = local[-1, n:2 * n]
         if d > 1:
-            # Each interval's two end nodes, a view (consecutive in memory).
-            st = Xe.strides
-            pairs = np.lib.stride_tricks.as_strided(Xe, shape=(Ni, 2 * n, k),
-                                                    strides=(st[0], st[1], st[2]))
-            Y -= np.matmul(self.Z, pairs)
-            out[:-1].reshape(Ni, d, n, k)[:, 1:] = Y.reshape(Ni, d - 1, n, k)
+            out[:-1].reshape(Ni, d, n, k)[:, 1:] = local[:, 2 * n:].reshape(Ni, d - 1, n, k)
         return out
