@@ -221,11 +221,14 @@ def table_pooled(repeats, distinct, sizes):
 
 
 def table_breakdown(repeats):
+    from invoc.ioc._residual_blocks import BlockEvaluator
     from invoc.ioc._residual_direct import reduce_direct, reference_tables
     from invoc.ioc.residual import _evaluator
     print("\n3. One unicycle fit (1000 samples) against evaluating the Jacobians it needs")
     _, problem, obs, _ = single_cases()[1]
     ev = _evaluator(problem)
+    # The issue's baseline: one mapped CasADi call with one sample per lane.
+    ev_node = BlockEvaluator(problem, group=1)
     fit(problem, obs, method="residual")
     breaks = obs.t
     xi, _, _, _, _ = reference_tables(3, 3)
@@ -243,7 +246,9 @@ def table_breakdown(repeats):
                                     rng.uniform(obs.t0, obs.tf, len(obs) - 2)]))
         fresh.append(Trajectory(t, obs.state_at(t), obs.input_at(t)))
     cycle = iter(fresh * 10 ** 4)
-    cases = [lambda: ev(tq, xq, uq), lambda: ev(obs.t, obs.x, obs.u),
+    ev_node(tq, xq, uq)
+    cases = [lambda: ev_node(tq, xq, uq), lambda: ev(tq, xq, uq),
+             lambda: ev(obs.t, obs.x, obs.u),
              lambda: (obs.state_at(tq), obs.input_at(tq)),
              lambda: reduce_direct(ev, obs, breaks, 3, 3, True, None, refinements=0),
              lambda: reduce_direct(ev, obs, breaks, 3, 3, True, None),
@@ -260,27 +265,59 @@ def table_breakdown(repeats):
             for name, clock in (("wall", time.perf_counter), ("cpu", time.thread_time)):
                 rows[name].append([timed(fn, 5, clock)[0] for fn in cases])
     for name in ("wall", "cpu"):
-        jac, jac_s, interp, red0, red1, fit_nc, fit_full, fit_new = np.min(rows[name], axis=0)
-        _print_breakdown(name, tq.size, len(obs), jac, jac_s, interp, red0, red1, fit_nc,
-                         fit_full, fit_new)
+        jac, jac_g, jac_s, interp, red0, red1, fit_nc, fit_full, fit_new = np.min(rows[name],
+                                                                                   axis=0)
+        _print_breakdown(name, tq.size, len(obs), ev.group, jac, jac_g, jac_s, interp, red0,
+                         red1, fit_nc, fit_full, fit_new)
 
 
-def _print_breakdown(clock, nodes, samples, jac, jac_s, interp, red0, red1, fit_nc, fit_full,
-                     fit_new):
+def _print_breakdown(clock, nodes, samples, group, jac, jac_g, jac_s, interp, red0, red1,
+                     fit_nc, fit_full, fit_new):
     print(f"   [{clock} time, best of rounds]")
-    print(f"   Jacobians (Abar, Bbar) at the {nodes} quadrature nodes, one mapped CasADi "
-          f"call: {1e3 * jac:6.3f} ms   (baseline)")
-    print(f"   the same at the {samples} samples:                         "
-          f"{1e3 * jac_s:6.3f} ms")
-    print(f"   state and input interpolants at the nodes:              {1e3 * interp:6.3f} ms")
-    print(f"   reduction, no refinement:                               {1e3 * red0:6.3f} ms")
-    print(f"   reduction, one refinement (default):                    {1e3 * red1:6.3f} ms")
-    print(f"   whole fit, costates=False:                              {1e3 * fit_nc:6.3f} ms")
-    print(f"   whole fit (default, costates recovered):                {1e3 * fit_full:6.3f} ms")
-    print(f"   whole fit on new sample times (mesh tables built):      {1e3 * fit_new:6.3f} ms")
+    lines = [
+        (f"Jacobians at the {nodes} nodes, one mapped CasADi call, one node per lane "
+         "(baseline)", jac),
+        (f"the same, {group} nodes per lane (what the fit uses)", jac_g),
+        (f"the same at the {samples} samples, {group} per lane", jac_s),
+        ("state and input interpolants at the nodes", interp),
+        ("reduction, no refinement", red0),
+        ("reduction, one refinement (default)", red1),
+        ("whole fit, costates=False", fit_nc),
+        ("whole fit (default, costates recovered)", fit_full),
+        ("whole fit on new sample times (mesh tables built)", fit_new)]
+    for label, value in lines:
+        print(f"   {label:78} {1e3 * value:7.3f} ms")
     print(f"   ratio fit / Jacobians at the nodes: {fit_full / jac:.1f} "
           f"(costates=False {fit_nc / jac:.1f}; new sample times {fit_new / jac:.1f}; "
           "target <= 5)")
+    print(f"   against the {group}-per-lane evaluation: {fit_full / jac_g:.1f} "
+          f"(costates=False {fit_nc / jac_g:.1f}; new sample times {fit_new / jac_g:.1f})")
+
+
+def table_other_systems(repeats):
+    """Table 3's ratio on the LQR 5x3 and the elastica (the fit is general)."""
+    from invoc.ioc._residual_blocks import BlockEvaluator
+    from invoc.ioc._residual_direct import _quadrature
+    from invoc.ioc.residual import _evaluator
+    print("\n3b. The same ratio on the other systems (1000 samples; CPU time of the "
+          "thread, interleaved rounds, best of rounds)")
+    print(f"{'system':16} {'Jacobians, 1/lane':>18} {'8/lane':>8} {'fit':>8} "
+          f"{'fit/J(1)':>9} {'fit/J(8)':>9}")
+    for name, problem, obs, _ in single_cases():
+        ev = _evaluator(problem)
+        ev_node = BlockEvaluator(problem, group=1)
+        fit(problem, obs, method="residual")
+        quad = _quadrature(np.asarray(obs.t, float), 3, 3)
+        xq, uq = obs.state_at(quad.tq), obs.input_at(quad.tq)
+        ev_node(quad.tq, xq, uq)
+        cases = [lambda: ev_node(quad.tq, xq, uq), lambda: ev(quad.tq, xq, uq),
+                 lambda: fit(problem, obs, method="residual")]
+        with single_blas_thread():
+            best = np.min([[timed(fn, 5, time.thread_time)[0] for fn in cases]
+                           for _ in range(max(repeats, 5))], axis=0)
+        jac, jac_g, full = best
+        print(f"{name:16} {1e3 * jac:15.3f} ms {1e3 * jac_g:5.3f} ms {1e3 * full:5.2f} ms "
+              f"{full / jac:9.1f} {full / jac_g:9.1f}")
 
 
 def first_fit_fresh_process():
@@ -330,6 +367,7 @@ def main(argv=None):
     table_pooled(args.repeats, min(args.distinct, 100 if args.quick else args.distinct),
                  [1, 10, 100] if args.quick else [1, 10, 100, 1000])
     table_breakdown(args.repeats)
+    table_other_systems(args.repeats)
     first_fit_fresh_process()
     print(f"\nload average at the end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
