@@ -171,26 +171,31 @@ def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
 
     Block ``i`` (``Kb[i]``, shape ``(blk, blk)``) sits at rows and columns
     ``i * step .. i * step + blk - 1`` of a ``size x size`` matrix; the result
-    ``ab`` has ``ab[blk - 1 + r - c, c] = K[r, c]`` for ``r <= c``.
+    ``ab`` has ``ab[blk - 1 + r - c, c] = K[r, c]`` for ``r <= c``.  Blocks of
+    one parity never overlap (``2 step >= blk``), so ``ab`` is the sum of two
+    gathers, the even blocks' entries and the odd blocks' (index tables
+    cached per shape, a zero where a parity has no entry).
     """
     Ni, blk, _ = Kb.shape
+    even, odd = _banded_gather(Ni, blk, step, size)
+    flat = np.concatenate([Kb.reshape(-1), np.zeros(1)])
+    return np.add(flat[even], flat[odd])
+
+
+@lru_cache(maxsize=8)
+def _banded_gather(Ni: int, blk: int, step: int, size: int):
+    """Index tables of :func:`_assemble_banded`: for each parity, the entry of
+    ``Kb.ravel()`` (``Ni blk^2``: a zero appended) at each place of ``ab``."""
     u = blk - 1
-    # 2 step spare columns, so that every parity's blocks below are a
-    # reshaped slice of a row (each window 2 step long, the last one too).
-    ab = np.zeros((blk, size + 2 * step))
+    r, c = np.triu_indices(blk)
+    out = []
     for parity in (0, 1):
-        cnt = len(range(parity, Ni, 2))
-        if cnt == 0:
-            continue
-        sub = Kb[parity::2]
-        for delta in range(blk):
-            # Diagonal ``delta`` of each block goes to row u - delta, columns
-            # i*step + delta ...; blocks of one parity never overlap
-            # (2 * step >= blk), so one view adds each entry once.
-            start = parity * step + delta
-            view = ab[u - delta, start:start + 2 * step * cnt].reshape(cnt, 2 * step)
-            view[:, :blk - delta] += np.diagonal(sub, offset=delta, axis1=1, axis2=2)
-    return ab[:, :size]
+        idx = np.full((blk, size), Ni * blk * blk, dtype=np.intp)
+        i = np.arange(parity, Ni, 2)[:, None]
+        idx[u + r - c, i * step + c] = i * blk * blk + r * blk + c
+        idx.setflags(write=False)
+        out.append(idx)
+    return tuple(out)
 
 
 def _permute_tail(ab: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -461,9 +466,13 @@ def _residual_rows(quad: _Quadrature, abar, bbar, phi, f, n: int, m: int, k: int
         Lrep.setflags(write=False)
         quad.tables[("Lrep", rows)] = Lrep
     At = np.multiply(BT.reshape(Ni, 1, n, q * rows), Lrep)  # (Ni, d+1, n, q rows)
-    At5 = At.reshape(Ni, d1, n, q, rows)
-    for y in range(n):   # p-dot enters row y (the costate equation) of component y only
-        At5[:, :, y, :, y] += quad.sdT
+    # p-dot enters row y (the costate equation) of component y only: the
+    # entries (a, y, j, r = y) of A^T, a strided view of its diagonal in
+    # (y, r), take sqrt(w_j) D_a(xi_j) / h_i in one pass.
+    st = At.strides                                           # last: one entry
+    diag = np.lib.stride_tricks.as_strided(At, shape=(Ni, d1, n, q),
+                                           strides=(st[0], st[1], st[2] + st[3], rows * st[3]))
+    diag += quad.sdT[:, :, None, :]
     At = At.reshape(Ni, blk, q * rows)
     A = np.ascontiguousarray(At.transpose(0, 2, 1))
     b = np.empty((Ni, q, rows, k))
