@@ -135,9 +135,11 @@ def test_projection_variant(walk):
     margins = res.extra["margins"]
     assert np.all(np.diff(margins) <= 1e-12)
     assert evaluate(problem, res.weights, observations[2])["feature_error"] < 1e-2
-    # The first projection-method weights are mu^(0) - mu*, clipped at 0, unit norm.
+    # The first projection-method weights are mu^(0) - mu*, clipped at 0 and
+    # at the weight floor (1e-2 of the largest weight), unit norm.
     mu_star = res.extra["observed_feature_vector"]
     w1 = np.maximum(res.extra["feature_vectors"][0] - mu_star, 0)
+    w1 = np.maximum(w1, 1e-2 * w1.max())
     np.testing.assert_allclose(res.history[1]["weights"], w1 / np.linalg.norm(w1),
                                rtol=1e-12)
 
@@ -196,12 +198,16 @@ def test_seed_reproducible_and_bad_input(walk):
     b = fit_abbeel(problem, obs, seed=0, max_iterations=2)
     np.testing.assert_array_equal(a.extra["candidate_weights"], b.extra["candidate_weights"])
     assert not a.success and a.n_iterations == 2
-    # Seed 3 draws a first candidate with a nearly free input whose collocation
-    # solve IPOPT reports as converged although its states drift from the
-    # dynamics by 86% of their size (also on twice the intervals): a failed
-    # forward solve, reported, where it used to be used silently.
-    c = fit_abbeel(problem, obs, seed=3, max_iterations=2)
+    # Without the weight floor, seed 3 draws a first candidate with a nearly
+    # free input whose collocation solve IPOPT reports as converged although
+    # its states drift from the dynamics by 86% of their size (also on twice
+    # the intervals): a failed forward solve, reported, where it used to be
+    # used silently.  The default floor keeps that input's weight at 1e-2 of
+    # the largest, and the solve succeeds.
+    c = fit_abbeel(problem, obs, seed=3, max_iterations=2, weight_floor=0.0)
     assert not c.success and "dynamics defect" in c.message
+    d = fit_abbeel(problem, obs, seed=3, max_iterations=2)
+    assert d.n_failed_forward_solves == 0 and d.message == "reached max_iterations=2"
     with pytest.raises(ValueError, match="variant"):
         fit_abbeel(problem, obs, variant="mixture")
     with pytest.raises(ValueError, match="initial_weights must be nonnegative"):

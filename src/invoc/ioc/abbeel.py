@@ -22,6 +22,11 @@ Deviations from the original, all forced by the setting:
 * ``c >= 0`` (option ``nonnegative``, default True): without it the max
   margin direction generally has negative components, which make the
   forward problem with a nonnegative basis (``x_i^2``, ``u_j^2``) unbounded.
+* No weight below ``weight_floor`` (default 1e-2) times the largest, with
+  ``c >= 0``: the cone program's optimum sits on a face of the cone, often
+  with a zero weight on an input's ``u_j^2``; that forward problem has no
+  minimizer (the optimal input is an impulse), so its solve fails and the
+  method could not go on.
 * Several observations: the observed feature vectors are averaged, and so
   are the forward feature vectors of each candidate over the observations'
   boundary conditions, as the original does for feature expectations.
@@ -58,16 +63,22 @@ __all__ = ["fit_abbeel"]
 
 VARIANTS = ("max_margin", "projection")
 
+#: Default ``weight_floor`` of :func:`fit_abbeel` with ``nonnegative=True``.
+WEIGHT_FLOOR = 1e-2
+
 
 def max_margin(mu_star: np.ndarray, mus: np.ndarray, nonnegative: bool,
-                solver_options: dict) -> tuple[np.ndarray, float, str]:
+               solver_options: dict, weight_floor: float = 0.0
+               ) -> tuple[np.ndarray, float, str]:
     """Solve the max-margin problem (2.6) for the candidates' feature vectors so far.
 
     ``mu_star: (k,)`` the observed feature vector, ``mus: (J, k)`` the
     candidates'; ``solver_options`` go to ``cvxpy.Problem.solve`` (default
-    Clarabel).  Returns the weights ``(k,)`` (unit norm, clipped to ``c >= 0``
-    with ``nonnegative``), the margin and the solver status; NaN weights and
-    margin when the cone program fails.
+    Clarabel); with ``nonnegative``, ``weight_floor`` adds
+    ``min c >= weight_floor * max c``.  Returns the weights ``(k,)`` (unit
+    norm, clipped to ``c >= 0`` and the floor with ``nonnegative``), the
+    margin and the solver status; NaN weights and margin when the cone
+    program fails.
     """
     import cvxpy as cp
 
@@ -77,6 +88,10 @@ def max_margin(mu_star: np.ndarray, mus: np.ndarray, nonnegative: bool,
     cons = [(mus - mu_star[None, :]) @ c >= m, cp.norm(c, 2) <= 1]
     if nonnegative:
         cons.append(c >= 0)
+        if weight_floor > 0:
+            # min c >= floor * max c, linear through the bound t on the largest weight.
+            t = cp.Variable()
+            cons += [c <= t, c >= weight_floor * t]
     prob = cp.Problem(cp.Maximize(m), cons)
     opts = {"solver": cp.CLARABEL}
     opts.update(solver_options)
@@ -94,7 +109,7 @@ def max_margin(mu_star: np.ndarray, mus: np.ndarray, nonnegative: bool,
     if nonnegative:
         # Interior-point solutions sit a hair inside the cone; a weight of
         # -1e-10 must not reach the forward problem.
-        cv = np.maximum(cv, 0.0)
+        cv = np.maximum(cv, weight_floor * np.max(cv))
     # With a positive margin the optimum lies on ||c|| = 1; the solver stops
     # a hair inside, and the forward problem only sees the direction.
     norm = np.linalg.norm(cv)
@@ -107,6 +122,7 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
                variant: str = "max_margin", initial_weights=None, seed=0,
                tol: float = 1e-4, relative_margin: bool = True,
                max_iterations: int = 100, nonnegative: bool = True,
+               weight_floor: float | None = None,
                forward_warm_start: str = "observation",
                forward_stall_iterations: "int | str | None" = "adaptive",
                forward_options: dict | None = None,
@@ -138,6 +154,22 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
         Cap on iterations (cone programs).  Default 100.
     nonnegative : bool
         Constrain ``c >= 0`` (default True; see the module notes).
+    weight_floor : float, optional
+        With ``nonnegative``, also constrain every weight to at least
+        ``weight_floor`` times the largest (``min c >= weight_floor * max c``,
+        linear constraints in (2.6)); in ``[0, 1)``.  Default 1e-2 with
+        ``nonnegative``, 0 without (a floor needs ``nonnegative=True``).
+        Why: without a floor the cone program's weights often put zero weight
+        on an input, whose forward problem then has no minimizer (measured on
+        random 5x3 LQR trials of Table 2.1: the collocation solution's
+        ``integral u_j^2`` grew with the mesh, 1.9e3, 5.8e3, 1.7e4 on 30, 90,
+        270 intervals, and the forward solve failed the dynamics check on the
+        10-interval mesh, which stopped the method after 3 forward solves in
+        33 of 50 trials); with a floor of 1e-3 it still stopped on trial 4 of
+        trials 1, 2, 4, with 3e-3 and 1e-2 on none of trials 0, 1, 4
+        (docs/measured-choices.md).  It costs
+        at most ``weight_floor**2`` per weight in parameter error where a
+        true weight is below the floor.
     forward_warm_start : {"observation", "previous", "none"}
         Initial guess of each forward solve: the observation itself
         (default), the last successful solution for the same observation,
@@ -209,6 +241,7 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
     args = _check_arguments(problem, variant, tol, margin_tol, forward_warm_start, warm_start,
                             normalization_index, max_iterations, normalization, solver_options)
     args.forward_stall_iterations = check_stall(forward_stall_iterations)
+    args.weight_floor = _check_floor(weight_floor, nonnegative)
     c0 = initial_guess(problem, initial_weights, seed, positive=False)
     c0 = c0 / np.linalg.norm(c0)
     search = _Search.start(problem, obs, fwd, c0, args, relative_margin)
@@ -233,6 +266,21 @@ class _Arguments:
     normalization: str
     solver_options: dict
     forward_stall_iterations: "int | str | None" = "adaptive"
+    weight_floor: float = 0.0
+
+
+def _check_floor(weight_floor, nonnegative: bool) -> float:
+    """The floor applied: the default with ``nonnegative``, none without."""
+    if weight_floor is None:
+        return WEIGHT_FLOOR if nonnegative else 0.0
+    weight_floor = check_positive(weight_floor, "weight_floor", allow_zero=True)
+    if weight_floor > 0 and not nonnegative:
+        raise ValueError("weight_floor bounds the weights away from zero from above c >= 0; "
+                         "it needs nonnegative=True")
+    if weight_floor >= 1:
+        raise ValueError(f"weight_floor must be below 1 (a fraction of the largest weight), "
+                         f"got {weight_floor}")
+    return float(weight_floor)
 
 
 def _check_arguments(problem, variant, tol, margin_tol, forward_warm_start, warm_start,
@@ -310,7 +358,7 @@ def _iterate(search: _Search, args: _Arguments, nonnegative: bool) -> None:
         search.iteration = iteration
         if args.variant == "max_margin":
             c, margin, status = max_margin(mu_star, np.asarray(search.mus), nonnegative,
-                                            args.solver_options)
+                                           args.solver_options, args.weight_floor)
             if not np.isfinite(margin):
                 search.message = f"the max-margin cone program failed: status {status!r}"
                 search.history.append({"iteration": iteration, "weights": c,
@@ -322,6 +370,8 @@ def _iterate(search: _Search, args: _Arguments, nonnegative: bool) -> None:
             c = search.mu_bar - mu_star
             if nonnegative:
                 c = np.maximum(c, 0.0)
+                if np.any(c > 0):
+                    c = np.maximum(c, args.weight_floor * np.max(c))
             norm = np.linalg.norm(c)
             c = c / norm if norm > 0 else c
         search.margins.append(margin)
@@ -376,6 +426,7 @@ def _build_result(problem, search: _Search, args: _Arguments, start, c0, seed,
                  if not isinstance(seed, np.random.Generator) else "Generator",
                  "tol": args.tol, "relative_margin": relative_margin,
                  "max_iterations": args.max_iterations, "nonnegative": nonnegative,
+                 "weight_floor": args.weight_floor,
                  "forward_warm_start": args.forward_warm_start,
                  "forward_stall_iterations": args.forward_stall_iterations,
                  "forward_options": fwd,
