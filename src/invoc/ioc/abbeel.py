@@ -165,9 +165,9 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
         ``integral u_j^2`` grew with the mesh, 1.9e3, 5.8e3, 1.7e4 on 30, 90,
         270 intervals, and the forward solve failed the dynamics check on the
         10-interval mesh, which stopped the method after 3 forward solves in
-        33 of 50 trials); with a floor of 1e-3 it still stopped on trial 4 of
-        trials 1, 2, 4, with 3e-3 and 1e-2 on none of trials 0, 1, 4
-        (docs/measured-choices.md).  It costs
+        33 of 50 trials); with a floor of 1e-3 it still stopped on one of
+        three such trials, with 3e-3 and 1e-2 on none of four, 1e-2 with
+        the smaller parameter errors (docs/measured-choices.md).  It costs
         at most ``weight_floor**2`` per weight in parameter error where a
         true weight is below the floor.
     forward_warm_start : {"observation", "previous", "none"}
