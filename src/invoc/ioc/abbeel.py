@@ -159,17 +159,13 @@ def fit_abbeel(problem: "OptimalControlProblem", observations, *,
         ``weight_floor`` times the largest (``min c >= weight_floor * max c``,
         linear constraints in (2.6)); in ``[0, 1)``.  Default 1e-2 with
         ``nonnegative``, 0 without (a floor needs ``nonnegative=True``).
-        Why: without a floor the cone program's weights often put zero weight
-        on an input, whose forward problem then has no minimizer (measured on
-        random 5x3 LQR trials of Table 2.1: the collocation solution's
-        ``integral u_j^2`` grew with the mesh, 1.9e3, 5.8e3, 1.7e4 on 30, 90,
-        270 intervals, and the forward solve failed the dynamics check on the
-        10-interval mesh, which stopped the method after 3 forward solves in
-        33 of 50 trials); with a floor of 1e-3 it still stopped on one of
-        three such trials, with 3e-3 and 1e-2 on none of four, 1e-2 with
-        the smaller parameter errors (docs/measured-choices.md).  It costs
-        at most ``weight_floor**2`` per weight in parameter error where a
-        true weight is below the floor.
+        Without a floor the cone program's weights can put zero weight on an
+        input, whose forward problem then has no minimizer (the optimal input
+        is an impulse: its ``integral u_j^2`` grows with the mesh), so that
+        solve fails and the method stops; 1e-2 was chosen by measurement
+        (``docs/measured-choices.md``).  Where a true weight is below the
+        floor it costs at most ``weight_floor**2`` per weight in parameter
+        error.
     forward_warm_start : {"observation", "previous", "none"}
         Initial guess of each forward solve: the observation itself
         (default), the last successful solution for the same observation,
