@@ -171,26 +171,31 @@ def _assemble_banded(Kb: np.ndarray, step: int, size: int) -> np.ndarray:
 
     Block ``i`` (``Kb[i]``, shape ``(blk, blk)``) sits at rows and columns
     ``i * step .. i * step + blk - 1`` of a ``size x size`` matrix; the result
-    ``ab`` has ``ab[blk - 1 + r - c, c] = K[r, c]`` for ``r <= c``.
+    ``ab`` has ``ab[blk - 1 + r - c, c] = K[r, c]`` for ``r <= c``.  Blocks of
+    one parity never overlap (``2 step >= blk``), so ``ab`` is the sum of two
+    gathers, the even blocks' entries and the odd blocks' (index tables
+    cached per shape, a zero where a parity has no entry).
     """
     Ni, blk, _ = Kb.shape
+    even, odd = _banded_gather(Ni, blk, step, size)
+    flat = np.concatenate([Kb.reshape(-1), np.zeros(1)])
+    return np.add(flat[even], flat[odd])
+
+
+@lru_cache(maxsize=8)
+def _banded_gather(Ni: int, blk: int, step: int, size: int):
+    """Index tables of :func:`_assemble_banded`: for each parity, the entry of
+    ``Kb.ravel()`` (``Ni blk^2``: a zero appended) at each place of ``ab``."""
     u = blk - 1
-    # 2 step spare columns, so that every parity's blocks below are a
-    # reshaped slice of a row (each window 2 step long, the last one too).
-    ab = np.zeros((blk, size + 2 * step))
+    r, c = np.triu_indices(blk)
+    out = []
     for parity in (0, 1):
-        cnt = len(range(parity, Ni, 2))
-        if cnt == 0:
-            continue
-        sub = Kb[parity::2]
-        for delta in range(blk):
-            # Diagonal ``delta`` of each block goes to row u - delta, columns
-            # i*step + delta ...; blocks of one parity never overlap
-            # (2 * step >= blk), so one view adds each entry once.
-            start = parity * step + delta
-            view = ab[u - delta, start:start + 2 * step * cnt].reshape(cnt, 2 * step)
-            view[:, :blk - delta] += np.diagonal(sub, offset=delta, axis1=1, axis2=2)
-    return ab[:, :size]
+        idx = np.full((blk, size), Ni * blk * blk, dtype=np.intp)
+        i = np.arange(parity, Ni, 2)[:, None]
+        idx[u + r - c, i * step + c] = i * blk * blk + r * blk + c
+        idx.setflags(write=False)
+        out.append(idx)
+    return tuple(out)
 
 
 def _permute_tail(ab: np.ndarray, local: np.ndarray) -> np.ndarray:
@@ -461,9 +466,13 @@ def _residual_rows(quad: _Quadrature, abar, bbar, phi, f, n: int, m: int, k: int
         Lrep.setflags(write=False)
         quad.tables[("Lrep", rows)] = Lrep
     At = np.multiply(BT.reshape(Ni, 1, n, q * rows), Lrep)  # (Ni, d+1, n, q rows)
-    At5 = At.reshape(Ni, d1, n, q, rows)
-    for y in range(n):   # p-dot enters row y (the costate equation) of component y only
-        At5[:, :, y, :, y] += quad.sdT
+    # p-dot enters row y (the costate equation) of component y only: the
+    # entries (a, y, j, r = y) of A^T, a strided view of its diagonal in
+    # (y, r), take sqrt(w_j) D_a(xi_j) / h_i in one pass.
+    st = At.strides                                           # last: one entry
+    diag = np.lib.stride_tricks.as_strided(At, shape=(Ni, d1, n, q),
+                                           strides=(st[0], st[1], st[2] + st[3], rows * st[3]))
+    diag += quad.sdT[:, :, None, :]
     At = At.reshape(Ni, blk, q * rows)
     A = np.ascontiguousarray(At.transpose(0, 2, 1))
     b = np.empty((Ni, q, rows, k))
@@ -478,27 +487,24 @@ def _costate_map(quad: _Quadrature, factor, A, At, b, G, n: int, k: int, refinem
 
     Returns ``nodes (n_nodes, n, k)`` and the weighted residual ``r (Ni, rows
     q, k)`` of the costate ``nodes @ e`` for each unit weight vector ``e``.
+    The iterations work on each interval's own node values ``(Ni, (d+1) n,
+    k)`` (the shared end nodes held twice, equal), which is what the
+    residual rows multiply; the global node array is assembled once at the
+    end.
     """
-    Ni, blk, idx = quad.Ni, (quad.d + 1) * n, quad.idx
-    nodes = -factor.solve(G)                                 # (n_nodes, n, k)
-
-    def residuals(cm):
-        # The weighted residual at every quadrature node for each unit weight
-        # vector (columns k), the costate being cm @ e.
-        local = cm.reshape(-1, n * k)[idx].reshape(Ni, blk, k)
-        r = np.matmul(A, local)
-        r += b
-        return r                                             # (Ni, q rows, k)
-
-    r = residuals(nodes)
+    local = factor.solve_local(G)
+    np.negative(local, out=local)
+    r = np.matmul(A, local)
+    r += b
     for _ in range(refinements):
         # Corrected semi-normal equations (Bjorck): the gradient of the
         # squared residual in P, from the residual itself rather than from
         # K and G, drives one correction solve with the same factor.  This
         # recovers the accuracy that forming K = A^T A loses.
-        nodes -= factor.solve(At @ r)
-        r = residuals(nodes)
-    return nodes, r
+        local -= factor.solve_local(At @ r)
+        r = np.matmul(A, local)
+        r += b
+    return factor.nodes(local), r
 
 
 def _check_finite(tq: np.ndarray, arr: np.ndarray, name: str) -> None:
@@ -609,8 +615,13 @@ class _CondensedCholesky:
             raise LinAlgError(f"pivot {pivots.min():.3e} of the costate block at node "
                               f"{j // n * d} is at rounding level")
 
-    def solve(self, Gb: np.ndarray) -> np.ndarray:
-        """``X (n_nodes, n, k)`` with ``K X = G``, ``G`` given per interval ``(Ni, blk, k)``."""
+    def solve_local(self, Gb: np.ndarray) -> np.ndarray:
+        """``X`` with ``K X = G`` as each interval's node values ``(Ni, blk, k)``.
+
+        ``G`` is given per interval ``(Ni, blk, k)``; the result is in the
+        blocks' local node order (first node, last node, interior nodes),
+        neighbours sharing their end node holding the same values.
+        """
         d, n, Ni = self.d, self.n, self.Ni
         k = Gb.shape[2]
         minus = None
@@ -628,14 +639,25 @@ class _CondensedCholesky:
             raise ValueError(f"dpbtrs failed with info={info}")
         if self.tail is not None:
             Xe[-n:][self.tail] = Xe[-n:].copy()
-        Xe = Xe.reshape(Ni + 1, n, k)
+        # Each interval's two end nodes: a view (consecutive in memory).
+        st = Xe.strides
+        pairs = np.lib.stride_tricks.as_strided(Xe, shape=(Ni, 2 * n, k),
+                                                strides=(n * st[0], st[0], st[1]))
+        if d == 1:
+            return pairs.copy()
+        out = np.empty((Ni, (d + 1) * n, k))
+        out[:, :2 * n] = pairs
+        np.matmul(self.Z, pairs, out=out[:, 2 * n:])
+        np.subtract(Y, out[:, 2 * n:], out=out[:, 2 * n:])
+        return out
+
+    def nodes(self, local: np.ndarray) -> np.ndarray:
+        """Node values ``(Ni d + 1, n, k)`` from the intervals' ``(Ni, blk, k)``."""
+        d, n, Ni = self.d, self.n, self.Ni
+        k = local.shape[2]
         out = np.empty((Ni * d + 1, n, k))
-        out[::d] = Xe
+        out[:-1:d] = local[:, :n].reshape(Ni, n, k)
+        out[-1] = local[-1, n:2 * n]
         if d > 1:
-            # Each interval's two end nodes, a view (consecutive in memory).
-            st = Xe.strides
-            pairs = np.lib.stride_tricks.as_strided(Xe, shape=(Ni, 2 * n, k),
-                                                    strides=(st[0], st[1], st[2]))
-            Y -= np.matmul(self.Z, pairs)
-            out[:-1].reshape(Ni, d, n, k)[:, 1:] = Y.reshape(Ni, d - 1, n, k)
+            out[:-1].reshape(Ni, d, n, k)[:, 1:] = local[:, 2 * n:].reshape(Ni, d - 1, n, k)
         return out
