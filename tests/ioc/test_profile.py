@@ -77,7 +77,8 @@ def test_second_minimum_joins_the_interval_and_is_flagged(monkeypatch):
     upper = 10.0 + 3.0 * np.sqrt(Q95 - 2.0)
     assert p.upper == pytest.approx(upper, rel=0.05) and p.upper_bounded
     assert p.lower == pytest.approx(2.0 - Z95 * 0.3, rel=1e-6)
-    assert p.status == "poorly determined" and "another part" in p.message
+    assert p.status == "poorly determined" and "another part on the upper side" in p.message
+    assert "lower side" not in p.message
     # Stopping at the first crossing gives the local interval only.
     (local,) = _intervals(monkeypatch, fake, weights=[1], scan=0.0)
     assert local.upper == pytest.approx(2.0 + Z95 * 0.3, rel=1e-6)

@@ -407,6 +407,7 @@ class _Search:
             return est, False, f"the estimate is at the {side} search limit {limit:.6g}"
         inside, outside = (ue, 0.0, self.prof.warm), None
         warm, h, at_limit = self.prof.warm, h0, False
+        gaps_before = len(self.gaps)
         for _ in range(max_fits):
             u = ue + direction * h
             at_limit = direction * (u - ul) >= 0
@@ -428,7 +429,7 @@ class _Search:
                 break
             h *= 4.0
         gap = ""
-        if self.gaps:
+        if len(self.gaps) > gaps_before:     # found on this side
             lo, hi = self.gaps[-1]
             gap = (f"; the confidence set has another part on the {side} side (inside again "
                    f"at {hi:.6g} beyond {lo:.6g}: several minima along this weight), the "
