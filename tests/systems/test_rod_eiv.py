@@ -17,6 +17,12 @@ C = np.array([0.77, 1.0, 1.0])
 A = np.array([0.5, -2.0, 3.0, -1.0, 4.0, -2.0])
 
 
+#: 200 sixth-order Magnus steps agree with 1000 to 1e-11, far below the
+#: noise of these fits, at a fifth of the cost.
+FAST = rod.problem(steps=200)
+NOISE = {"position": 1e-3, "orientation": 1e-2}
+
+
 def _markers(n, frame_s, sigma_p=0.0, sigma_R=0.0, seed=0):
     rng = np.random.default_rng(seed)
     ms = np.linspace(1.0 / n, 1.0, n)
@@ -30,16 +36,10 @@ def _markers(n, frame_s, sigma_p=0.0, sigma_R=0.0, seed=0):
 
 def test_eiv_on_exact_sparse_markers_recovers_stiffnesses():
     m = _markers(10, (0.0, 0.5, 1.0))
-    r = invoc.fit(rod.problem(), m, method="eiv", normalization_index=1)
+    r = invoc.fit(FAST, m, method="eiv", normalization_index=1)
     np.testing.assert_allclose(r.weights, C, atol=1e-6)
     np.testing.assert_allclose(r.extra["initial_costates"][0], A, atol=1e-5)
     assert r.standard_errors[1] == 0.0
-
-
-#: 200 sixth-order Magnus steps agree with 1000 to 1e-11, far below the
-#: noise of these fits, at a fifth of the cost.
-FAST = rod.problem(steps=200)
-NOISE = {"position": 1e-3, "orientation": 1e-2}
 
 
 def test_standard_errors_say_when_the_data_determine_a_stiffness_poorly():
@@ -124,14 +124,16 @@ def test_design_standard_errors_are_the_fits_at_the_truth():
     design_standard_errors = rod.design_standard_errors
     noise = {"position": 1e-3, "orientation": 1e-2}
     ms, fs = np.linspace(0.1, 1.0, 10), np.array([0.0, 0.5, 1.0])
-    se = design_standard_errors(C, [A], ms, fs, noise)
+    se = design_standard_errors(C, [A], ms, fs, noise, steps=FAST.steps)
     # A fit of exact markers converges to the truth, where its covariance is the design's.
-    fit = invoc.fit(rod.problem(), _markers(10, fs), method="eiv", noise_levels=noise)
+    fit = invoc.fit(FAST, _markers(10, fs), method="eiv", noise_levels=noise)
     np.testing.assert_allclose(fit.standard_errors, se, rtol=1e-5)
     # Linear in the noise; more markers and frames can only shrink it.
-    se2 = design_standard_errors(C, [A], ms, fs, {k: 2 * v for k, v in noise.items()})
+    se2 = design_standard_errors(C, [A], ms, fs, {k: 2 * v for k, v in noise.items()},
+                                 steps=FAST.steps)
     np.testing.assert_allclose(se2, 2 * se, rtol=1e-10)
-    rich = design_standard_errors(C, [A], np.linspace(0.05, 1.0, 20), np.linspace(0, 1, 5), noise)
+    rich = design_standard_errors(C, [A], np.linspace(0.05, 1.0, 20), np.linspace(0, 1, 5), noise,
+                                  steps=FAST.steps)
     assert np.all(rich[[0, 2]] < se[[0, 2]]) and se[1] == 0.0
 
 
