@@ -13,9 +13,12 @@ Prints four tables:
    the speed-up with it);
 3. one unicycle fit against the baseline of one vectorized evaluation of the
    Jacobians it needs (``Abar``, ``Bbar`` at its 2997 quadrature nodes, one
-   mapped CasADi call through the buffer interface), measured in interleaved
-   rounds in wall time and in this thread's CPU time, and the ratio (target,
-   issue 16: <= 5);
+   mapped CasADi call through the buffer interface, one node per lane: the
+   issue's baseline), and against the same evaluation with eight nodes per
+   lane (what the fit itself uses since the fourth session), measured in
+   interleaved rounds in wall time and in this thread's CPU time, and the
+   ratios (target, issue 16: <= 5); 3b. the same ratios on the LQR 5x3 and
+   the elastica;
 4. import and first fit in a fresh interpreter (target < 100 ms for the fit,
    its CasADi Functions built inside it).
 
@@ -85,6 +88,48 @@ longer inner dimension cost more than the addition it saved).  No stage is
 more than a quarter of the fit and most are NumPy's per-call cost on arrays
 whose last axes have 3 to 16 entries: the 5x target needs a compiled
 per-interval kernel (see docs/residual.md).
+
+Fourth session (issue 16, 2026-12-15; CPU time of one thread, the code
+before and after interleaved in one process through the machine's lock,
+load average 2.2-3.0 on 2 cores).  Profiled again (py-spy, cProfile and
+per-stage timers): a mapped CasADi call pays about 0.2 us per lane, several
+times what the unicycle's Jacobians cost, so the evaluator now runs eight
+nodes per lane and writes its outputs in place: the Jacobians at the 2997
+nodes take 0.43 instead of 0.86 ms (LQR 5x3 0.73 instead of 1.06, elastica
+0.67 instead of 1.07), the same operations on the same numbers.  The costate
+iterations work on each interval's own node values (no gather and scatter
+per solve), the costate derivative enters ``A^T`` through one strided view
+of its diagonal, and the banded assembly is two cached gathers.  Whole fit
+6.47 -> 6.09 ms (unicycle; LQR 18.2 -> 17.7, elastica 7.6 -> 6.8), results
+bit-identical (weights, ``H`` and costates of 64 fits over the three systems
+and all options).  Ratio fit / Jacobians: 7.4 -> 7.0 against the issue's
+baseline (one node per lane), 14 against the eight-per-lane evaluation the
+fit now uses (LQR 16.7 and 24, elastica 6.4 and 10): **the 5x target is not
+met**.  Where the time goes now (unicycle, isolated stages, sum 4.5 ms of
+the 5.2 ms reduction; the fit 5.8 ms): the Jacobians and the state at the
+nodes 0.57 ms (10 %), the residual rows 0.88 (15 %), ``K`` and ``G`` 0.23
+(4 %), the condensation 1.17 (20 %: 6 x 6 inverses 0.40, ``dpbtrf`` 0.24,
+banded assembly 0.11, the Schur products 0.4), the two solves 1.08 (19 %:
+``dpbtrs`` with four right-hand sides 0.26 each), two residuals and
+``A^T r`` 0.30 (5 %), QR 0.10 (2 %); the stages run one after the other
+cost 0.7 ms (12 %) more than alone (their arrays, 1 MB each, leave the
+cache), and the fit around the reduction (pooling, normalization, costate
+trajectories, checks) 0.53 ms (9 %).  LAPACK's banded routines alone are
+0.76 ms, paid per column by the unblocked code.  Tried and dropped
+(measured): a per-interval CasADi Function returning ``A^T``, ``A`` and
+``b`` directly (1.5 ms against 1.25 ms for the grouped evaluation plus the
+NumPy rows: CasADi's virtual machine spends about 3 ns per operation, more
+than NumPy's vectorized products); a per-interval Function returning the
+weighted blocks in the rows' layout (0.56 against 0.65 ms, not worth a
+second code path); Gauss-Jordan inversion of the 6 x 6 blocks (0.44
+against 0.47 ms) and ``numpy.linalg.inv`` (1.18 ms); ``K`` from a
+transposed view of ``A^T`` (0.43 against 0.29 ms with the copy); reusing
+``normalize_reduced_form``'s SVD of the reduced factor (not bit-identical,
+and a module other methods share).  Reaching 5x of the issue's baseline
+would take the fit to 4.2 ms, of the grouped evaluation to 2.2 ms; the
+condensation, the solves and LAPACK alone are 2.3 ms.  What would: a
+compiled kernel per interval (the rows, the condensation and both solves in
+one pass).
 
 Observations.  Forward solves are the slow part of making data, so the
 pooled unicycle set is built from ``--distinct`` (default 200) collocation
