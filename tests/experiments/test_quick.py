@@ -37,6 +37,7 @@ def test_table_2_1_quick(table):
     both = open(os.path.join(out, "table-2.1.md")).read()
     assert f"Mombaur, {protocol}" in both and "Mombaur, published" in both
     assert "| 6.35e-08 |" in both       # the residual method's published LQR parameter error
+    assert f"{protocol}: {df['trial'].nunique()} trials per system" in both
     assert (df["cpu_time"] > 0).all()
     res = df[df["method"] == "residual"]
     assert (res["forward_problems"] == 0).all()

@@ -219,13 +219,21 @@ def write_side_by_side(out: str, methods, summaries: dict | None = None) -> list
             found[name] = summaries[name]
         elif os.path.exists(path):
             found[name] = pd.read_csv(path)
+    # Protocols may have been run to different numbers of trials; say so.
+    trials = ", ".join(f"{name}: {_trial_range(summ)} per system" for name, summ in found.items())
     both = ("Table 2.1 reproduced: mean / median over trials under each protocol "
-            f"({', '.join(found)}), and the published mean.\n\n"
+            f"({trials}), and the published mean.\n\n"
             + markdown_protocols(found, list(methods)) + "\n")
     frame = pd.concat([summ.assign(protocol=name) for name, summ in found.items()],
                       ignore_index=True)
     return [write_text(os.path.join(out, "table-2.1.md"), both),
             write_csv(os.path.join(out, "table-2.1.csv"), frame)]
+
+
+def _trial_range(summary: pd.DataFrame) -> str:
+    """``"50 trials"``, or ``"20 to 25 trials"`` where cells differ."""
+    lo, hi = int(summary["trials"].min()), int(summary["trials"].max())
+    return f"{lo} trials" if lo == hi else f"{lo} to {hi} trials"
 
 
 def _table_order(col: pd.Series) -> pd.Series:
