@@ -57,7 +57,9 @@ more than the threshold is a jump (the branch followed ends) and is
 flagged too.  A profile still inside the threshold
 at the search limit makes that side *unbounded*.  A re-fit that does not
 converge gives an upper bound on ``S_j(v)``: it can hide a part of the set,
-never add one.
+never add one; so can the grid, which can step over a part narrower than
+its step (the steps grow fourfold: a minimum far from the estimate must be
+wide to be seen).
 
 References
 ----------
