@@ -226,10 +226,16 @@ def _finish(df, out, name, metrics, xlabel, title, systems, methods, caption):
     return df
 
 
+def _count_range(counts: pd.Series) -> str:
+    """``"10"``, or ``"2 to 10"`` where the points have different numbers of trials."""
+    lo, hi = int(counts.min()), int(counts.max())
+    return f"{lo}" if lo == hi else f"{lo} to {hi}"
+
+
 def _caption(df, what):
     trials = df.groupby(["system", "method", "value"])["trial"].nunique()
     return (f"{what} Mean, median, minimum and maximum over each point's trials "
-            f"({trials.min()} to {trials.max()} per point; failed units counted, not averaged), "
+            f"({_count_range(trials)} per point; failed units counted, not averaged), "
             "and trial 0 alone. The figure's curves are the means, its bands minimum to maximum.")
 
 
