@@ -140,3 +140,31 @@ def test_table_4_1_quick(tmp_path):
     assert pooled < single
     for name in ("table-4.1.md", "table-4.1.csv", "fig-4.2.png", "fig-4.3.png"):
         assert (tmp_path / name).stat().st_size > 0
+
+
+def test_abbeel_ng_learns_on_a_walk_with_the_weight_floor():
+    """Abbeel-Ng on a free-time walk: without a floor its first max-margin
+    weights zero the time and turning weights, that forward solve fails its
+    dynamics check and the method stops at its start; with the default floor
+    it goes on and predicts the walk better than its start.  Reference: the
+    noise-free walk of the published weights (its own forward solution)."""
+    import invoc
+    from invoc.metrics import evaluate
+    from invoc.systems.walking import MOMBAUR_WEIGHTS, gate_goals, synthetic_walks, walking
+    problem = walking()
+    walk = synthetic_walks(MOMBAUR_WEIGHTS, gate_goals(8)[2:3], problem=problem)[0].trajectory
+    start = np.ones(5)
+    unfloored = invoc.fit(problem, walk, method="abbeel", initial_weights=start,
+                          max_iterations=15, weight_floor=0.0)
+    # The start, the failed solve and its retry from the other warm start:
+    assert not unfloored.success and unfloored.n_forward_solves == 3
+    first = unfloored.history[1]["weights"]
+    assert first[0] < 1e-6 and first[3] < 1e-6          # time and turning acceleration
+    np.testing.assert_allclose(unfloored.weights, start)
+    res = invoc.fit(problem, walk, method="abbeel", initial_weights=start, max_iterations=15)
+    cands = res.extra["candidate_weights"]
+    assert len(cands) == 16 and res.n_failed_forward_solves == 0   # every candidate solved
+    assert np.all(cands.min(axis=1) >= 0.99e-2 * cands.max(axis=1))
+    before = evaluate(problem, start, [walk], MOMBAUR_WEIGHTS)["trajectory_error"]
+    after = evaluate(problem, res.weights, [walk], MOMBAUR_WEIGHTS)["trajectory_error"]
+    assert after < before / 3                            # measured 0.0149 against 0.132
