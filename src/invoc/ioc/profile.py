@@ -57,7 +57,9 @@ more than the threshold is a jump (the branch followed ends) and is
 flagged too.  A profile still inside the threshold
 at the search limit makes that side *unbounded*.  A re-fit that does not
 converge gives an upper bound on ``S_j(v)``: it can hide a part of the set,
-never add one.
+never add one; so can the grid, which can step over a part narrower than
+its step (the steps grow fourfold: a minimum far from the estimate must be
+wide to be seen).
 
 References
 ----------
@@ -407,6 +409,7 @@ class _Search:
             return est, False, f"the estimate is at the {side} search limit {limit:.6g}"
         inside, outside = (ue, 0.0, self.prof.warm), None
         warm, h, at_limit = self.prof.warm, h0, False
+        gaps_before = len(self.gaps)
         for _ in range(max_fits):
             u = ue + direction * h
             at_limit = direction * (u - ul) >= 0
@@ -428,7 +431,7 @@ class _Search:
                 break
             h *= 4.0
         gap = ""
-        if self.gaps:
+        if len(self.gaps) > gaps_before:     # found on this side
             lo, hi = self.gaps[-1]
             gap = (f"; the confidence set has another part on the {side} side (inside again "
                    f"at {hi:.6g} beyond {lo:.6g}: several minima along this weight), the "
