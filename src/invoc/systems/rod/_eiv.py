@@ -351,20 +351,17 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
             raise ValueError(f"initial_costates must be {M} 6-vectors")
     # Unknowns: log of the two free stiffnesses (positive without bounds, and
     # scale-free) and the costates; Levenberg-Marquardt (MINPACK).
-    cfree = np.array([j for j in range(3) if j != normalization_index])
     misfit = _Misfit(data, problem.steps)
     pos_rows, rot_rows = misfit.groups()
     opts = {"xtol": 1e-12, "ftol": 1e-12, "gtol": 1e-12, "max_nfev": 200}
     opts.update(least_squares_options or {})
     chart = _LogChart(misfit, normalization_index, normalization_value)
-    full, jac = chart.theta, chart.jacobian
 
     def solve(c, costates):
-        x0 = np.concatenate([np.log(np.asarray(c, float)[cfree] / normalization_value),
-                             *costates])
+        x0 = chart.x(np.concatenate([np.asarray(c, float)[:3], *costates]))
         x0[:2] = np.clip(x0[:2], -_LOG_RATIO, _LOG_RATIO)
         try:
-            return least_squares(lambda x: misfit._eval(full(x))[0], x0, jac=jac,
+            return least_squares(chart.residuals, x0, jac=chart.jacobian,
                                  method="lm", x_scale="jac", **opts)
         except ForwardSolveError as exc:        # a shape the integrator refuses
             return exc
@@ -399,7 +396,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
         sig = tuple(max(v, 1e-14) for v in sig)
         estimated = True
         misfit.sigma = sig
-        th = full(sol.x)
+        th = chart.theta(sol.x)
         sol = solve(th[:3], [th[3 + 6 * i: 9 + 6 * i] for i in range(M)])
         if isinstance(sol, Exception):
             raise IOCSolveError(f"rod errors-in-variables fit: the reweighted fit failed: {sol}")
@@ -413,7 +410,7 @@ def fit_eiv(problem, observations, *, noise_levels=None, normalization_index: in
                     "interior minimum)")
     if not success and raise_on_failure:
         raise IOCSolveError(f"rod errors-in-variables fit did not converge: {message}")
-    theta = full(sol.x)
+    theta = chart.theta(sol.x)
     r, J = misfit._eval(theta)
     unc = constrained_least_squares_covariance(J, np.zeros((0, theta.size)),
                                                [normalization_index], range(theta.size))
