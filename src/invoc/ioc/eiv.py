@@ -827,6 +827,17 @@ def _full_nlp(problem, inputs: _Inputs, grids, opts):
     return _cached_solver(problem, full_key, build_full)
 
 
+def _variable_bounds(nw: int, k: int, index: int, value: float, nonnegative: bool):
+    """Bounds of the NLP's ``nw`` variables (the ``k`` weights first): the
+    normalized weight held at ``value``, the weights ``>= 0`` with ``nonnegative``."""
+    lbx = np.full(nw, -np.inf)
+    ubx = np.full(nw, np.inf)
+    if nonnegative:
+        lbx[:k] = 0.0
+    lbx[index] = ubx[index] = value
+    return lbx, ubx
+
+
 def _solve(problem, inputs: _Inputs, grids, sigma, opts, fits, starts, nonnegative,
            normalization_value, raise_on_failure, hold_weights_first=False) -> _Solution:
     """Stage (3): the full errors-in-variables problem, from each start in turn.
@@ -842,11 +853,7 @@ def _solve(problem, inputs: _Inputs, grids, sigma, opts, fits, starts, nonnegati
     data, index = inputs.data, inputs.normalization_index
     (blocks, w, params, g_all, solver, jac, _), fresh = _full_nlp(problem, inputs, grids, opts)
     pvals = np.concatenate([_Block.param_values(d, sigma) for d in data])
-    lbx = np.full(w.shape[0], -np.inf)
-    ubx = np.full(w.shape[0], np.inf)
-    if nonnegative:
-        lbx[:k] = 0.0
-    lbx[index] = ubx[index] = normalization_value
+    lbx, ubx = _variable_bounds(w.shape[0], k, index, normalization_value, nonnegative)
     tried, best = [], None
 
     def prepared(start):
@@ -1034,13 +1041,9 @@ class _EIVProfiler:
                              f"not the fit's {result.goodness_of_fit:.6g}; profile the "
                              "observations the result was fitted on")
         self.f0 = f0
-        k = problem.n_basis
         index = inputs.normalization_index
-        self.lbx = np.full(w.shape[0], -np.inf)
-        self.ubx = np.full(w.shape[0], np.inf)
-        if o["nonnegative"]:
-            self.lbx[:k] = 0.0
-        self.lbx[index] = self.ubx[index] = o["normalization_value"]
+        self.lbx, self.ubx = _variable_bounds(w.shape[0], problem.n_basis, index,
+                                              o["normalization_value"], o["nonnegative"])
         self.weights = np.asarray(result.weights, float).copy()
         self.fixed = (index,)
         self.names = tuple(problem.basis_names)
