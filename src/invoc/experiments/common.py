@@ -50,6 +50,12 @@ def format_metric(value, metric: str) -> str:
         return f"{value:.3g}"
     return f"{value:.2e}"
 
+def count_range(counts) -> str:
+    """``"10"``, or ``"2 to 10"`` where the counts (trials per point or cell) differ."""
+    lo, hi = int(np.min(counts)), int(np.max(counts))
+    return f"{lo}" if lo == hi else f"{lo} to {hi}"
+
+
 SYSTEMS = ("lqr", "unicycle", "elastica")
 METHODS = ("mombaur", "abbeel", "ratliff", "residual")
 #: The dissertation's colours (fig. 2.7 caption), used by every figure.

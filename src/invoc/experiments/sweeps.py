@@ -54,8 +54,8 @@ import numpy as np
 import pandas as pd
 
 from .protocols import INNER_LOOP_FORWARD
-from .common import (COLORS, LABELS, SYSTEM_LABELS, draw_trial, fit_and_evaluate, write_csv,
-                     write_text)
+from .common import (COLORS, LABELS, SYSTEM_LABELS, count_range, draw_trial, fit_and_evaluate,
+                     write_csv, write_text)
 from ._plotting import log_axes as _log_axes
 from ._plotting import pyplot as _pyplot
 from ._plotting import run_in as _run
@@ -226,16 +226,10 @@ def _finish(df, out, name, metrics, xlabel, title, systems, methods, caption):
     return df
 
 
-def _count_range(counts: pd.Series) -> str:
-    """``"10"``, or ``"2 to 10"`` where the points have different numbers of trials."""
-    lo, hi = int(counts.min()), int(counts.max())
-    return f"{lo}" if lo == hi else f"{lo} to {hi}"
-
-
 def _caption(df, what):
     trials = df.groupby(["system", "method", "value"])["trial"].nunique()
     return (f"{what} Mean, median, minimum and maximum over each point's trials "
-            f"({_count_range(trials)} per point; failed units counted, not averaged), "
+            f"({count_range(trials)} per point; failed units counted, not averaged), "
             "and trial 0 alone. The figure's curves are the means, its bands minimum to maximum.")
 
 

@@ -19,8 +19,8 @@ import os
 import numpy as np
 import pandas as pd
 
-from .common import (LABELS, METHODS, SYSTEM_LABELS, SYSTEMS, draw_trial, fit_and_evaluate,
-                     write_csv, write_text)
+from .common import (LABELS, METHODS, SYSTEM_LABELS, SYSTEMS, count_range, draw_trial,
+                     fit_and_evaluate, write_csv, write_text)
 from .common import format_metric as _fmt
 from .protocols import PROTOCOLS, get_protocol
 from .runner import run_units
@@ -220,7 +220,8 @@ def write_side_by_side(out: str, methods, summaries: dict | None = None) -> list
         elif os.path.exists(path):
             found[name] = pd.read_csv(path)
     # Protocols may have been run to different numbers of trials; say so.
-    trials = ", ".join(f"{name}: {_trial_range(summ)} per system" for name, summ in found.items())
+    trials = ", ".join(f"{name}: {count_range(summ['trials'])} trials per system"
+                       for name, summ in found.items())
     both = ("Table 2.1 reproduced: mean / median over trials under each protocol "
             f"({trials}), and the published mean.\n\n"
             + markdown_protocols(found, list(methods)) + "\n")
@@ -228,12 +229,6 @@ def write_side_by_side(out: str, methods, summaries: dict | None = None) -> list
                       ignore_index=True)
     return [write_text(os.path.join(out, "table-2.1.md"), both),
             write_csv(os.path.join(out, "table-2.1.csv"), frame)]
-
-
-def _trial_range(summary: pd.DataFrame) -> str:
-    """``"50 trials"``, or ``"20 to 25 trials"`` where cells differ."""
-    lo, hi = int(summary["trials"].min()), int(summary["trials"].max())
-    return f"{lo} trials" if lo == hi else f"{lo} to {hi} trials"
 
 
 def _table_order(col: pd.Series) -> pd.Series:
