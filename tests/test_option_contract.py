@@ -64,7 +64,8 @@ def test_solve_forward_options_table_matches_the_solvers():
     # collocation option; raise_on_failure is common to all.
     assert OPTIONS["collocation"] < OPTIONS["indirect"]
     assert all("raise_on_failure" in opts for opts in OPTIONS.values())
-    assert OPTIONS["riccati"] == {"solve_ivp_kwargs", "n_samples", "raise_on_failure"}
+    assert OPTIONS["riccati"] == {"solve_ivp_kwargs", "n_samples", "algorithm",
+                                  "raise_on_failure"}
     with pytest.raises(ValueError, match="method must be one of"):
         check_forward_options("shooting", {})
 

@@ -494,7 +494,7 @@ def test_solve_lq_problem_stiff_scalar_closed_form():
     eps, T, x0 = 1e-6, 5.0, 1.3
     se = np.sqrt(eps)
     problem = linear_quadratic([[0.0]], [[1.0]], T)
-    traj = solve_lq_problem(problem, [1.0, eps], [x0])
+    traj = solve_lq_problem(problem, [1.0, eps], [x0], algorithm="ode")
     assert traj.stats.extra["riccati_method"] == "Radau"
     # the integrators' steps crowd into the boundary layer and join the samples
     assert len(traj.t) > 2001 and np.sum(traj.t < 0.01) > 100
@@ -548,8 +548,13 @@ def test_solve_lq_problem_time_varying_cross_terms_vs_collocation():
 
 
 def test_solve_lq_problem_bad_inputs_and_failures():
-    with pytest.raises(ValueError, match="fixed"):
+    with pytest.raises(ValueError, match="affine"):
         solve_forward(elastica(), np.ones(5), np.zeros(3), np.ones(3), method="riccati")
+    fixed_end = linear_quadratic([[0.0]], [[1.0]], 3.0, terminal="fixed")
+    with pytest.raises(ValueError, match="free-final-state problems only"):
+        solve_forward(fixed_end, [1.0, 1.0], [1.0], [0.0], method="riccati", algorithm="ode")
+    with pytest.raises(ValueError, match="algorithm must be one of"):
+        solve_forward(fixed_end, [1.0, 1.0], [1.0], [0.0], method="riccati", algorithm="expm")
     with pytest.raises(ValueError, match="affine"):
         solve_forward(unicycle(), np.ones(4), np.zeros(3), method="riccati")
     bounded = OptimalControlProblem(lambda t, x, u: [u[0]], lambda t, x, u: [x[0] ** 2, u[0] ** 2],
@@ -563,7 +568,8 @@ def test_solve_lq_problem_bad_inputs_and_failures():
         solve_lq_problem(problem, [1.0, 1.0], [1.0, 2.0])
     with pytest.raises(ValueError, match="solve_ivp_kwargs"):
         solve_lq_problem(problem, [1.0, 1.0], [1.0], solve_ivp_kwargs={"t_eval": [0.0]})
-    # cost -x^2 + u^2: P = -tan(tf - t) escapes at tf - t = pi/2 < 3
+    # cost -x^2 + u^2: P = -tan(tf - t) escapes at tf - t = pi/2 < 3 (not convex:
+    # the closed form is skipped and the Riccati ODE finds the conjugate point)
     with pytest.raises(ForwardSolveError) as info:
         solve_lq_problem(problem, [-1.0, 1.0], [1.0])
     assert info.value.method == "riccati" and info.value.status
@@ -586,9 +592,10 @@ def test_solve_lq_problem_forward_failure_paths(monkeypatch):
     monkeypatch.setattr(lqr, "solve_ivp", failing)
     problem = linear_quadratic([[0.0]], [[1.0]], 4.0)
     with pytest.raises(ForwardSolveError, match="forced failure") as info:
-        solve_lq_problem(problem, [1.0, 1.0], [1.0])
+        solve_lq_problem(problem, [1.0, 1.0], [1.0], algorithm="ode")
     assert info.value.status == "forced failure" and info.value.method == "riccati"
-    traj = solve_lq_problem(problem, [1.0, 1.0], [1.0], raise_on_failure=False)
+    traj = solve_lq_problem(problem, [1.0, 1.0], [1.0], raise_on_failure=False,
+                            algorithm="ode")
     assert traj.stats.success is False and traj.stats.status == "forced failure"
     assert traj.tf == pytest.approx(2.0)
     t = np.linspace(0, 2, 50)

@@ -11,8 +11,9 @@ One entry point, :func:`solve_forward`, with ``method=``:
     :func:`scipy.integrate.solve_bvp`, seeded by collocation; near machine
     precision (:mod:`invoc.forward.indirect`).
 ``"riccati"``
-    The exact solution of a linear-quadratic problem by the Riccati
-    differential equation (:mod:`invoc.forward.lqr`).
+    The exact solution of a linear-quadratic problem: in closed form from the
+    Hamiltonian matrix's eigenvectors when the coefficients are constant,
+    else by the Riccati differential equation (:mod:`invoc.forward.lqr`).
 
 For a :class:`~invoc.discrete.DiscreteOptimalControlProblem` the methods are
 ``"ddp"`` (default), ``"ilqr"`` (:mod:`invoc.forward.ddp`) and ``"direct"``
@@ -97,13 +98,14 @@ def _indirect(problem, c, x0, xf, *, bvp_tol: float = 1e-10, max_nodes: int = 10
 
 
 def _riccati(problem, c, x0, xf, *, solve_ivp_kwargs: dict | None = None,
-             n_samples: int = 2001, raise_on_failure: bool = True) -> Trajectory:
-    if problem.free_final_time or problem.terminal not in ("free", "fixed"):
-        raise ValueError("method='riccati' needs a fixed final time and a terminal state "
-                         "that is free or fixed as a whole; use 'collocation' or "
+             n_samples: int = 2001, algorithm: str = "auto",
+             raise_on_failure: bool = True) -> Trajectory:
+    if problem.free_final_time:
+        raise ValueError("method='riccati' needs a fixed final time; use 'collocation' or "
                          "'indirect'")
-    return solve_lq_problem(problem, c, x0, solve_ivp_kwargs=solve_ivp_kwargs,
-                            n_samples=n_samples, raise_on_failure=raise_on_failure)
+    return solve_lq_problem(problem, c, x0, xf=xf, solve_ivp_kwargs=solve_ivp_kwargs,
+                            n_samples=n_samples, algorithm=algorithm,
+                            raise_on_failure=raise_on_failure)
 
 
 def _discrete_warm_start(problem, warm_start):
@@ -242,11 +244,22 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
 
         ``"riccati"``:
 
+        algorithm : {"auto", "eigen", "ode"}
+            ``"eigen"``: the closed form of a problem with constant
+            coefficients, from the Hamiltonian matrix's eigenvectors (any
+            terminal condition, exact on any horizon); ``"ode"``: the
+            Riccati differential equation (time-varying coefficients, free
+            final state); ``"auto"`` (default): the closed form where it
+            applies (constant coefficients, convex cost, a well-conditioned
+            eigenbasis), else the ODE (see
+            :func:`~invoc.forward.lqr.solve_lq_problem`).
         solve_ivp_kwargs : dict, optional
             Options of the Riccati integration (``rtol``, ``atol``,
             ``method``...).
         n_samples : int
-            Samples of the returned trajectory (default 2001).
+            Equally spaced samples of the returned trajectory (default
+            2001), to which the integrators' steps or, for the closed form,
+            graded samples in the boundary layers of fast modes are added.
 
         Discrete problems, ``"ddp"``, ``"ilqr"`` and ``"direct"``:
 

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.interpolate import make_interp_spline
 
+from .._blas import single_blas_thread
 from .._validate import check_int
 from ..errors import ForwardSolveError
 from ..riccati import (DEFAULT_RICCATI_IVP_OPTIONS, DOP853_STEP_FACTOR, STIFFNESS_THRESHOLD,
@@ -32,6 +33,8 @@ from ..riccati import (DEFAULT_RICCATI_IVP_OPTIONS, DOP853_STEP_FACTOR, STIFFNES
 from ..riccati.coefficients import (CasadiCoefficients, CoefficientBundle,
                                     check_positive_definite, probe_times)
 from ..riccati.continuous import Coefficient, riccati_ivp_options, solve_riccati_coefficients
+from ..riccati.hamiltonian import (ClosedFormSignal, ClosedFormUnavailable, convexity_margin,
+                                   sample_times, solve_lti_lq)
 from ..trajectory import SolverStats, Trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -139,24 +142,103 @@ def lq_from_problem(problem: "OptimalControlProblem", weights) -> LinearQuadrati
     (array([[2.]]), array([[3.]]))
     """
     c = problem.check_weights(weights)
+    return _lq_form(problem, c, check_R=True)
+
+
+def _lq_structure(problem: "OptimalControlProblem") -> dict:
+    """What :func:`lq_from_problem` needs of ``problem`` whatever the weights, built once.
+
+    The coefficients are linear in the weights, so one CasADi Function
+    ``(t, c) -> (A, B, Q, R, S, q, r, w, c0)`` over the quadratic basis
+    functions serves every weight vector whose coefficients are constant;
+    which coefficient of which basis function depends on ``t`` is recorded
+    (the symbolic work costs about 4 ms per call, the Function call 0.05 ms).
+    """
+    sym = problem.symbols
+    t, x, u = sym["t"], sym["x"], sym["u"]
+    f, phi = sym["f"], sym["phi"]
+    n, m, k = problem.n_states, problem.n_inputs, problem.n_basis
+    xu = ca.vertcat(x, u)
+    J = ca.jacobian(f, xu)
+    f_bad = [i for i in range(n) if ca.depends_on(J[i, :], xu)]
+    quadratic = [j for j in range(k) if not ca.depends_on(ca.hessian(phi[j], xu)[0], xu)]
+    c = ca.SX.sym("c", k)
+    L = ca.SX(0.0)
+    for j in quadratic:
+        L = L + c[j] * phi[j]
+    H, grad = ca.hessian(L, xu)
+    zero = [ca.SX.zeros(n), ca.SX.zeros(m)]
+    grad0, L0, f0 = ca.substitute([grad, L, f], [x, u], zero)
+    exprs = {"A": J[:, :n], "B": J[:, n:], "w": f0,
+             "Q": 0.5 * H[:n, :n], "R": 0.5 * H[n:, n:], "S": 0.5 * H[:n, n:],
+             "q": 0.5 * grad0[:n], "r": 0.5 * grad0[n:], "c0": L0}
+    dynamics_varying = {nm for nm in ("A", "B", "w") if ca.depends_on(exprs[nm], t)}
+    # basis_varying[j]: the cost coefficients that basis function j makes depend on t.
+    basis_varying: dict[int, set] = {j: set() for j in quadratic}
+    for nm in ("Q", "R", "S", "q", "r", "c0"):
+        Jc = ca.jacobian(ca.vec(exprs[nm]), c)
+        for j in quadratic:
+            if ca.depends_on(Jc[:, j], t):
+                basis_varying[j].add(nm)
+    # Nonlinear dynamics leave (x, u) in A, B: no Function (lq_from_problem refuses them).
+    fn = None if f_bad else ca.Function("lq_coefficients", [t, c],
+                                        [ca.densify(exprs[nm]) for nm in
+                                         CoefficientBundle.names])
+    return {"f_bad": f_bad, "quadratic": set(quadratic), "dynamics_varying": dynamics_varying,
+            "basis_varying": basis_varying, "function": fn}
+
+
+_SHAPES = {"A": lambda n, m: (n, n), "B": lambda n, m: (n, m), "w": lambda n, m: (n,),
+           "Q": lambda n, m: (n, n), "R": lambda n, m: (m, m), "S": lambda n, m: (n, m),
+           "q": lambda n, m: (n,), "r": lambda n, m: (m,), "c0": lambda n, m: ()}
+
+
+def _lq_form(problem: "OptimalControlProblem", c: np.ndarray, *,
+             check_R: bool) -> LinearQuadraticForm:
+    """:func:`lq_from_problem` for checked weights; ``check_R=False`` leaves the
+    positive definiteness of ``R`` to the caller."""
+    st = problem.cache(("lqr", "structure"), lambda: _lq_structure(problem))
+    if st["f_bad"]:
+        raise ValueError(f"the dynamics are not affine in (x, u): component(s) "
+                         f"{_named('f', problem.state_names, st['f_bad'])} are nonlinear")
+    active = [j for j in range(problem.n_basis) if c[j] != 0.0]
+    bad = [j for j in active if j not in st["quadratic"]]
+    if bad:
+        raise ValueError(f"the cost c^T phi is not quadratic in (x, u): basis "
+                         f"function(s) {_named('phi', problem.basis_names, bad)} with "
+                         "nonzero weight are not quadratic")
+    if st["dynamics_varying"] or any(st["basis_varying"][j] for j in active):
+        return _lq_form_symbolic(problem, c, check_R=check_R)
+    n, m = problem.n_states, problem.n_inputs
+    shapes = {nm: _SHAPES[nm](n, m) for nm in CoefficientBundle.names}
+    vals = st["function"].call([ca.DM(problem.t0), ca.DM(c)])
+    constants = {}
+    for nm, v in zip(CoefficientBundle.names, vals):
+        a = np.asarray(v, dtype=float).reshape(shapes[nm])
+        constants[nm] = float(a) if nm == "c0" else a
+    if check_R:
+        check_positive_definite([constants["R"]], [None], "R (the input Hessian of c^T phi / 2)")
+    if not all(np.all(np.isfinite(v)) for v in constants.values()):
+        raise ValueError("the LQ coefficients are not finite on [t0, tf]")
+    return LinearQuadraticForm(
+        A=constants["A"], B=constants["B"], drift=constants["w"], Q=constants["Q"],
+        R=constants["R"], S=constants["S"], q=constants["q"], r=constants["r"],
+        const=constants["c0"], time_varying=(),
+        coefficients=CasadiCoefficients(None, constants, shapes))
+
+
+def _lq_form_symbolic(problem: "OptimalControlProblem", c: np.ndarray, *,
+                      check_R: bool) -> LinearQuadraticForm:
+    """The LQ form built symbolically for these weights (time-varying coefficients)."""
     sym = problem.symbols
     t, x, u = sym["t"], sym["x"], sym["u"]
     f, phi = sym["f"], sym["phi"]
     n, m = problem.n_states, problem.n_inputs
     xu = ca.vertcat(x, u)
 
+    # _lq_form has checked that f is affine and the active phi_j quadratic.
     J = ca.jacobian(f, xu)
-    bad = [i for i in range(n) if ca.depends_on(J[i, :], xu)]
-    if bad:
-        raise ValueError(f"the dynamics are not affine in (x, u): component(s) "
-                         f"{_named('f', problem.state_names, bad)} are nonlinear")
-
     active = [j for j in range(problem.n_basis) if c[j] != 0.0]
-    bad = [j for j in active if ca.depends_on(ca.hessian(phi[j], xu)[0], xu)]
-    if bad:
-        raise ValueError(f"the cost c^T phi is not quadratic in (x, u): basis "
-                         f"function(s) {_named('phi', problem.basis_names, bad)} with "
-                         "nonzero weight are not quadratic")
     L = ca.SX(0.0)
     for j in active:
         L = L + float(c[j]) * phi[j]
@@ -188,8 +270,9 @@ def lq_from_problem(problem: "OptimalControlProblem", weights) -> LinearQuadrati
 
     ts = probe_times(problem.t0, problem.tf)
     Rs = bundle.many(ts)[3] if "R" in varying else [constants["R"]]
-    check_positive_definite(list(Rs), list(ts) if "R" in varying else [None],
-                             "R (the input Hessian of c^T phi / 2)")
+    if check_R:
+        check_positive_definite(list(Rs), list(ts) if "R" in varying else [None],
+                                "R (the input Hessian of c^T phi / 2)")
     if not all(np.all(np.isfinite(v)) for v in bundle.many(ts)):
         raise ValueError("the LQ coefficients are not finite on [t0, tf]")
 
@@ -225,78 +308,236 @@ def _sample_times(grid: np.ndarray, steps: np.ndarray, t0: float, t_end: float) 
     return np.unique(np.concatenate([both, steps[gap > 0.1 * h]]))
 
 
+#: ``algorithm=`` of :func:`solve_lq_problem`.
+LQ_ALGORITHMS = ("auto", "eigen", "ode")
+
+#: The closed form's trajectories are exact at every time; their samples only
+#: set the pieces of its quadrature (``EIGEN_QUAD_POINTS`` Gauss nodes each,
+#: for the features, costs and errors): pieces at most
+#: ``EIGEN_PIECE_SPACING / |lambda|`` long for every mode that has not decayed.
+#: Measured: the 8-point rule integrates ``e^{-2 |lambda| t}`` (a squared mode)
+#: over a piece with ``|lambda| h = 2`` to 4e-14 relative (1.9e-9 with 6 points).
+EIGEN_QUAD_POINTS = 8
+EIGEN_PIECE_SPACING = 2.0
+
+
 def solve_lq_problem(problem: "OptimalControlProblem", weights, x0, *,
                      solve_ivp_kwargs: dict | None = None, raise_on_failure: bool = True,
-                     n_samples: int = 2001) -> Trajectory:
-    """Solve a linear-quadratic optimal control problem exactly (free final state).
+                     n_samples: int = 2001, xf=None, algorithm: str = "auto") -> Trajectory:
+    """Solve a linear-quadratic optimal control problem exactly.
 
-    The Riccati equation is integrated backward (:func:`solve_riccati`
-    semantics, from :func:`lq_from_problem`'s form), then the closed loop
-    ``xdot = (A + B K) x + B kff + drift`` forward from ``x0`` with the same
-    integrator settings; ``u = K x + kff`` and the costate
-    ``p = 2 (P x + d)`` (convention ``H = c^T phi + p^T f``).
+    Two algorithms (``algorithm=``):
+
+    ``"eigen"``
+        For constant coefficients: the two-point boundary value problem of
+        Pontryagin's conditions in closed form, from the eigendecomposition of
+        the Hamiltonian matrix, each mode normalized at the end of the horizon
+        where it is largest so that only decaying exponentials appear
+        (Vaughan 1969; :mod:`invoc.riccati.hamiltonian`).  Exact to rounding on
+        any horizon, with the affine terms (drift, ``q``, ``r``) and the cross
+        term ``S``, and with a final state free, fixed, or fixed in some
+        components (``p_i(tf) = 0`` for the free ones).
+    ``"ode"``
+        The Riccati equation integrated backward (:func:`solve_riccati`
+        semantics), then the closed loop ``xdot = (A + B K) x + B kff +
+        drift`` forward from ``x0`` with the same integrator settings;
+        ``u = K x + kff``, costate ``p = 2 (P x + d)``.  Any coefficients
+        (time-varying too), free final state only.
+    ``"auto"`` (default)
+        ``"eigen"`` when it applies, else ``"ode"``: the closed form is used
+        when every coefficient is constant, the running cost is jointly
+        convex (``[[Q, S], [S^T, R]]`` positive semidefinite; then the
+        extremal is the minimizer) and the Hamiltonian's eigenvector matrix
+        has a condition number at most
+        :data:`~invoc.riccati.hamiltonian.MAX_EIGENVECTOR_CONDITION` (it is
+        not, nearly, defective).  Otherwise the Riccati ODE runs, which
+        follows time-varying coefficients and detects a conjugate point of a
+        nonconvex problem (its integration fails); for a final state fixed
+        in some component, which the ODE cannot impose, the solve fails
+        instead.  ``stats.extra["riccati_method"]`` says which ran
+        (``"eigen"``, or the ODE integrator's name) and, after a fallback,
+        ``stats.extra["eigen_skipped"]`` why.
 
     Parameters
     ----------
     problem : OptimalControlProblem
-        Linear-quadratic for ``weights``, free final state, no input bounds.
+        Linear-quadratic for ``weights``, fixed final time, no input bounds.
     weights : array_like (k,)
     x0 : array_like (n,)
     solve_ivp_kwargs : dict, optional
-        Options of both integrations (see :func:`solve_riccati`).
+        Options of both integrations of ``"ode"`` (see :func:`solve_riccati`).
     raise_on_failure : bool
         If the forward integration fails, raise
         :class:`~invoc.errors.ForwardSolveError` (True, default) or return
         the trajectory up to the failure time with ``stats.success == False``.
-        A failed backward Riccati integration always raises: no policy exists
-        on the whole horizon to build a trajectory from.
+        A failed backward Riccati integration, a closed form that cannot be
+        formed for a fixed final state, and weights without a minimizer
+        (``R`` not positive definite) always raise: there is no trajectory
+        to return.
     n_samples : int
-        Equally spaced samples on ``[t0, tf]`` (default 2001); the steps of
-        both integrations are added to them.  The state, input and costate
-        are interpolated through all samples by quintic splines.
+        Equally spaced samples on ``[t0, tf]`` (default 2001).  ``"ode"``
+        adds the steps of both integrations, and interpolates the state,
+        input and costate through all samples by quintic splines.
+        ``"eigen"`` returns the closed form itself as the trajectory's
+        interpolants (exact at every time, derivatives included); its
+        samples are the pieces of the trajectory's quadrature
+        (:data:`EIGEN_QUAD_POINTS` Gauss nodes each), and graded samples are
+        added near the ends of the horizon where a fast mode needs pieces
+        shorter than :data:`EIGEN_PIECE_SPACING` ``/ |lambda|``.
+    xf : array_like (n,), optional
+        The final state where ``problem.terminal`` fixes components (the
+        entries of free components are ignored); None when all are free.
+    algorithm : {"auto", "eigen", "ode"}
 
     Returns
     -------
     Trajectory
         ``t: (N,)`` (``N >= n_samples``), ``x``, ``u``, ``costate``; ``stats.method ==
-        "riccati"``, ``stats.objective = x0^T P(t0) x0 + 2 d(t0)^T x0 +
-        c(t0)``, ``stats.extra`` with the integrators' details.
+        "riccati"``, ``stats.objective`` the optimal cost (``x0^T P(t0) x0 +
+        2 d(t0)^T x0 + c(t0)`` for ``"ode"``; the same value from the
+        extremal for ``"eigen"``), ``stats.extra`` with the algorithm's
+        details.
 
     Raises
     ------
     ValueError
-        The problem is not linear-quadratic, has a fixed final state or input
-        bounds, or a bad argument.
+        The problem is not linear-quadratic, has a free final time or input
+        bounds, ``algorithm="ode"`` (or a fallback to it) for a final state
+        fixed in some component, ``algorithm="eigen"`` for time-varying
+        coefficients, or a bad argument.
     ForwardSolveError
-        An integration failed.
+        ``R`` (the input Hessian of ``c^T phi / 2``) is not positive
+        definite, so the weights have no minimizer; an integration failed;
+        the closed form is not available and no fallback applies.
 
     Notes
     -----
-    The samples are the uniform grid plus the step times of both
+    The ``"ode"`` samples are the uniform grid plus the step times of both
     integrations, so the quintic splines also resolve boundary layers of
-    stiff problems, where the steps crowd.  Measured errors off the samples
+    stiff problems, where the steps crowd; ``"eigen"`` grades its added
+    samples by the modes' own rates.  Measured errors off the samples
     (tests): ``xdot = u``, cost ``x^2 + u^2`` over 4 s, state and input within
     1e-11 of the closed form; the same with cost ``x^2 + 1e-6 u^2`` over 5 s
-    (a layer of width 1e-3 at ``t0``, Radau), 2e-13 relative.
+    (a layer of width 1e-3 at ``t0``), 2e-13 relative.  CPU per solve on
+    Table 2.1's LQR (5 states, 3 inputs, 10 s): ``"eigen"`` with 2001 samples
+    about 2 ms, ``"ode"`` about 170 ms.
+
+    References
+    ----------
+    D. R. Vaughan, "A negative exponential solution for the matrix Riccati
+    equation", IEEE Transactions on Automatic Control 14(1), 72-75, 1969.
 
     Examples
     --------
     >>> from invoc.systems import double_integrator
     >>> traj = solve_lq_problem(double_integrator(), [1.0, 1.0, 1.0], [1.0, 0.0])
-    >>> traj.stats.method, traj.stats.success
-    ('riccati', True)
+    >>> traj.stats.method, traj.stats.success, traj.stats.extra["riccati_method"]
+    ('riccati', True, 'eigen')
     """
-    if problem.terminal == "fixed":
-        raise ValueError("method='riccati' solves free-final-state problems only "
-                         "(p(tf) = 0, P(tf) = 0); this problem has terminal='fixed'. "
-                         "Use method='collocation' or 'indirect'.")
+    if algorithm not in LQ_ALGORITHMS:
+        raise ValueError(f"algorithm must be one of {LQ_ALGORITHMS}, got {algorithm!r}")
+    if problem.free_final_time:
+        raise ValueError("method='riccati' needs a fixed final time; use 'collocation' or "
+                         "'indirect'")
     if problem.has_input_bounds:
         raise ValueError("method='riccati' cannot honour input_bounds (the Riccati "
                          "solution assumes an unconstrained input)")
     n_samples = check_int(n_samples, "n_samples", 6)
+    riccati_ivp_options(solve_ivp_kwargs)        # bad options fail whichever path runs
     c = problem.check_weights(weights)
-    x0 = problem.check_state(x0, "x0")
-    lq = lq_from_problem(problem, c)
+    x0, xf = problem.check_boundary(x0, xf)
+    all_free = not problem.terminal_fixed.any()
+    if algorithm == "ode" and not all_free:
+        raise ValueError(_ODE_FREE_ONLY.format(problem.terminal))
+    lq = _lq_form(problem, c, check_R=False)
+    _check_minimizer_exists(lq, problem)
+    skipped = None
+    if algorithm != "ode":
+        try:
+            return _solve_eigen(problem, lq, x0, xf, n_samples, forced=algorithm == "eigen")
+        except ClosedFormUnavailable as exc:
+            skipped = str(exc)
+            if algorithm == "eigen" or not all_free:
+                if lq.time_varying:
+                    raise ValueError(f"{exc}; use method='collocation' or 'indirect'"
+                                     ) from None
+                raise ForwardSolveError(
+                    f"riccati: the closed form is not available ({exc}) and the Riccati "
+                    f"ODE solves free-final-state problems only (terminal="
+                    f"{problem.terminal!r})", status=f"closed form unavailable: {exc}",
+                    method="riccati") from None
+    traj = _solve_ode(problem, lq, x0, solve_ivp_kwargs, raise_on_failure, n_samples)
+    if skipped is not None:
+        traj.stats.extra["eigen_skipped"] = skipped
+    return traj
+
+
+_ODE_FREE_ONLY = ("the Riccati ODE solves free-final-state problems only (p(tf) = 0, "
+                  "P(tf) = 0); this problem has terminal={!r}.  Use algorithm='eigen' "
+                  "(constant coefficients), method='collocation' or 'indirect'.")
+
+
+def _check_minimizer_exists(lq: LinearQuadraticForm, problem: "OptimalControlProblem") -> None:
+    """``R`` positive definite, or :class:`ForwardSolveError`: without it the
+    input enters the cost without a positive definite quadratic term and the
+    weights have no minimizer (the bi-level IOC methods count such a
+    candidate as a failed forward solve, as they do IPOPT's divergence)."""
+    varying = "R" in lq.time_varying
+    ts = probe_times(problem.t0, problem.tf)
+    Rs = [lq.R(float(s)) for s in ts] if varying else [lq.R]
+    try:
+        check_positive_definite(Rs, list(ts) if varying else [None],
+                                "R (the input Hessian of c^T phi / 2)")
+    except ValueError as exc:
+        raise ForwardSolveError(f"riccati: no minimizer for these weights: {exc}",
+                                status=f"no minimizer: {exc}", method="riccati") from None
+
+
+def _solve_eigen(problem, lq: LinearQuadraticForm, x0, xf, n_samples: int, *,
+                 forced: bool) -> Trajectory:
+    """The closed form (``algorithm="eigen"``); ClosedFormUnavailable when it does not apply."""
+    if lq.time_varying:
+        raise ClosedFormUnavailable("time-varying coefficient(s) " + ", ".join(lq.time_varying))
+    margin = convexity_margin(lq.Q, lq.R, lq.S)
+    if margin < -1e-12 and not forced:
+        raise ClosedFormUnavailable(f"the running cost is not convex in (x, u) (smallest "
+                                    f"eigenvalue of [[Q, S], [S^T, R]]: {margin:.3g} of "
+                                    "the largest)")
+    start = time.perf_counter()
+    with single_blas_thread():
+        # Small dense products (N x 2n): a second BLAS thread only synchronises
+        # (measured: 8 ms instead of 0.9 ms for 1001 samples of a 5-state LQR).
+        return _eigen_trajectory(problem, lq, x0, xf, n_samples, margin, start)
+
+
+def _eigen_trajectory(problem, lq: LinearQuadraticForm, x0, xf, n_samples: int,
+                      margin: float, start: float) -> Trajectory:
+    t0, tf = problem.t0, problem.tf
+    sol = solve_lti_lq(lq.A, lq.B, lq.Q, lq.R, lq.S, lq.q, lq.r, lq.drift, lq.const, t0, tf,
+                       x0, problem.terminal_fixed, xf)
+    t = sample_times(sol.eigenvalues, t0, tf, n_samples, EIGEN_PIECE_SPACING,
+                     2.0 * EIGEN_QUAD_POINTS)
+    X, U, p = sol.state_input_costate(t)
+    X[0] = x0
+    fixed = problem.terminal_fixed
+    if fixed.any():
+        X[-1, fixed] = xf[fixed]
+    wall = time.perf_counter() - start
+    stats = SolverStats(
+        method="riccati", success=True, status="success", iterations=None, wall_time=wall,
+        objective=sol.objective,
+        extra={"riccati_method": "eigen", "n_samples": int(t.size), "time_varying": (),
+               "eigenvalues": sol.eigenvalues,
+               "eigenvector_condition": sol.eigenvector_condition,
+               "boundary_condition": sol.boundary_condition, "convexity_margin": margin,
+               "hamiltonian": sol})
+    return Trajectory.from_interpolants(t, X, U, p, *ClosedFormSignal.triple(sol), stats=stats,
+                                        quad_points=EIGEN_QUAD_POINTS)
+
+
+def _solve_ode(problem, lq: LinearQuadraticForm, x0, solve_ivp_kwargs, raise_on_failure: bool,
+               n_samples: int) -> Trajectory:
+    """The Riccati ODE and the closed loop (``algorithm="ode"``)."""
     n, m = problem.n_states, problem.n_inputs
     t0, tf = problem.t0, problem.tf
     coefs = lq.coefficients
