@@ -159,6 +159,17 @@ def check_normalization_value(value, arg: str = "normalization_value") -> float:
     return v
 
 
+def check_finite_float(value, arg: str) -> float:
+    """``value`` as a finite float (not a bool)."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{arg} must be a number, got {value!r}") from None
+    if isinstance(value, (bool, np.bool_)) or not np.isfinite(v):
+        raise ValueError(f"{arg} must be a finite number, got {value!r}")
+    return v
+
+
 def check_positive(value, arg: str, allow_zero: bool = False) -> float:
     """``value`` as a finite float > 0 (>= 0 with ``allow_zero``)."""
     try:

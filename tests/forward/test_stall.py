@@ -8,7 +8,7 @@ import pytest
 
 from invoc import solve_forward
 from invoc.errors import ForwardSolveError
-from invoc.forward._stall import STALL_STATUS, StallMonitor
+from invoc.forward._stall import STALL_STATUS, UNBOUNDED_STATUS, StallMonitor
 from invoc.systems import unicycle
 
 
@@ -32,6 +32,17 @@ def test_monitor_stops_after_window_iterations_without_progress():
     assert m.stopped and m.longest == 4
     m.reset(None)                                   # watching only: never stops
     assert _feed(m, pairs) == [0] * len(pairs) and not m.stopped and m.longest == 4
+
+
+def test_monitor_stops_at_the_first_objective_below_its_floor():
+    m = StallMonitor(2)
+    m.reset(None, floor=-100.0)
+    # Steady decrease is progress for the window, but it crosses the floor.
+    pairs = [(10.0, 1.0), (-50.0, 0.5), (-99.0, 0.2), (-100.5, 0.1), (-500.0, 0.05)]
+    assert _feed(m, pairs) == [0, 0, 0, 1, 1]
+    assert m.stopped and m.status == UNBOUNDED_STATUS
+    m.reset(None)                                   # no floor: never stops
+    assert _feed(m, pairs) == [0] * len(pairs) and not m.stopped and m.status is None
 
 
 def test_monitor_counts_a_small_objective_decrease_as_no_progress():
@@ -68,3 +79,28 @@ def test_a_solve_stopped_for_stalling_fails_with_its_status(case):
     assert tr.stats.status == STALL_STATUS and not tr.stats.success
     with pytest.raises(ValueError, match="stall_iterations"):
         solve_forward(problem, c, x0, stall_iterations=0)
+
+
+def test_an_unbounded_problem_stops_at_the_floor_and_a_bounded_one_is_untouched(case):
+    problem, c, x0 = case
+    # A negative weight on the input's u^2 makes c^T phi unbounded below: IPOPT's
+    # objective falls for its whole iteration budget (here 300 iterations).
+    bad = np.array([1.0, 0.5, 0.8, -0.3])
+    opts = dict(intervals=10, degree=4, ipopt_options={"max_iter": 300}, raise_on_failure=False)
+    plain = solve_forward(problem, bad, x0, **opts)
+    assert plain.stats.iterations == 300 and plain.stats.objective < -1e6
+    floored = solve_forward(problem, bad, x0, objective_floor=-1e3, **opts)
+    assert floored.stats.status == UNBOUNDED_STATUS and not floored.stats.success
+    assert floored.stats.iterations < 50 and floored.stats.objective < -1e3
+    with pytest.raises(ForwardSolveError, match="unbounded below"):
+        solve_forward(problem, bad, x0, intervals=10, degree=4, objective_floor=-1e3)
+    # A negative weight with a finite minimum (objective about -39), and a floor below it:
+    # the same solve as without the floor.
+    neg = np.array([-1.0, 0.5, 0.8, 0.3])
+    a = solve_forward(problem, neg, x0, intervals=10, degree=4)
+    b = solve_forward(problem, neg, x0, intervals=10, degree=4, objective_floor=-1e3)
+    assert a.stats.objective < 0 and b.stats.iterations == a.stats.iterations
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.u, b.u)
+    with pytest.raises(ValueError, match="objective_floor"):
+        solve_forward(problem, c, x0, objective_floor=float("nan"))

@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._interrupt import interruptible
-from .._validate import check_int, check_ipopt_options, check_positive
+from .._validate import check_finite_float, check_int, check_ipopt_options, check_positive
 from ..discrete import DiscreteOptimalControlProblem, DiscreteTrajectory
 from ..errors import ForwardSolveError
 from ..trajectory import Trajectory
@@ -64,10 +64,12 @@ DISCRETE_METHODS = ("ddp", "ilqr", "direct")
 def _collocation(problem, c, x0, xf, *, intervals=30, degree: int = 8, refine: bool = False,
                  refine_tol: float = 1e-7, max_refinements: int = 6,
                  warm_start: Trajectory | None = None, ipopt_options: dict | None = None,
-                 stall_iterations: int | None = None,
+                 stall_iterations: int | None = None, objective_floor: float | None = None,
                  raise_on_failure: bool = True) -> Trajectory:
     if stall_iterations is not None:
         stall_iterations = check_int(stall_iterations, "stall_iterations", 1)
+    if objective_floor is not None:
+        objective_floor = check_finite_float(objective_floor, "objective_floor")
     if warm_start is not None:
         if not isinstance(warm_start, Trajectory):
             raise ValueError("warm_start must be a Trajectory")
@@ -78,7 +80,8 @@ def _collocation(problem, c, x0, xf, *, intervals=30, degree: int = 8, refine: b
     mesh = Mesh.make(intervals, degree)
     traj = solve_collocation(problem, c, x0, xf, mesh=mesh, ipopt_options=opts,
                              warm_start=warm_start, raise_on_failure=raise_on_failure,
-                             stall_iterations=stall_iterations)
+                             stall_iterations=stall_iterations,
+                             objective_floor=objective_floor)
     if refine:
         traj = refine_collocation(problem, c, x0, xf, traj, mesh=mesh, ipopt_options=opts,
                                   tol=refine_tol, max_refinements=max_refinements,
@@ -232,6 +235,12 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
             (relative 1e-9) against their best values so far.  Default:
             never (IPOPT's own ``max_iter``).  The bi-level IOC methods use
             it to give up early on a forward solve that cycles.
+        objective_floor : float, optional
+            Stop IPOPT, and fail with status ``"Objective below floor
+            (unbounded below)"``, at the first iterate whose objective is
+            below this value.  Default: no floor.  The bi-level IOC methods
+            use it to give up early on candidate weights whose forward
+            problem is unbounded below.
 
         ``"indirect"``: every collocation option (for the collocation solve
         that seeds the boundary value problem), and

@@ -18,6 +18,18 @@ line search does while a solve converges).  With ``window=None`` the
 monitor only watches: it never stops a solve, and records the longest run
 without progress (``longest``) so that a window can be chosen from solves
 that succeed.
+
+The other way a solve fails in an inner loop is a forward problem that has
+no minimum: candidate weights with a negative component (Mombaur's search
+over the weights themselves, Abbeel and Ng's unconstrained max-margin
+weights) often make ``c^T phi`` unbounded below, and IPOPT's objective then
+falls steadily (every step "progress") with the states growing, until
+``max_iter``.  Measured (Table 2.1, dissertation protocol, unicycle trial
+43): 164 of its 567 forward solves ran IPOPT's 1000 iterations that way,
+with the objective below -1e3 within 19-51 iterations and -3e6 at the end,
+and took 335 of the unit's 358 CPU seconds.  A ``floor`` on the objective
+catches them: the solve stops (status :data:`UNBOUNDED_STATUS`) at the
+first iterate whose objective is below it.
 """
 
 from __future__ import annotations
@@ -25,10 +37,12 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-__all__ = ["StallMonitor", "STALL_STATUS"]
+__all__ = ["StallMonitor", "STALL_STATUS", "UNBOUNDED_STATUS"]
 
-#: The status a solve stopped by the monitor reports.
+#: The status a solve stopped by the monitor for lack of progress reports.
 STALL_STATUS = "Stalled (no progress)"
+#: The status of a solve stopped because its objective fell below the floor.
+UNBOUNDED_STATUS = "Objective below floor (unbounded below)"
 
 
 class StallMonitor(ca.Callback):
@@ -47,8 +61,14 @@ class StallMonitor(ca.Callback):
     window : int or None
         Iterations without progress after which the solve stops; None:
         never stop.  Set before each solve (:meth:`reset`).
+    floor : float or None
+        Objective value below which the solve stops; None: no floor.  Set
+        before each solve (:meth:`reset`).
     stopped : bool
         Whether the last solve was stopped by the monitor.
+    status : str or None
+        Why: :data:`STALL_STATUS` or :data:`UNBOUNDED_STATUS` (None when
+        not stopped).
     longest : int
         The longest run of iterations without progress in the last solve.
     """
@@ -57,12 +77,15 @@ class StallMonitor(ca.Callback):
         ca.Callback.__init__(self)
         self.ng, self.rtol = int(ng), float(rtol)
         self.window: int | None = None
+        self.floor: float | None = None
         self.reset(None)
         self.construct("stall_monitor", {})
 
-    def reset(self, window: int | None) -> None:
+    def reset(self, window: int | None, floor: float | None = None) -> None:
         self.window = window
+        self.floor = None if floor is None else float(floor)
         self.stopped = False
+        self.status: str | None = None
         self.longest = 0
         self._run = 0
         self._best_viol = np.inf
@@ -93,6 +116,9 @@ class StallMonitor(ca.Callback):
 
     def eval(self, arg):
         f = float(arg[1])
+        if self.floor is not None and f < self.floor:
+            self.stopped, self.status = True, UNBOUNDED_STATUS
+            return [1]
         viol = float(ca.norm_inf(arg[2])) if self.ng else 0.0
         progress = False
         if viol < 0.5 * self._best_viol:
@@ -105,6 +131,6 @@ class StallMonitor(ca.Callback):
         self._run = 0 if progress else self._run + 1
         self.longest = max(self.longest, self._run)
         if self.window is not None and self._run >= self.window:
-            self.stopped = True
+            self.stopped, self.status = True, STALL_STATUS
             return [1]
         return [0]

@@ -52,7 +52,7 @@ from ..trajectory import SolverStats, Trajectory
 from .._blas import apply_solver_threads
 from .._interrupt import solve_nlp
 from .._validate import check_int
-from ._stall import STALL_STATUS, StallMonitor
+from ._stall import StallMonitor
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..problem import OptimalControlProblem
@@ -409,16 +409,20 @@ def get_transcription(problem, mesh: Mesh, ipopt_options: dict,
 def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0: np.ndarray,
                       xf: np.ndarray | None, *, mesh: Mesh, ipopt_options: dict,
                       warm_start: Trajectory | None, raise_on_failure: bool,
-                      stall_iterations: int | None = None) -> Trajectory:
+                      stall_iterations: int | None = None,
+                      objective_floor: float | None = None) -> Trajectory:
     """Solve the forward problem by LGR collocation; see :func:`invoc.solve_forward`.
 
     ``stall_iterations``: stop IPOPT after that many consecutive iterations
-    without progress (:class:`~invoc.forward._stall.StallMonitor`); the solve
-    then fails with status :data:`~invoc.forward._stall.STALL_STATUS`.
+    without progress, ``objective_floor``: at the first iterate whose
+    objective is below it (:class:`~invoc.forward._stall.StallMonitor`); the
+    solve then fails with status :data:`~invoc.forward._stall.STALL_STATUS`
+    or :data:`~invoc.forward._stall.UNBOUNDED_STATUS`.
     """
-    tr, fresh = get_transcription(problem, mesh, ipopt_options, stall_iterations is not None)
+    monitored = stall_iterations is not None or objective_floor is not None
+    tr, fresh = get_transcription(problem, mesh, ipopt_options, monitored)
     if tr.monitor is not None:
-        tr.monitor.reset(stall_iterations)
+        tr.monitor.reset(stall_iterations, objective_floor)
     lbx, ubx = tr.bounds(problem, x0, xf)
     args = {"x0": tr.guess(problem, x0, xf, warm_start), "p": weights,
             "lbx": lbx, "ubx": ubx, "lbg": 0.0, "ubg": 0.0}
@@ -433,7 +437,7 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
     status = st.get("return_status", "unknown")
     success = bool(st.get("success", False))
     if tr.monitor is not None and tr.monitor.stopped:
-        status = STALL_STATUS
+        status = tr.monitor.status
     w = np.asarray(sol["x"]).ravel()
     lam_g = np.asarray(sol["lam_g"]).ravel()
     X, U, tf = tr.unpack(w)

@@ -34,7 +34,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["ForwardSolves", "ForwardFailure", "initial_guess", "finish_weights",
            "check_forward_options", "check_stall", "WARM_STARTS", "STALL_FLOOR",
-           "STALL_FACTOR"]
+           "STALL_FACTOR", "UNBOUNDED_FACTOR"]
 
 WARM_STARTS = ("observation", "previous", "none")
 
@@ -47,6 +47,18 @@ WARM_STARTS = ("observation", "previous", "none")
 #: 439 iterations; most fits' successful solves have runs under 20.
 STALL_FLOOR = 200
 STALL_FACTOR = 2.0
+
+#: ``forward_stall_iterations="adaptive"`` also gives up on a forward problem
+#: that is unbounded below: a solve stops at the first iterate whose
+#: objective is below ``-UNBOUNDED_FACTOR * (1 + F)``, ``F`` the largest
+#: ``|objective|`` of the same fit's successful solves so far (no floor
+#: before the first success).  Measured (Table 2.1, dissertation protocol,
+#: unicycle trial 43, all 404 successful and 6 of the 164 failing solves
+#: replayed with every iterate recorded): the successful solves' iterates
+#: never went below ``-0.35 (1 + F)``, ``F = 67.6``; the failing ones, whose
+#: weights make ``c^T phi`` unbounded below, passed ``-1e4`` after 34-80 of
+#: IPOPT's 1000 iterations.
+UNBOUNDED_FACTOR = 100.0
 
 
 def check_stall(value) -> "int | str | None":
@@ -139,8 +151,11 @@ class ForwardSolves:
         it): never (None), after that many iterations without progress, or
         (``"adaptive"``) after ``max(STALL_FLOOR, STALL_FACTOR * s)`` of them,
         ``s`` the longest run without progress of the successful solves so
-        far.  A solve stopped this way counts as failed (status
-        ``"Stalled (no progress)"``) and is retried like any other.
+        far, or as soon as its objective falls below ``-UNBOUNDED_FACTOR *
+        (1 + F)``, ``F`` the largest ``|objective|`` of the successful solves
+        so far (a forward problem unbounded below).  A solve stopped this way
+        counts as failed (status ``"Stalled (no progress)"`` or ``"Objective
+        below floor (unbounded below)"``) and is retried like any other.
 
     Attributes
     ----------
@@ -168,8 +183,9 @@ class ForwardSolves:
         self.stall = check_stall(stall) if "stall_iterations" in FORWARD_OPTIONS[method] \
             else None
         self.longest_stall = 0          # over the successful solves
+        self.largest_objective: float | None = None   # |objective|, the same
         #: What each attempt was given: the initial guess (None: the solver's
-        #: neutral default) and the stall window, in order.
+        #: neutral default), the stall window and the objective floor, in order.
         self.given: list[dict] = []
         self.problems = problems if problems is not None else [problem] * len(observations)
         self._last: list[Trajectory | None] = [None] * len(observations)
@@ -199,8 +215,12 @@ class ForwardSolves:
         window = self._stall_window()
         if window is not None:
             guess["stall_iterations"] = window
+        floor = self._objective_floor()
+        if floor is not None:
+            guess["objective_floor"] = floor
         self.given.append({"observation": i, "warm_start": warm if guess.get("warm_start")
-                           is not None else None, "stall_iterations": window})
+                           is not None else None, "stall_iterations": window,
+                           "objective_floor": floor})
         try:
             traj = solve_forward(self.problems[i], weights, obs.x0, xf, raise_on_failure=True,
                                  **guess, **self.forward_options)
@@ -213,11 +233,19 @@ class ForwardSolves:
         longest = (traj.stats.extra or {}).get("longest_stall") if traj.stats else None
         if longest is not None:
             self.longest_stall = max(self.longest_stall, int(longest))
+        objective = traj.stats.objective if traj.stats else None
+        if objective is not None and np.isfinite(objective):
+            self.largest_objective = max(self.largest_objective or 0.0, abs(float(objective)))
         if not (np.all(np.isfinite(traj.x)) and np.all(np.isfinite(traj.u))):
             self.failures.append(ForwardFailure(iteration, i, np.array(weights, float),
                                                 "non-finite solution"))
             return None
         return traj
+
+    def _objective_floor(self) -> float | None:
+        if self.stall != "adaptive" or self.largest_objective is None:
+            return None
+        return -UNBOUNDED_FACTOR * (1.0 + self.largest_objective)
 
     def _stall_window(self) -> int | None:
         if self.stall == "adaptive":

@@ -143,8 +143,11 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
         as failed, status ``"Stalled (no progress)"``): ``"adaptive"``
         (default) after ``max(200, 2 s)`` consecutive IPOPT iterations
         without progress, ``s`` the longest such run of this fit's successful
-        solves so far; an int: after that many; None: only at IPOPT's
-        ``max_iter``.  Collocation and indirect forward solves only.
+        solves so far, or as soon as the objective falls below ``-100 (1 +
+        F)``, ``F`` the largest ``|objective|`` of those solves (a forward
+        problem unbounded below; status ``"Objective below floor (unbounded
+        below)"``); an int: after that many iterations without progress;
+        None: only at IPOPT's ``max_iter``.  Collocation and indirect forward solves only.
     forward_options : dict, optional
         Passed to :func:`invoc.solve_forward` (``method``, ``intervals``,
         ``degree``, ``ipopt_options``...).
