@@ -27,8 +27,11 @@ the outputs lie in memory exactly as with one sample per lane: CasADi's
 serial map pays a fixed cost per lane (about 0.2 us, several times what a
 small system's Jacobians cost to evaluate), and grouping eight samples per
 lane halved the evaluation of the unicycle's and the 5x3 LQR's blocks on
-3000 samples (issue 16; ``benchmarks/bench_residual.py``).  The values are
-the same operations on the same numbers as one sample per lane.
+3000 samples (issue 16; ``benchmarks/bench_residual.py``); sixteen took
+another 5-12 % off (unicycle 0.41 -> 0.37 ms, elastica 0.69 -> 0.60, LQR
+5x3 0.71 either way; 32 and 64 were no faster except on the unicycle, and
+slower on the LQR).  The values are the same operations on the same
+numbers as one sample per lane.
 
 The evaluator pickles (it carries serialized CasADi Functions, not the
 problem's symbolic expressions), so that joblib worker processes can use it.
@@ -52,7 +55,7 @@ __all__ = ["BlockEvaluator"]
 CHUNK = 2048
 #: Samples per lane of the mapped call (a power of two: every chunk size is a
 #: multiple of it).
-GROUP = 8
+GROUP = 16
 
 
 class BlockEvaluator:

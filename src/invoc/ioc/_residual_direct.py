@@ -292,8 +292,9 @@ def reduce_direct(evaluator: BlockEvaluator, obs, breaks: np.ndarray, degree: in
     abar, bbar, phi, f = _blocks_at(evaluator, obs, quad, hamiltonian_weight)
     At, A, b = _residual_rows(quad, abar, bbar, phi, f, n, m, k, hamiltonian_weight)
     blk = (quad.d + 1) * n
-    factor = _CondensedCholesky(At @ A, quad.d, n, transversality)
-    G = At @ b                                               # (Ni, blk, k)
+    K = At @ A
+    G = At @ b                                               # (Ni, blk, k), At still in cache
+    factor = _CondensedCholesky(K, quad.d, n, transversality)
     nodes, r = _costate_map(quad, factor, A, At, b, G, n, k, refinements)
     if form == "schur":
         Hcc = b.reshape(-1, k).T @ b.reshape(-1, k)
@@ -467,12 +468,14 @@ def _residual_rows(quad: _Quadrature, abar, bbar, phi, f, n: int, m: int, k: int
         quad.tables[("Lrep", rows)] = Lrep
     At = np.multiply(BT.reshape(Ni, 1, n, q * rows), Lrep)  # (Ni, d+1, n, q rows)
     # p-dot enters row y (the costate equation) of component y only: the
-    # entries (a, y, j, r = y) of A^T, a strided view of its diagonal in
-    # (y, r), take sqrt(w_j) D_a(xi_j) / h_i in one pass.
-    st = At.strides                                           # last: one entry
-    diag = np.lib.stride_tricks.as_strided(At, shape=(Ni, d1, n, q),
-                                           strides=(st[0], st[1], st[2] + st[3], rows * st[3]))
-    diag += quad.sdT[:, :, None, :]
+    # entries (a, y, j, r = y) of A^T take sqrt(w_j) D_a(xi_j) / h_i.  One
+    # pass per (y, j) over all intervals and nodes a: a single strided view
+    # of the whole diagonal has inner loops of length q, several times
+    # slower.
+    sdT = quad.sdT
+    for y in range(n):
+        for j in range(q):
+            At[:, :, y, j * rows + y] += sdT[:, :, j]
     At = At.reshape(Ni, blk, q * rows)
     A = np.ascontiguousarray(At.transpose(0, 2, 1))
     b = np.empty((Ni, q, rows, k))
@@ -532,27 +535,39 @@ def _spd_inverse(K: np.ndarray, scale: float) -> np.ndarray:
     s = K.shape[1]
     KT = np.ascontiguousarray(K.transpose(1, 2, 0))          # (s, s, B)
     C = np.zeros_like(KT)                                    # K = C C^T, C lower
+    threshold = PIVOT_RTOL * scale
+    floor = max(threshold, np.finfo(float).tiny)
+    pivots = np.empty((s, KT.shape[2]))
     for j in range(s):
-        piv = KT[j, j] - np.einsum("pb,pb->b", C[j, :j], C[j, :j]) if j else KT[j, j].copy()
-        bad = ~(piv > PIVOT_RTOL * scale)
-        if bad.any():
-            blk = int(np.argmax(bad))
-            raise LinAlgError(f"pivot {piv[blk]:.3e} of the costate block of interval {blk} "
-                              "is at rounding level")
-        C[j, j] = np.sqrt(piv)
+        piv = pivots[j]
+        if j:
+            np.subtract(KT[j, j], np.einsum("pb,pb->b", C[j, :j], C[j, :j]), out=piv)
+        else:
+            piv[:] = KT[0, 0]
+        # Pivots are checked once after the loop; one at or below the
+        # threshold is clamped here (above zero even for a zero scale) so
+        # that the loop stays finite and silent.
+        cjj = C[j, j]
+        np.sqrt(np.maximum(piv, floor, out=cjj), out=cjj)
         if j + 1 < s:
             rest = KT[j + 1:, j] - np.einsum("ipb,pb->ib", C[j + 1:, :j], C[j, :j]) if j \
                 else KT[j + 1:, j]
-            C[j + 1:, j] = rest / C[j, j]
+            np.divide(rest, cjj, out=C[j + 1:, j])
+    bad = ~(pivots > threshold)
+    if bad.any():
+        j = int(np.argmax(bad.any(axis=1)))                  # the first failing pivot
+        blk = int(np.argmax(bad[j]))
+        raise LinAlgError(f"pivot {pivots[j, blk]:.3e} of the costate block of interval {blk} "
+                          "is at rounding level")
     # C^-1 (lower triangular), row by row.
     Ci = np.zeros_like(C)
     for i in range(s):
-        Ci[i, i] = 1.0 / C[i, i]
+        np.divide(1.0, C[i, i], out=Ci[i, i])
         if i:
-            Ci[i, :i] = -np.einsum("pb,pqb->qb", C[i, :i], Ci[:i, :i]) * Ci[i, i]
+            np.multiply(np.einsum("pb,pqb->qb", C[i, :i], Ci[:i, :i]), -Ci[i, i], out=Ci[i, :i])
     # K^-1 = C^-T C^-1, back in (B, s, s) layout for the batched products.
     Cb = np.ascontiguousarray(Ci.transpose(2, 0, 1))
-    return np.matmul(np.ascontiguousarray(Cb.transpose(0, 2, 1)), Cb)
+    return np.matmul(np.ascontiguousarray(Ci.transpose(2, 1, 0)), Cb)
 
 
 class _CondensedCholesky:
@@ -595,7 +610,8 @@ class _CondensedCholesky:
             S = Kb
         size = (Ni + 1) * n
         ab = _assemble_banded(S, n, size)
-        mask = np.broadcast_to(np.asarray(transversality, bool), (n,))
+        mask = (np.full(n, bool(transversality)) if isinstance(transversality, (bool, np.bool_))
+                else np.asarray(transversality, bool).reshape(n))
         self.tail = None
         if mask.any() and not mask.all():
             # The last node's kept components first, the removed ones last.
@@ -645,11 +661,11 @@ class _CondensedCholesky:
                                                 strides=(n * st[0], st[0], st[1]))
         if d == 1:
             return pairs.copy()
-        out = np.empty((Ni, (d + 1) * n, k))
-        out[:, :2 * n] = pairs
-        np.matmul(self.Z, pairs, out=out[:, 2 * n:])
-        np.subtract(Y, out[:, 2 * n:], out=out[:, 2 * n:])
-        return out
+        # Interior nodes Y - Z X_e, in a contiguous temporary (a product
+        # written into a strided slice goes through a buffer).
+        interior = np.matmul(self.Z, pairs)
+        np.subtract(Y, interior, out=interior)
+        return np.concatenate([pairs, interior], axis=1)
 
     def nodes(self, local: np.ndarray) -> np.ndarray:
         """Node values ``(Ni d + 1, n, k)`` from the intervals' ``(Ni, blk, k)``."""
