@@ -63,6 +63,7 @@ __all__ = ["DirectReduction", "reduce_direct", "reference_tables", "PIVOT_RTOL"]
 #: well-posed observations the ratio stays above 1e-9 even for 1e5 samples
 #: (the diagonal grows like the squared inverse sample spacing).
 PIVOT_RTOL = 1e-13
+_TINY = float(np.finfo(float).tiny)
 
 
 def _gauss_lobatto(d: int) -> np.ndarray:
@@ -536,7 +537,7 @@ def _spd_inverse(K: np.ndarray, scale: float) -> np.ndarray:
     KT = np.ascontiguousarray(K.transpose(1, 2, 0))          # (s, s, B)
     C = np.zeros_like(KT)                                    # K = C C^T, C lower
     threshold = PIVOT_RTOL * scale
-    floor = max(threshold, np.finfo(float).tiny)
+    floor = max(threshold, _TINY)
     pivots = np.empty((s, KT.shape[2]))
     for j in range(s):
         piv = pivots[j]
