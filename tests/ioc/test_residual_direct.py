@@ -16,7 +16,8 @@ from _residual_cases import elastica_observation
 
 from invoc import Trajectory, solve_forward
 from invoc.ioc._residual_blocks import GROUP, BlockEvaluator
-from invoc.ioc._residual_direct import (_assemble_banded, reduce_direct, reference_tables)
+from invoc.ioc._residual_direct import (_assemble_banded, _spd_inverse, reduce_direct,
+                                        reference_tables)
 from invoc.systems import linear_quadratic, unicycle
 
 
@@ -126,6 +127,30 @@ def test_costate_interpolant_reproduces_nodes(unicycle_short):
     t_node = b0 + 0.5 * (b1 - b0) * (lob[a] + 1.0)
     np.testing.assert_allclose(pp(t_node), P[i * 4 + a], rtol=1e-12, atol=1e-13)
     np.testing.assert_allclose(pp(obs.t), P[::4], rtol=1e-12, atol=1e-13)
+
+
+def test_spd_inverse_matches_numpy_and_names_the_first_failing_pivot():
+    """The entry-by-entry batched inverse against numpy.linalg.inv block by block,
+    and its error: the interval of the first pivot (in elimination order) at
+    rounding level, as a block-by-block Cholesky would stop there first."""
+    rng = np.random.default_rng(11)
+    for s in (1, 3, 6, 9):
+        X = rng.standard_normal((40, s, s + 3)) * 10.0 ** rng.uniform(-2, 3, (40, 1, 1))
+        K = X @ X.transpose(0, 2, 1)
+        ref = np.linalg.inv(K)
+        inv = _spd_inverse(K, float(np.abs(K).max()))
+        np.testing.assert_allclose(inv, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+    K = K[:, :6, :6].copy()
+    # Block 3 loses rank in its last pivot, block 10 has a negative first pivot:
+    # elimination meets block 10's first.
+    Y = rng.standard_normal((6, 5))
+    K[3] = Y @ Y.T
+    K[10, 0, 0] = -1.0
+    with pytest.raises(np.linalg.LinAlgError, match="interval 10 "):
+        _spd_inverse(K, float(np.abs(K).max()))
+    K[10] = K[11]
+    with pytest.raises(np.linalg.LinAlgError, match="interval 3 "):
+        _spd_inverse(K, float(np.abs(K).max()))
 
 
 def test_banded_assembly_matches_dense():
