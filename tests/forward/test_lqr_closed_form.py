@@ -192,17 +192,22 @@ def test_mixed_terminal_conditions_against_collocation():
 
 
 def test_fallbacks_are_taken_and_recorded():
-    # Not convex (-x^2 in the cost), short horizon (no conjugate point): the ODE
-    # runs; the closed form, forced, gives the same extremal.
+    # Not convex (-x^2 in the cost), short horizon (no conjugate point): the
+    # closed form after its conjugate-point test, x = cos(1 - t) / cos 1.
     problem = linear_quadratic([[0.0]], [[1.0]], 1.0)
-    ode = solve_forward(problem, [-1.0, 1.0], [1.0], method="riccati")
-    assert ode.stats.extra["riccati_method"] != "eigen"
-    assert "not convex" in ode.stats.extra["eigen_skipped"]
-    forced = solve_forward(problem, [-1.0, 1.0], [1.0], method="riccati", algorithm="eigen")
-    assert forced.stats.extra["convexity_margin"] < 0
+    traj = solve_forward(problem, [-1.0, 1.0], [1.0], method="riccati")
+    assert traj.stats.extra["riccati_method"] == "eigen"
+    assert traj.stats.extra["conjugate_point_checked"] and \
+        traj.stats.extra["convexity_margin"] < 0
     t = np.linspace(0, 1, 51)
-    _close(forced.state_at(t), ode.state_at(t))      # x = cos(1 - t) / cos 1
-    _close(ode.state_at(t)[:, 0], np.cos(1 - t) / np.cos(1.0))
+    _close(traj.state_at(t)[:, 0], np.cos(1 - t) / np.cos(1.0))
+    # ... and with a fixed final state, which the ODE cannot impose, no solve.
+    fixed = linear_quadratic([[0.0]], [[1.0]], 1.0, terminal="fixed")
+    with pytest.raises(ForwardSolveError, match="not convex"):
+        solve_forward(fixed, [-1.0, 1.0], [1.0], [0.0], method="riccati")
+    forced = solve_forward(fixed, [-1.0, 1.0], [1.0], [0.0], method="riccati",
+                           algorithm="eigen")           # the extremal, on request
+    _close(forced.state_at(t)[:, 0], np.sin(1 - t) / np.sin(1.0))
     # Time-varying coefficients: the ODE; the closed form refuses.
     varying = OptimalControlProblem(lambda t, x, u: [(1 + t) * u[0]],
                                     lambda t, x, u: [x[0] ** 2, u[0] ** 2], 1, 1, 2.0)
@@ -220,6 +225,38 @@ def test_fallbacks_are_taken_and_recorded():
     di_fixed = linear_quadratic([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], 3.0, terminal="fixed")
     with pytest.raises(ForwardSolveError, match="closed form is not available"):
         solve_forward(di_fixed, [0.0, 1.0, 1.0], [1.0, 0.5], [0.0, 0.0], method="riccati")
+
+
+def test_conjugate_point_test_decides_as_the_riccati_ode():
+    """Random nonconvex LQRs (state weights of either sign) on three horizons:
+    the closed form's conjugate-point test fails exactly the solves whose
+    Riccati ODE escapes, and the others agree with the ODE's trajectories."""
+    outcomes = {"both solved": 0, "both failed": 0}
+    for seed in range(12):
+        rng = np.random.default_rng(seed)
+        A, B = random_stable_lqr(rng, 3, 2)
+        c = np.concatenate([rng.uniform(-1.0, 1.0, 3), rng.uniform(0.2, 1.0, 2)])
+        if np.all(c[:3] >= 0):
+            c[0] = -0.5
+        for T in (0.5, 2.0, 6.0):
+            problem = linear_quadratic(A, B, T)
+            x0 = rng.normal(size=3)
+            try:
+                ode = solve_forward(problem, c, x0, method="riccati", algorithm="ode")
+            except ForwardSolveError:
+                with pytest.raises(ForwardSolveError, match="conjugate point"):
+                    solve_forward(problem, c, x0, method="riccati")
+                outcomes["both failed"] += 1
+                continue
+            fast = solve_forward(problem, c, x0, method="riccati")
+            assert fast.stats.extra["riccati_method"] == "eigen"
+            assert fast.stats.extra["conjugate_point_checked"]
+            t = np.linspace(0, T, 41)
+            _close(fast.state_at(t), ode.state_at(t))
+            _close(fast.input_at(t), ode.input_at(t))
+            assert fast.stats.objective == pytest.approx(ode.stats.objective, rel=1e-9)
+            outcomes["both solved"] += 1
+    assert min(outcomes.values()) >= 5, outcomes
 
 
 def test_input_weight_without_minimizer_is_a_failed_forward_solve():

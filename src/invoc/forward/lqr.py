@@ -33,8 +33,8 @@ from ..riccati import (DEFAULT_RICCATI_IVP_OPTIONS, DOP853_STEP_FACTOR, STIFFNES
 from ..riccati.coefficients import (CasadiCoefficients, CoefficientBundle,
                                     check_positive_definite, probe_times)
 from ..riccati.continuous import Coefficient, riccati_ivp_options, solve_riccati_coefficients
-from ..riccati.hamiltonian import (ClosedFormSignal, ClosedFormUnavailable, convexity_margin,
-                                   sample_times, solve_lti_lq)
+from ..riccati.hamiltonian import (ClosedFormSignal, ClosedFormUnavailable, conjugate_point,
+                                   convexity_margin, sample_times, solve_lti_lq)
 from ..trajectory import SolverStats, Trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -499,22 +499,35 @@ def _solve_eigen(problem, lq: LinearQuadraticForm, x0, xf, n_samples: int, *,
     if lq.time_varying:
         raise ClosedFormUnavailable("time-varying coefficient(s) " + ", ".join(lq.time_varying))
     margin = convexity_margin(lq.Q, lq.R, lq.S)
-    if margin < -1e-12 and not forced:
+    convex = margin >= -1e-12
+    if not convex and problem.terminal_fixed.any() and not forced:
         raise ClosedFormUnavailable(f"the running cost is not convex in (x, u) (smallest "
                                     f"eigenvalue of [[Q, S], [S^T, R]]: {margin:.3g} of "
-                                    "the largest)")
+                                    "the largest) and the final state is fixed")
     start = time.perf_counter()
     with single_blas_thread():
         # Small dense products (N x 2n): a second BLAS thread only synchronises
         # (measured: 8 ms instead of 0.9 ms for 1001 samples of a 5-state LQR).
-        return _eigen_trajectory(problem, lq, x0, xf, n_samples, margin, start)
+        return _eigen_trajectory(problem, lq, x0, xf, n_samples, margin, start,
+                                 check_conjugate=not convex and not forced)
 
 
 def _eigen_trajectory(problem, lq: LinearQuadraticForm, x0, xf, n_samples: int,
-                      margin: float, start: float) -> Trajectory:
+                      margin: float, start: float, check_conjugate: bool) -> Trajectory:
     t0, tf = problem.t0, problem.tf
     sol = solve_lti_lq(lq.A, lq.B, lq.Q, lq.R, lq.S, lq.q, lq.r, lq.drift, lq.const, t0, tf,
                        x0, problem.terminal_fixed, xf)
+    conjugate = None
+    if check_conjugate:
+        # Not convex, free final state: the extremal is the minimizer exactly when
+        # the Riccati solution exists on the whole horizon (Jacobi's condition).
+        conjugate = conjugate_point(sol)
+        if conjugate is not None:
+            raise ForwardSolveError(
+                f"riccati: the cost is not convex and has a conjugate point at t = "
+                f"{conjugate:.6g} (the Riccati solution P(t) escapes): unbounded below",
+                status=f"conjugate point at t = {conjugate:.6g} (unbounded below)",
+                method="riccati")
     t = sample_times(sol.eigenvalues, t0, tf, n_samples, EIGEN_PIECE_SPACING,
                      2.0 * EIGEN_QUAD_POINTS)
     X, U, p = sol.state_input_costate(t)
@@ -530,6 +543,7 @@ def _eigen_trajectory(problem, lq: LinearQuadraticForm, x0, xf, n_samples: int,
                "eigenvalues": sol.eigenvalues,
                "eigenvector_condition": sol.eigenvector_condition,
                "boundary_condition": sol.boundary_condition, "convexity_margin": margin,
+               "conjugate_point_checked": check_conjugate,
                "hamiltonian": sol})
     return Trajectory.from_interpolants(t, X, U, p, *ClosedFormSignal.triple(sol), stats=stats,
                                         quad_points=EIGEN_QUAD_POINTS)

@@ -81,7 +81,7 @@ import scipy.linalg
 from .._blas import single_blas_thread
 
 __all__ = ["HamiltonianSolution", "ClosedFormSignal", "ClosedFormUnavailable", "solve_lti_lq",
-           "sample_times", "phi1", "phi2", "convexity_margin", "MAX_EIGENVECTOR_CONDITION"]
+           "conjugate_point", "sample_times", "phi1", "phi2", "convexity_margin", "MAX_EIGENVECTOR_CONDITION"]
 
 #: Largest condition number of the Hamiltonian's eigenvector matrix ``V`` for
 #: which the closed form is used.  Rounding in ``V^{-1}`` grows like
@@ -248,6 +248,63 @@ class ClosedFormSignal:
         """State, input and costate interpolants sharing their evaluations."""
         shared: dict = {}
         return [ClosedFormSignal(solution, w, shared) for w in ("state", "input", "costate")]
+
+
+def conjugate_point(sol: HamiltonianSolution, spacing: float = 0.25,
+                    max_points: int = 100_000) -> float | None:
+    """The last time in ``[t0, tf]`` where the free-final-state Riccati solution
+    ``P(t)`` (``P(tf) = 0``) ceases to exist, or None if it exists throughout.
+
+    With a free final state and ``R`` positive definite the extremal is the
+    minimizer exactly when ``P`` exists on the whole horizon (no conjugate
+    point: the Jacobi condition); otherwise the cost is unbounded below.
+    ``P = Lam X^{-1}`` with ``[X; Lam](t) = e^{M (t - tf)} [I; 0]``, and ``X``
+    is singular at a conjugate point.  Written with Vaughan's normalization,
+    ``X(t) M(t) = V_sx + V_ux e^{Lam_u (t - tf)} T e^{Lam_s (tf - t)}``,
+    ``T = W_u W_s^{-1}`` (``W = V^{-1} [I; 0]`` split into the stable and
+    unstable modes; on the imaginary axis, as many as make n each), with
+    bounded exponentials and ``det M(t)`` of known
+    phase, so the sign of ``det X(t)`` (1 at ``tf``) is read on a grid of
+    spacing ``spacing / max |lambda|`` (at most ``max_points``), from ``tf``
+    backwards, at any horizon.
+
+    Raises
+    ------
+    ClosedFormUnavailable
+        ``W_s`` is singular, or rounding makes the sign unreadable.
+    """
+    lam, V, n = sol.eigenvalues, sol.V, sol.n_states
+    # The n modes of smallest real part (Re <= 0; a nonconvex cost can put pairs
+    # on the imaginary axis, where either side keeps the exponentials bounded).
+    stable = np.zeros(2 * n, dtype=bool)
+    stable[np.argsort(lam.real, kind="stable")[:n]] = True
+    W = np.linalg.solve(V, np.vstack([np.eye(n), np.zeros((n, n))]))
+    Ws, Wu = W[stable], W[~stable]
+    try:
+        Tm = np.linalg.solve(Ws.T, Wu.T).T                  # Wu Ws^{-1}
+    except np.linalg.LinAlgError:
+        raise ClosedFormUnavailable("the conjugate-point test needs an invertible W_s") from None
+    ls, lu = lam[stable], lam[~stable]
+    Vsx, Vux = V[:n, stable], V[:n, ~stable]
+    T = sol.tf - sol.t0
+    count = int(min(max_points, max(2, np.ceil(T * np.abs(lam).max() / spacing) + 1)))
+    back = np.linspace(0.0, T, count)                       # tf - t
+    Es, Eu = np.exp(ls[None, :] * back[:, None]), np.exp(-lu[None, :] * back[:, None])
+    Y = Vsx[None] + Vux[None] @ (Eu[:, :, None] * Tm[None] * Es[:, None, :])
+    with single_blas_thread():
+        det = np.linalg.det(Y)
+    # det X = det Y / det M(t), det M = det(Ws)^{-1} prod e^{ls (tf - t)}: remove the phase.
+    phase = np.exp(-1j * (ls.imag.sum() * back)) * np.linalg.det(Ws)
+    signed = det * phase
+    scale = np.prod(np.linalg.norm(Y, axis=1), axis=1)      # Hadamard's bound on |det Y|
+    rel = signed / scale
+    if np.any(np.abs(rel.imag) > 1e-6 * np.maximum(np.abs(rel.real), 1e-3)):
+        raise ClosedFormUnavailable("the conjugate-point test is not reliable here "
+                                    "(rounding in det X)")
+    bad = rel.real <= 1e-10
+    if not bad.any():
+        return None
+    return float(sol.tf - back[int(np.argmax(bad))])
 
 
 def solve_lti_lq(A, B, Q, R, S, q, r, w, c0: float, t0: float, tf: float, x0: np.ndarray,
