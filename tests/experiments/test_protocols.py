@@ -16,10 +16,12 @@ import invoc.forward
 import invoc.ioc._bilevel as bilevel
 from invoc import fit
 from invoc.experiments.common import fit_and_evaluate
-from invoc.experiments.protocols import DISSERTATION, IMPROVED, get_protocol
+from invoc.experiments.protocols import (DISSERTATION, EXACT_LQ_FORWARD, IMPROVED,
+                                        INNER_LOOP_FORWARD, get_protocol, has_exact_forward)
 from invoc.experiments.runner import run_units
 from invoc.experiments.store import ResultStore
 from invoc.ioc.mombaur import fminsearch_simplex
+from invoc.ioc.ratliff import loss_augmented_problem
 from invoc.systems import TRIAL_GENERATORS, double_integrator, perfect_observation, unicycle_trial
 
 CAPS = {"mombaur": {"max_evaluations": 6}, "abbeel": {"max_iterations": 2},
@@ -150,7 +152,6 @@ def test_inner_loop_mesh_is_accurate(system):
     method's boundary-value solve; the Riccati solution for the LQR) to a trajectory error
     below 1e-6, a hundredth of Mombaur's TolFun."""
     from invoc.experiments.common import draw_trial
-    from invoc.experiments.protocols import INNER_LOOP_FORWARD
     from invoc.ioc._bilevel import boundary_of
     from invoc.metrics import trajectory_error
     reference = "riccati" if system == "lqr" else "indirect"
@@ -167,6 +168,54 @@ def test_inner_loop_mesh_is_accurate(system):
             assert trajectory_error(coarse, exact) < 1e-6, (system, index, c)
     for protocol in (DISSERTATION, IMPROVED):
         for method in ("mombaur", "abbeel", "ratliff"):
-            assert protocol.options(method, problem)["forward_options"]["intervals"] == \
-                INNER_LOOP_FORWARD["intervals"]
+            inner = protocol.options(method, problem)["forward_options"]
+            if system == "lqr" and method != "ratliff":
+                assert inner == EXACT_LQ_FORWARD         # exact (next test)
+            else:
+                assert inner["intervals"] == INNER_LOOP_FORWARD["intervals"]
         assert "forward_options" not in protocol.options("residual", problem)
+
+
+def test_lqr_inner_forward_problems_are_solved_exactly(monkeypatch):
+    """Mombaur's and Abbeel and Ng's inner forward problems on the LQR go to the closed form
+    (no initial guess given, under either protocol), whose trajectories agree with the
+    Riccati ODE's to 1e-9 relative; Abbeel and Ng's first candidate under the dissertation
+    protocol (negative weights: no minimizer) is a recorded failed forward solve."""
+    from invoc.experiments.common import draw_trial
+    from invoc.metrics import trajectory_error
+    trial, obs = draw_trial("lqr", 0, 0, "divide_by_first")
+    problem = trial.problem
+    assert has_exact_forward(problem)
+    calls = []
+    real = bilevel.solve_forward
+
+    def spy(*args, **kwargs):
+        calls.append(kwargs)
+        return real(*args, **kwargs)
+    monkeypatch.setattr(bilevel, "solve_forward", spy)
+    for protocol in (DISSERTATION, IMPROVED):
+        calls.clear()
+        opts = {**protocol.options("mombaur", problem), **CAPS["mombaur"], "seed": 0}
+        res = fit(problem, [obs], method="mombaur", **opts)
+        assert res.n_forward_solves == len(calls) > 0
+        assert all(k["method"] == "riccati" and "warm_start" not in k
+                   and "stall_iterations" not in k for k in calls)
+    exact = invoc.forward.solve_forward(problem, trial.weights * 1.3, obs.x0,
+                                        **EXACT_LQ_FORWARD)
+    ode = invoc.forward.solve_forward(problem, trial.weights * 1.3, obs.x0, method="riccati",
+                                      algorithm="ode")
+    assert exact.stats.extra["riccati_method"] == "eigen"
+    t = np.linspace(problem.t0, problem.tf, 501)
+    for signal in ("state_at", "input_at"):
+        ref = getattr(ode, signal)(t)
+        np.testing.assert_allclose(getattr(exact, signal)(t), ref, rtol=0,
+                                   atol=1e-9 * np.abs(ref).max())
+    assert trajectory_error(exact, obs) == pytest.approx(trajectory_error(ode, obs), rel=1e-9)
+    res = fit(problem, [obs], method="abbeel", seed=0,
+              **DISSERTATION.options("abbeel", problem))
+    assert res.n_failed_forward_solves == 1 and res.n_forward_solves == 2
+    assert "no minimizer" in res.extra["failures"][0]["status"]
+    assert np.any(res.extra["failures"][0]["weights"] < 0)
+    # Ratliff's loss-augmented problem is not linear-quadratic: it stays on collocation.
+    assert not has_exact_forward(loss_augmented_problem(problem, obs, channels="state_input"))
+    assert DISSERTATION.options("ratliff", problem)["forward_options"] == INNER_LOOP_FORWARD

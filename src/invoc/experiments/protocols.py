@@ -21,7 +21,9 @@ take one explicitly (``protocol=``); nothing here is a global switch.
   neutral initial guess (the collocation solver's default: a straight line
   between the boundary conditions, inputs zero), never from the observation;
   predictions by collocation alone (no refinement by the indirect method);
-  the LQR by the Riccati solution, which takes no initial guess;
+  the LQR's predictions, and its inner forward problems in Mombaur's and
+  Abbeel and Ng's methods, solved exactly (the Riccati solution in closed
+  form), which takes no initial guess;
 - the elastica's true weights: each component uniform on [0, 1], then the
   vector divided by its first component.
 
@@ -31,17 +33,28 @@ with the measurement that justified it, in ``docs/results/README.md``.
 Both keep the residual method's ``p(tf) = 0`` for free-end problems (our
 addition: the dissertation's problem 2.34 leaves ``z(tf)`` free), and both
 solve the bi-level methods' inner forward problems by collocation on
-:data:`INNER_LOOP_FORWARD`'s mesh (the predictions keep the library's).
+:data:`INNER_LOOP_FORWARD`'s mesh (the predictions keep the library's),
+except where the forward problem is linear-quadratic with constant
+coefficients (the LQR): there Mombaur's and Abbeel and Ng's inner forward
+problems are solved exactly (:data:`EXACT_LQ_FORWARD`, the closed form of
+``method="riccati"``), which, like the LQR's predictions, takes no initial
+guess, so the dissertation's neutral start and the improved protocol's warm
+start do not arise.  Ratliff's loss-augmented problems are not
+linear-quadratic (the loss is not quadratic and depends on the
+observation) and stay on collocation.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..forward import default_method
+import numpy as np
+
+from ..forward import default_method, lq_from_problem
 
 __all__ = ["Protocol", "DISSERTATION", "IMPROVED", "PROTOCOLS", "get_protocol",
-           "INNER_LOOP_FORWARD", "BILEVEL_METHODS"]
+           "INNER_LOOP_FORWARD", "BILEVEL_METHODS", "EXACT_LQ_FORWARD", "EXACT_LQ_METHODS",
+           "has_exact_forward"]
 
 #: ``forward_options`` of the bi-level methods' inner forward solves, under
 #: both protocols: collocation on 10 intervals of degree 8 (the library's
@@ -58,6 +71,32 @@ __all__ = ["Protocol", "DISSERTATION", "IMPROVED", "PROTOCOLS", "get_protocol",
 #: trajectory errors keep the library's mesh.
 INNER_LOOP_FORWARD = {"intervals": 10}
 BILEVEL_METHODS = ("mombaur", "abbeel", "ratliff")
+
+#: ``forward_options`` of the inner forward solves of :data:`EXACT_LQ_METHODS`
+#: where the problem is linear-quadratic with constant coefficients (Table
+#: 2.1's LQR), under both protocols: the exact closed-form solve (no initial
+#: guess, no mesh).  Its trajectories are exact at every time; ``n_samples``
+#: only sets the pieces of their quadrature.  Measured on LQR trials 0-9 at
+#: the true and 5 perturbed weights each (factors U(0.5, 2)): with 41 samples
+#: the trajectory, feature and Mombaur-evaluator errors agree with 2001
+#: samples to 3e-16, 5e-12 and 2e-11 (relative; 31 samples: 3e-16, 3e-10,
+#: 1e-9); CPU per inner solve on trial 0's weights: see
+#: ``dev-notes/issue-11.md`` (session 5, helper 11L).
+EXACT_LQ_FORWARD = {"method": "riccati", "n_samples": 41}
+#: The bi-level methods whose forward problem is the problem itself (Ratliff
+#: solves loss-augmented problems, which are not linear-quadratic).
+EXACT_LQ_METHODS = ("mombaur", "abbeel")
+
+
+def has_exact_forward(problem) -> bool:
+    """Whether ``problem`` is linear-quadratic with constant coefficients (for
+    every weight vector: all basis functions active), so that
+    ``method="riccati"`` solves it in closed form."""
+    try:
+        lq = lq_from_problem(problem, np.ones(problem.n_basis))
+    except ValueError:
+        return False
+    return not lq.time_varying
 
 #: How predictions are solved under the improved protocol: the most exact
 #: forward method for each system, warm-started from the observation, so that
@@ -95,6 +134,10 @@ class Protocol:
     bilevel_forward : dict
         ``forward_options`` of the bi-level methods where the problem's
         forward method is collocation (default :data:`INNER_LOOP_FORWARD`).
+    exact_lq_forward : dict
+        ``forward_options`` of :data:`EXACT_LQ_METHODS` where the problem is
+        linear-quadratic with constant coefficients (default
+        :data:`EXACT_LQ_FORWARD`); it replaces ``bilevel_forward`` there.
     """
 
     name: str
@@ -103,12 +146,15 @@ class Protocol:
     elastica_weights: str = "first_one"
     ratliff_loss_per_horizon: bool = False
     bilevel_forward: dict = field(default_factory=lambda: dict(INNER_LOOP_FORWARD))
+    exact_lq_forward: dict = field(default_factory=lambda: dict(EXACT_LQ_FORWARD))
 
     def options(self, method: str, problem) -> dict:
         """The protocol's options of ``method`` on ``problem``."""
         opts = dict(self.method_options.get(method, {}))
         if method in BILEVEL_METHODS and default_method(problem) == "collocation":
-            opts["forward_options"] = {**self.bilevel_forward, **opts.get("forward_options", {})}
+            inner = (self.exact_lq_forward if method in EXACT_LQ_METHODS
+                     and has_exact_forward(problem) else self.bilevel_forward)
+            opts["forward_options"] = {**inner, **opts.get("forward_options", {})}
         if method == "ratliff" and self.ratliff_loss_per_horizon:
             if problem.tf is None:
                 raise ValueError("the per-horizon Ratliff loss needs a fixed final time")
