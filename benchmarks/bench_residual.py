@@ -14,11 +14,11 @@ Prints four tables:
 3. one unicycle fit against the baseline of one vectorized evaluation of the
    Jacobians it needs (``Abar``, ``Bbar`` at its 2997 quadrature nodes, one
    mapped CasADi call through the buffer interface, one node per lane: the
-   issue's baseline), and against the same evaluation with eight nodes per
-   lane (what the fit itself uses since the fourth session), measured in
-   interleaved rounds in wall time and in this thread's CPU time, and the
-   ratios (target, issue 16: <= 5); 3b. the same ratios on the LQR 5x3 and
-   the elastica;
+   issue's baseline), and against the same evaluation with several nodes
+   per lane (what the fit itself uses: eight since the fourth session,
+   sixteen since the fifth), measured in interleaved rounds in wall time and
+   in this thread's CPU time, and the ratios (target, issue 16: <= 5); 3b.
+   the same ratios on the LQR 5x3 and the elastica;
 4. import and first fit in a fresh interpreter (target < 100 ms for the fit,
    its CasADi Functions built inside it).
 
@@ -130,6 +130,57 @@ would take the fit to 4.2 ms, of the grouped evaluation to 2.2 ms; the
 condensation, the solves and LAPACK alone are 2.3 ms.  What would: a
 compiled kernel per interval (the rows, the condensation and both solves in
 one pass).
+
+Fifth session (issue 16, 2026-12-15; the code before and after interleaved
+in one process through the machine's lock, CPU time of the thread, best of
+12 rounds, load average 3.5-4.2 on 2 cores with one other CPU-bound
+process).  Profiled again (py-spy with native frames, line timers, stage
+timers).  The costate-derivative term of ``A^T`` was added through one
+strided view whose inner loops had q = 3 entries (0.27 ms); it is now one
+pass per (component, quadrature point) over all intervals and nodes (0.08
+ms).  The grouped Jacobian evaluation runs sixteen nodes per lane (unicycle
+0.41 -> 0.37 ms, elastica 0.69 -> 0.60, LQR 0.71 either way; 32 and 64 are
+slower on the LQR).  The 6 x 6 inverses check their pivots once after the
+loop; a solve's interior nodes go to a contiguous temporary (a product
+written into a strided slice is buffered); ``G`` follows ``K`` while ``A^T``
+is in cache.  Results bit-identical (weights, ``H``, costates of 76 fits).
+Whole fit 5.18 -> 4.80 ms on the unicycle (LQR 13.5 -> 13.0, elastica 6.41
+-> 5.82); fit / Jacobians against one node per lane (0.68 ms in this run)
+7.7 -> 7.1, against sixteen per lane 14.8; this script's table 3 in the same
+run 6.5 (CPU) and 6.4 (wall), 14.2 against sixteen per lane; table 3b LQR
+14.0, elastica 5.9.  **The 5x target is not met.**  Where the unicycle fit
+goes now (isolated stages, CPU, load 3.7; reduction 4.33 ms, fit 4.94 ms):
+Jacobians 0.35 and the state at the nodes 0.06, with the checks 0.46 (9 %);
+residual rows 0.60 (12 %); ``K`` 0.15 and ``G`` 0.08 (5 %); condensation
+1.07 (22 %: 6 x 6 inverses 0.35, ``dpbtrf`` 0.20, banded assembly 0.10);
+two solves 0.93 (19 %: ``dpbtrs`` 0.22 each); residuals and ``A^T r`` 0.28
+(6 %); QR 0.09 (2 %); the stages in sequence 0.67 ms (14 %) more than
+alone; pooling, normalization and costate trajectories 0.6 (12 %).  The
+reduction costs about 0.33 ms plus 4.0 us per interval at every length from
+125 to 2000 samples (4.6, 4.1 and 4.1 us per interval at 500, 1000 and
+2000, arrays of 0.7 to 6 MB): the per-interval cost does not jump when the
+arrays outgrow the 2 MB L2 cache, so processing the intervals in chunks
+would only add calls.  Measured and dropped: ``K`` and ``G`` as one product
+with ``[A | b]`` (3-22 % faster alone, not bit-identical on the LQR, and
+``A`` as a view of it slows the residuals); ``K`` from a transposed view of
+``A`` (2.3-2.6 times slower); the band assembly by strided band rows (0.12
+against 0.05 ms for the two gathers); ``dpbtrs`` on a Fortran-ordered
+right-hand side with ``overwrite_b`` (0.236 against 0.241 ms: LAPACK's
+per-column work, not the copy); batched ``numpy.linalg`` for the
+condensation (``inv`` 0.97, ``solve`` with the ten right-hand sides 1.41 ms
+against 0.35 ms for the entry-by-entry inverse); BLAS threads (the fit
+already runs with one OpenBLAS thread; the tiny SVDs outside it are the
+same with one or two).  A block-tridiagonal (Riccati-like) recursion is
+sequential over the 1000 intervals: at NumPy's 1-3 us per call on 3 x 3
+blocks it would cost more than the whole fit.  A compiled kernel, measured
+as a prototype (C with run-time sizes, gcc -O3 -march=native, the same
+algorithm, LAPACK for the banded system and QR; ``H`` within 3e-15 of this
+code): 6.2 ms for the unicycle's reduction against NumPy's 4.5 ms, 31
+against 15 ms on the LQR 5x3, because plain loops reach about 1.5 GMAC/s
+while the OpenBLAS small-matrix kernels behind NumPy's batched products
+reach 10-14 (``K = A^T A``).  A kernel that beats this code needs
+size-specialized vectorized code, i.e. a build step (see
+dev-notes/issue-16.md).
 
 Observations.  Forward solves are the slow part of making data, so the
 pooled unicycle set is built from ``--distinct`` (default 200) collocation
@@ -346,8 +397,9 @@ def table_other_systems(repeats):
     from invoc.ioc.residual import _evaluator
     print("\n3b. The same ratio on the other systems (1000 samples; CPU time of the "
           "thread, interleaved rounds, best of rounds)")
-    print(f"{'system':16} {'Jacobians, 1/lane':>18} {'8/lane':>8} {'fit':>8} "
-          f"{'fit/J(1)':>9} {'fit/J(8)':>9}")
+    from invoc.ioc._residual_blocks import GROUP
+    print(f"{'system':16} {'Jacobians, 1/lane':>18} {f'{GROUP}/lane':>8} {'fit':>8} "
+          f"{'fit/J(1)':>9} {f'fit/J({GROUP})':>9}")
     for name, problem, obs, _ in single_cases():
         ev = _evaluator(problem)
         ev_node = BlockEvaluator(problem, group=1)
