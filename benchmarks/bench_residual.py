@@ -173,7 +173,8 @@ already runs with one OpenBLAS thread; the tiny SVDs outside it are the
 same with one or two).  A block-tridiagonal (Riccati-like) recursion is
 sequential over the 1000 intervals: at NumPy's 1-3 us per call on 3 x 3
 blocks it would cost more than the whole fit.  A compiled kernel, measured
-as a prototype (C with run-time sizes, gcc -O3 -march=native, the same
+as a prototype (C with run-time sizes, and again with the unicycle's sizes
+fixed at compile time: no faster; gcc -O3 -march=native, the same
 algorithm, LAPACK for the banded system and QR; ``H`` within 3e-15 of this
 code): 6.2 ms for the unicycle's reduction against NumPy's 4.5 ms, 31
 against 15 ms on the LQR 5x3, because plain loops reach about 1.5 GMAC/s
