@@ -71,6 +71,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .._casadi_buffers import BufferedFunction as _Buffered
+
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats
 
@@ -146,38 +148,6 @@ def _over_horizon(step: ca.Function, T: int, n_accum: int, jit: bool) -> "_Buffe
     else:
         fn = acc.expand()
     return _Buffered(fn)
-
-
-class _Buffered:
-    """Evaluation of a CasADi Function on NumPy arrays without copies (``Function.buffer``).
-
-    Converting arguments and results between NumPy and CasADi matrices cost
-    five to fifty times the evaluation of a sweep over 500 stages.  Inputs
-    are given flat in CasADi's column-major order (an ``(n, T)`` input is a
-    C-ordered ``(T, n)`` array); an input shorter than expected is repeated
-    (a constant per stage).  The results are flat arrays, overwritten by the
-    next call.
-    """
-
-    def __init__(self, fn: ca.Function):
-        self.fn = fn
-        self._buf, self._eval = fn.buffer()
-        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
-        for i, a in enumerate(self.args):
-            if a.size:
-                self._buf.set_arg(i, memoryview(a))
-        for i, r in enumerate(self.res):
-            self._buf.set_res(i, memoryview(r))
-
-    def __call__(self, *inputs) -> list[np.ndarray]:
-        for a, v in zip(self.args, inputs):
-            if not a.size:
-                continue
-            v = np.asarray(v, dtype=float).ravel()
-            a.reshape(-1, v.size)[:] = v
-        self._eval()
-        return self.res
 
 
 def _compile(problem, second_order: bool, jit: bool = False) -> _Compiled:

@@ -57,6 +57,7 @@ MATLAB PSE", ACM TOMS 27(3), 2001 (the algorithm of ``solve_bvp``).
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -68,6 +69,7 @@ from scipy.interpolate import CubicHermiteSpline, PPoly
 
 from .._validate import (SOLVE_IVP_RESERVED, check_horizon, check_int, check_options,
                          renamed_option)
+from .._casadi_buffers import BufferedFunction
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
 from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
@@ -122,16 +124,17 @@ class Elimination:
     min_eig_Huu: np.ndarray
 
 
-def _newton_function(problem: "OptimalControlProblem", jacobian: bool, N: int) -> ca.Function:
+def _newton_function(problem: "OptimalControlProblem", jacobian: bool,
+                     N: int) -> BufferedFunction:
     """One Newton step on ``H_u = 0`` and the Pontryagin system after it, as one call.
 
     ``(t, x, u, p, c) -> [u1; s1; vec(H_uu); F; vec(A)]`` where
     ``u1 = u - H_uu^{-1} H_u`` and, evaluated at ``u1``: the next step
     ``s1 = H_uu^{-1} H_u``, ``H_uu``, ``F = [f; -H_x]`` and (``jacobian=True``)
     ``A = dF/dy + dF/du du/dy`` with ``du/dy = -H_uu^{-1} [H_ux, H_up]``.
-    The single stacked output keeps the CasADi-to-NumPy conversions, which
-    dominate the cost of a call, to one array.  Mapped over N samples (the
-    plain Function for N = 1), cached on the problem.
+    One stacked output, called through NumPy buffers (no CasADi-to-NumPy
+    conversions, which cost more than the evaluation).  Mapped over N
+    samples (the plain Function for N = 1), cached on the problem.
     """
     def build():
         s = problem.symbols
@@ -147,8 +150,10 @@ def _newton_function(problem: "OptimalControlProblem", jacobian: bool, N: int) -
             outs.append(ca.vec(ca.jacobian(F, y) + ca.mtimes(ca.jacobian(F, u), du_dy)))
         u1 = u - ca.solve(Huu, Hu)
         at_u1 = ca.substitute(outs, [u], [u1])
-        return ca.Function("newton_hu", [t, x, u, p, c], [ca.vertcat(u1, *at_u1)])
-    return _cached_function(problem, "newton_jac" if jacobian else "newton", build, N)
+        # Dense: the buffer then holds every entry, structural zeros included.
+        return ca.Function("newton_hu", [t, x, u, p, c],
+                           [ca.densify(ca.vertcat(u1, *at_u1))])
+    return _buffered_function(problem, "newton_jac" if jacobian else "newton", build, N)
 
 
 def _cached_function(problem: "OptimalControlProblem", name: str, build, N: int) -> ca.Function:
@@ -162,6 +167,18 @@ def _cached_function(problem: "OptimalControlProblem", name: str, build, N: int)
     if N == 1:
         return base
     return problem.cache(("indirect-mapped", name, int(N)), lambda: base.map(int(N)))
+
+
+def _buffered_function(problem: "OptimalControlProblem", name: str, build,
+                       N: int) -> BufferedFunction:
+    """:func:`_cached_function` called through NumPy buffers, one per thread.
+
+    The buffers hold the arguments and results of the last call, so threads
+    sharing a problem (a Dask worker with ``processes=False``) get their own.
+    """
+    fn = _cached_function(problem, name, build, N)
+    return problem.cache(("indirect-buffered", name, int(N), threading.get_ident()),
+                         lambda: BufferedFunction(fn))
 
 
 def eliminate_input(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarray,
@@ -204,12 +221,14 @@ def eliminate_input(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarr
     n, m = problem.n_states, problem.n_inputs
     N = t.shape[0]
     fn = _newton_function(problem, jacobian, N)
-    args = [t.reshape(1, N), np.asarray(x, float).T, None, np.asarray(p, float).T,
-            np.repeat(np.asarray(c, float)[:, None], N, axis=1)]
+    # (N, n) C-ordered arrays are the column-major (n, N) inputs; c is repeated.
+    x, p = np.asarray(x, float), np.asarray(p, float)
+    c = np.asarray(c, float)
     u = np.array(u_guess, dtype=float).reshape(N, m)
     for _ in range(NEWTON_MAX_ITER):
-        args[2] = u.T
-        out = np.asarray(fn.call(args)[0]).reshape(-1, N)
+        # The (rows, N) column-major output as a (rows, N) view of the buffer;
+        # u below is a view of it, copied into the input buffer by the next call.
+        out = fn(t, x, u, p, c)[0].reshape(N, -1).T
         bad = ~np.all(np.isfinite(out), axis=0)
         if np.any(bad):
             i = int(np.argmax(bad))
@@ -223,6 +242,8 @@ def eliminate_input(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarr
     else:
         raise InputEliminationError(f"Newton on H_u = 0 did not converge in "
                                     f"{NEWTON_MAX_ITER} iterations")
+    out = out.copy()      # the buffer is overwritten by the next call
+    u1 = out[:m].T
     r = 2 * m
     # vec() is column-major: a row-major reshape gives the transpose.
     Huu = out[r:r + m * m].T.reshape(N, m, m).transpose(0, 2, 1)

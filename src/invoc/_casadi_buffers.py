@@ -1,0 +1,48 @@
+"""Calling a CasADi Function on NumPy arrays without conversions (``Function.buffer``).
+
+``fn.call([...])`` converts every NumPy argument to a CasADi matrix and every
+result back; for a Function mapped over thousands of samples those copies
+through Python lists cost more than the evaluation itself.  CasADi's buffer
+interface lets the Function read its inputs from, and write its outputs
+into, NumPy memory directly: the same evaluation, the same numbers.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["BufferedFunction"]
+
+
+class BufferedFunction:
+    """Evaluation of a CasADi Function on NumPy arrays without copies.
+
+    Inputs are given flat in CasADi's column-major order (an ``(n, T)``
+    input is a C-ordered ``(T, n)`` array); an input shorter than expected
+    is repeated (a constant per stage or sample).  The results are flat
+    arrays of each output's nonzeros (every entry, in column-major order,
+    for a dense output: densify a sparse one in the Function), overwritten
+    by the next call: copy what must outlive it.  Not thread-safe (one
+    instance per thread).
+    """
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self._buf, self._eval = fn.buffer()
+        self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self.args):
+            if a.size:
+                self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self.res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *inputs) -> list[np.ndarray]:
+        for a, v in zip(self.args, inputs):
+            if not a.size:
+                continue
+            v = np.asarray(v, dtype=float).ravel()
+            a.reshape(-1, v.size)[:] = v
+        self._eval()
+        return self.res
