@@ -11,8 +11,9 @@ One entry point, :func:`solve_forward`, with ``method=``:
     :func:`scipy.integrate.solve_bvp`, seeded by collocation; near machine
     precision (:mod:`invoc.forward.indirect`).
 ``"riccati"``
-    The exact solution of a linear-quadratic problem by the Riccati
-    differential equation (:mod:`invoc.forward.lqr`).
+    The exact solution of a linear-quadratic problem: in closed form from the
+    Hamiltonian matrix's eigenvectors when the coefficients are constant,
+    else by the Riccati differential equation (:mod:`invoc.forward.lqr`).
 
 For a :class:`~invoc.discrete.DiscreteOptimalControlProblem` the methods are
 ``"ddp"`` (default), ``"ilqr"`` (:mod:`invoc.forward.ddp`) and ``"direct"``
@@ -28,7 +29,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._interrupt import interruptible
-from .._validate import check_int, check_ipopt_options, check_positive
+from .._validate import check_finite_float, check_int, check_ipopt_options, check_positive
 from ..discrete import DiscreteOptimalControlProblem, DiscreteTrajectory
 from ..errors import ForwardSolveError
 from ..trajectory import Trajectory
@@ -64,10 +65,12 @@ DISCRETE_METHODS = ("ddp", "ilqr", "direct")
 def _collocation(problem, c, x0, xf, *, intervals=30, degree: int = 8, refine: bool = False,
                  refine_tol: float = 1e-7, max_refinements: int = 6,
                  warm_start: Trajectory | None = None, ipopt_options: dict | None = None,
-                 stall_iterations: int | None = None,
+                 stall_iterations: int | None = None, objective_floor: float | None = None,
                  raise_on_failure: bool = True) -> Trajectory:
     if stall_iterations is not None:
         stall_iterations = check_int(stall_iterations, "stall_iterations", 1)
+    if objective_floor is not None:
+        objective_floor = check_finite_float(objective_floor, "objective_floor")
     if warm_start is not None:
         if not isinstance(warm_start, Trajectory):
             raise ValueError("warm_start must be a Trajectory")
@@ -78,7 +81,8 @@ def _collocation(problem, c, x0, xf, *, intervals=30, degree: int = 8, refine: b
     mesh = Mesh.make(intervals, degree)
     traj = solve_collocation(problem, c, x0, xf, mesh=mesh, ipopt_options=opts,
                              warm_start=warm_start, raise_on_failure=raise_on_failure,
-                             stall_iterations=stall_iterations)
+                             stall_iterations=stall_iterations,
+                             objective_floor=objective_floor)
     if refine:
         traj = refine_collocation(problem, c, x0, xf, traj, mesh=mesh, ipopt_options=opts,
                                   tol=refine_tol, max_refinements=max_refinements,
@@ -97,13 +101,14 @@ def _indirect(problem, c, x0, xf, *, bvp_tol: float = 1e-10, max_nodes: int = 10
 
 
 def _riccati(problem, c, x0, xf, *, solve_ivp_kwargs: dict | None = None,
-             n_samples: int = 2001, raise_on_failure: bool = True) -> Trajectory:
-    if problem.free_final_time or problem.terminal not in ("free", "fixed"):
-        raise ValueError("method='riccati' needs a fixed final time and a terminal state "
-                         "that is free or fixed as a whole; use 'collocation' or "
+             n_samples: int = 2001, algorithm: str = "auto",
+             raise_on_failure: bool = True) -> Trajectory:
+    if problem.free_final_time:
+        raise ValueError("method='riccati' needs a fixed final time; use 'collocation' or "
                          "'indirect'")
-    return solve_lq_problem(problem, c, x0, solve_ivp_kwargs=solve_ivp_kwargs,
-                            n_samples=n_samples, raise_on_failure=raise_on_failure)
+    return solve_lq_problem(problem, c, x0, xf=xf, solve_ivp_kwargs=solve_ivp_kwargs,
+                            n_samples=n_samples, algorithm=algorithm,
+                            raise_on_failure=raise_on_failure)
 
 
 def _discrete_warm_start(problem, warm_start):
@@ -232,6 +237,12 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
             (relative 1e-9) against their best values so far.  Default:
             never (IPOPT's own ``max_iter``).  The bi-level IOC methods use
             it to give up early on a forward solve that cycles.
+        objective_floor : float, optional
+            Stop IPOPT, and fail with status ``"Objective below floor
+            (unbounded below)"``, at the first iterate whose objective is
+            below this value.  Default: no floor.  The bi-level IOC methods
+            use it to give up early on candidate weights whose forward
+            problem is unbounded below.
 
         ``"indirect"``: every collocation option (for the collocation solve
         that seeds the boundary value problem), and
@@ -242,11 +253,22 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
 
         ``"riccati"``:
 
+        algorithm : {"auto", "eigen", "ode"}
+            ``"eigen"``: the closed form of a problem with constant
+            coefficients, from the Hamiltonian matrix's eigenvectors (any
+            terminal condition, exact on any horizon); ``"ode"``: the
+            Riccati differential equation (time-varying coefficients, free
+            final state); ``"auto"`` (default): the closed form where it
+            applies (constant coefficients, convex cost, a well-conditioned
+            eigenbasis), else the ODE (see
+            :func:`~invoc.forward.lqr.solve_lq_problem`).
         solve_ivp_kwargs : dict, optional
             Options of the Riccati integration (``rtol``, ``atol``,
             ``method``...).
         n_samples : int
-            Samples of the returned trajectory (default 2001).
+            Equally spaced samples of the returned trajectory (default
+            2001), to which the integrators' steps or, for the closed form,
+            graded samples in the boundary layers of fast modes are added.
 
         Discrete problems, ``"ddp"``, ``"ilqr"`` and ``"direct"``:
 
