@@ -555,11 +555,11 @@ class OptimalControlProblem:
 
     # ------------------------------------------------------ vectorized evaluation
     def _call_mapped(self, name: str, *columns: np.ndarray) -> list[np.ndarray]:
-        n = columns[0].shape[1]
-        # C-contiguous input takes CasADi's fast conversion path (a transposed
-        # view was 5-10 times slower: most of the time of a 1000-sample call).
-        out = self.mapped(name, n).call([ca.DM(np.ascontiguousarray(col)) for col in columns])
-        return [np.asarray(o) for o in out]
+        """``mapped(name, n)`` at ``columns`` (each ``(dim, n)``): ``(rows, n)`` arrays."""
+        fn = self.mapped(name, columns[0].shape[1])
+        if all(fn.sparsity_out(i).is_dense() for i in range(fn.n_out())):
+            return call_buffered(fn, columns)
+        return call_dm(fn, columns)
 
     def _stack_args(self, t, x, u):
         t = np.atleast_1d(np.asarray(t, dtype=float))
@@ -606,6 +606,46 @@ class OptimalControlProblem:
         for name, o in zip(names, outs):
             res[name] = o.T if name in ("xdot", "pdot", "Hu") else _unstack(o, N)
         return res
+
+
+def call_dm(fn: ca.Function, columns) -> list[np.ndarray]:
+    """``fn`` at dense ``columns`` through CasADi DMs; dense ``(rows, cols)`` results."""
+    # C-contiguous input takes CasADi's fast conversion path (a transposed
+    # view was 5-10 times slower: most of the time of a 1000-sample call).
+    out = fn.call([ca.DM(np.ascontiguousarray(col, dtype=float)) for col in columns])
+    return [np.asarray(o) for o in out]
+
+
+def call_buffered(fn: ca.Function, columns) -> list[np.ndarray]:
+    """:func:`call_dm` for a Function with dense outputs, without DMs.
+
+    CasADi's copy-free buffer interface reads and writes column-major
+    nonzeros, which is the memory of a Fortran-ordered array.  The results
+    are copied into the C-ordered layout :func:`call_dm` returns, so that
+    every computation downstream sees the same arrays (a different layout
+    can change the order of a BLAS or pairwise reduction, hence its last
+    bits).  Measured: 0.4 ms less per call on the 320-sample dynamics check
+    of a forward solve on Table 2.1's systems (0.46 against 0.07 ms on the
+    unicycle).
+    """
+    buf, evaluate = fn.buffer()
+    inputs = []
+    for i, col in enumerate(columns):
+        a = np.ravel(np.asarray(col, dtype=float), order="F")
+        if a.shape[0] != fn.nnz_in(i):
+            raise ValueError(f"input {i} of {fn.name()} has {a.shape[0]} values, "
+                             f"expected {fn.nnz_in(i)}")
+        inputs.append(a)          # kept alive until the call returns
+        buf.set_arg(i, memoryview(a))
+    outputs = []
+    for i in range(fn.n_out()):
+        res = np.empty(fn.size_out(i)[::-1])          # (cols, rows): column-major memory
+        outputs.append(res)
+        buf.set_res(i, memoryview(res.reshape(-1)))
+    evaluate()
+    if buf.ret() != 0:
+        raise RuntimeError(f"evaluating {fn.name()} failed (return code {buf.ret()})")
+    return [np.ascontiguousarray(res.T) for res in outputs]
 
 
 class _TracedCallable:

@@ -25,7 +25,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-__all__ = ["StallMonitor", "STALL_STATUS"]
+__all__ = ["StallMonitor", "STALL_STATUS", "constraint_violation"]
 
 #: The status a solve stopped by the monitor reports.
 STALL_STATUS = "Stalled (no progress)"
@@ -91,9 +91,27 @@ class StallMonitor(ca.Callback):
             return ca.Sparsity.dense(self.ng)
         return ca.Sparsity(0, 0)
 
+    # IPOPT calls the monitor once per iteration through the copy-free buffer
+    # interface: the DM interface (eval) costs about 0.15 ms per call (a DM per
+    # input, and CasADi's norm_inf builds a DM per nonzero), some 10% of an
+    # iteration on the chapter-2 problems.
+    def has_eval_buffer(self):
+        return True
+
+    def eval_buffer(self, arg, res):
+        f = np.frombuffer(arg[1], dtype=np.float64)[0]
+        g = np.frombuffer(arg[2], dtype=np.float64)
+        res_view = np.frombuffer(res[0], dtype=np.float64)
+        res_view[0] = 1.0 if self.step(float(f), constraint_violation(g)) else 0.0
+        return 0
+
     def eval(self, arg):
-        f = float(arg[1])
+        """The DM interface (the same decision as :meth:`eval_buffer`)."""
         viol = float(ca.norm_inf(arg[2])) if self.ng else 0.0
+        return [1 if self.step(float(arg[1]), viol) else 0]
+
+    def step(self, f: float, viol: float) -> bool:
+        """Record one iterate (objective ``f``, violation ``max |g|``); True: stop."""
         progress = False
         if viol < 0.5 * self._best_viol:
             self._best_viol = viol
@@ -106,5 +124,11 @@ class StallMonitor(ca.Callback):
         self.longest = max(self.longest, self._run)
         if self.window is not None and self._run >= self.window:
             self.stopped = True
-            return [1]
-        return [0]
+            return True
+        return False
+
+
+def constraint_violation(g: np.ndarray) -> float:
+    """``max |g|`` as CasADi's ``norm_inf`` computes it: NaNs are skipped (``fmax``),
+    and 0 for an empty or all-NaN ``g``."""
+    return float(np.fmax.reduce(np.abs(g), initial=0.0))

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import casadi as ca
@@ -50,7 +51,7 @@ from scipy.interpolate import PPoly
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
 from .._blas import apply_solver_threads
-from .._interrupt import solve_nlp
+from .._interrupt import interruptible
 from .._validate import check_int
 from ._stall import STALL_STATUS, StallMonitor
 
@@ -122,9 +123,11 @@ class Mesh:
         return len(self.fractions) - 1
 
 
+@lru_cache(maxsize=None)
 def _radau_tables(d: int):
     """Radau points ``tau (d,)``, the differentiation matrix ``C (d+1, d)`` and
-    the quadrature weights ``w (d,)`` on [0, 1]."""
+    the quadrature weights ``w (d,)`` on [0, 1] (read-only; computed once per
+    degree: a free final time builds a grid per solve)."""
     tau = np.asarray(ca.collocation_points(d, "radau"), dtype=float)
     nodes = np.concatenate([[0.0], tau])
     C = np.empty((d + 1, d))
@@ -143,6 +146,8 @@ def _radau_tables(d: int):
                 coef *= np.poly1d([1.0, -tau[s]]) / (tau[j] - tau[s])
         P = np.polyint(coef)
         w[j] = P(1.0) - P(0.0)
+    for a in (tau, C, w):
+        a.setflags(write=False)
     return tau, C, w
 
 
@@ -181,6 +186,7 @@ class LGRGrid:
         self.D = ca.DM.triplet(rows.ravel().tolist(), cols.ravel().tolist(),
                                ca.DM(vals.ravel()), self.Nc + 1, self.Nc)
         self.quad_w = (h[:, None] * w[None, :]).ravel()
+        self._piecewise_cache: dict = {}
 
     def dynamics_defects(self, problem: "OptimalControlProblem", X, U, T=None, duration=None):
         """The collocation constraints ``X D / duration - f(T, X_c, U)``, ``(n, Nc)``.
@@ -231,21 +237,36 @@ class LGRGrid:
         ``kind="state"``: values ``(Nc + 1, dim)`` at all nodes (degree d);
         ``"radau"``: values ``(Nc, dim)`` at the Radau points (degree d-1).
         """
-        d, Ni = self.d, self.Ni
-        if kind == "state":
-            loc = np.concatenate([[0.0], self.tau])
-            idx = np.arange(Ni)[:, None] * d + np.arange(d + 1)[None, :]
-        else:
-            loc = self.tau
-            idx = np.arange(Ni)[:, None] * d + np.arange(d)[None, :]
-        V = np.vander(loc, increasing=False)            # in tau in [0, 1]
+        idx, V, scale = self._piecewise_tables(kind)
         vals = values_at[idx]                            # (Ni, q, dim)
         coef_tau = np.linalg.solve(V[None], vals)        # (Ni, q, dim), highest power first
-        q = loc.shape[0]
-        powers = np.arange(q - 1, -1, -1)
-        scale = self.h[:, None] ** (-powers[None, :])    # tau = s / h
         coef = coef_tau * scale[:, :, None]
-        return PPoly(coef.transpose(1, 0, 2), self.edges)
+        # The checks of PPoly's constructor hold by construction (increasing
+        # edges, one coefficient block per interval); its C-ordered copy of
+        # the coefficients is made here.
+        return PPoly.construct_fast(np.ascontiguousarray(coef.transpose(1, 0, 2)), self.edges)
+
+    def _piecewise_tables(self, kind: str):
+        """The node indices ``(Ni, q)``, Vandermonde matrix ``(q, q)`` in the local
+        coordinate and the power scaling ``(Ni, q)`` of :meth:`piecewise`: the same
+        for every solve on this grid, computed once."""
+        tables = self._piecewise_cache
+        if kind not in tables:
+            d, Ni = self.d, self.Ni
+            if kind == "state":
+                loc = np.concatenate([[0.0], self.tau])
+                idx = np.arange(Ni)[:, None] * d + np.arange(d + 1)[None, :]
+            else:
+                loc = self.tau
+                idx = np.arange(Ni)[:, None] * d + np.arange(d)[None, :]
+            V = np.vander(loc, increasing=False)            # in tau in [0, 1]
+            q = loc.shape[0]
+            powers = np.arange(q - 1, -1, -1)
+            scale = self.h[:, None] ** (-powers[None, :])    # tau = s / h
+            for a in (idx, V, scale):
+                a.setflags(write=False)
+            tables[kind] = (idx, V, scale)
+        return tables[kind]
 
 
 def _lagrange_weights(nodes: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -311,7 +332,37 @@ class _Transcription:
                              ) from None
         self.nx = n * (Nc + 1) + m * Nc + (1 if self.free_tf else 0)
         self.ng = n * Nc
+        # What the solver takes for an input a solve does not give.
+        self.default_in = {name: self.solver.default_in(i)
+                           for i, name in enumerate(ca.nlpsol_in())}
         self.build_time = time.perf_counter() - start
+
+    def solve(self, args: dict) -> tuple[dict, dict]:
+        """IPOPT from ``args`` (nlpsol's inputs by name, missing ones at their
+        defaults); ``(solution, stats)``, each output a flat array of its
+        nonzeros.
+
+        Through CasADi's copy-free buffer interface: the same call as
+        ``solver(**args)`` (the same doubles in and out), without the
+        conversion of each argument and result to and from a DM (measured
+        0.3 to 0.4 ms of a 6 ms LQR and a 9 ms elastica solve).
+        """
+        solver = self.solver
+        buf, evaluate = solver.buffer()
+        inputs = []
+        for i, name in enumerate(ca.nlpsol_in()):
+            value = args.get(name, self.default_in[name])
+            a = np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=float),
+                                                     (solver.nnz_in(i),)))
+            inputs.append(a)        # kept alive until the call returns
+            buf.set_arg(i, memoryview(a))
+        sol = {name: np.empty(solver.nnz_out(i)) for i, name in enumerate(ca.nlpsol_out())}
+        for i, name in enumerate(ca.nlpsol_out()):
+            buf.set_res(i, memoryview(sol[name]))
+        with interruptible():
+            evaluate()
+            stats = buf.stats()
+        return sol, stats
 
     def unpack(self, w: np.ndarray):
         """``(X (Nc+1, n), U (Nc, m), tf)`` from the NLP variables."""
@@ -428,14 +479,14 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
         args["x0"], args["lam_x0"] = raw.primal, raw.bound_multipliers
         args["lam_g0"] = raw.constraint_multipliers
     start = time.perf_counter()
-    sol, st = solve_nlp(tr.solver, **args)
+    sol, st = tr.solve(args)
     wall = time.perf_counter() - start
     status = st.get("return_status", "unknown")
     success = bool(st.get("success", False))
     if tr.monitor is not None and tr.monitor.stopped:
         status = STALL_STATUS
-    w = np.asarray(sol["x"]).ravel()
-    lam_g = np.asarray(sol["lam_g"]).ravel()
+    w = sol["x"]
+    lam_g = sol["lam_g"]
     X, U, tf = tr.unpack(w)
     grid = tr.grid_for(problem, tf)
     # Defect multipliers, column-major (n, Nc) -> costate at Radau points.
@@ -452,12 +503,12 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
     stats = SolverStats(
         method="collocation", success=success, status=status,
         iterations=int(st.get("iter_count", -1)), wall_time=wall,
-        objective=float(sol["f"]),
+        objective=float(sol["f"][0]),
         extra={"mesh_intervals": tr.Ni, "degree": tr.d, "n_variables": tr.nx,
                "build_time": tr.build_time if fresh else 0.0, "cached": not fresh,
                "warm_started": warm_start is not None, "free_final_time": tr.free_tf,
                "longest_stall": tr.monitor.longest if tr.monitor is not None else None},
-        warm_start=CollocationWarmStart(tr, w, np.asarray(sol["lam_x"]).ravel(), lam_g))
+        warm_start=CollocationWarmStart(tr, w, sol["lam_x"], lam_g))
     traj = Trajectory.from_interpolants(t, X, u_nodes, p_nodes, x_pp, u_pp, p_pp,
                                         stats=stats, quad_points=tr.d + 1, breaks=grid.edges)
     if not success and raise_on_failure:
