@@ -128,8 +128,8 @@ def parameter_error(weights, true_weights, normalization: str = "unit", index: i
 
 
 def _points_per_piece(traj: Trajectory) -> int:
-    nodes, _ = traj.quadrature()
-    return max(1, nodes.shape[0] // (traj.breaks.shape[0] - 1))
+    # The nodes per piece of traj.quadrature(), without computing them.
+    return max(1, traj.quad_points)
 
 
 def _check_same_horizon(a: Trajectory, b: Trajectory, arg_a: str, arg_b: str) -> None:

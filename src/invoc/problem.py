@@ -556,9 +556,11 @@ class OptimalControlProblem:
     # ------------------------------------------------------ vectorized evaluation
     def _call_mapped(self, name: str, *columns: np.ndarray) -> list[np.ndarray]:
         """``mapped(name, n)`` at ``columns`` (each ``(dim, n)``): ``(rows, n)`` arrays."""
-        fn = self.mapped(name, columns[0].shape[1])
-        if all(fn.sparsity_out(i).is_dense() for i in range(fn.n_out())):
-            return call_buffered(fn, columns)
+        n = int(columns[0].shape[1])
+        fn = self.mapped(name, n)
+        layout = self.cache(("mapped_layout", name, n), lambda: BufferLayout(fn))
+        if layout.dense_out:
+            return call_buffered(fn, columns, layout)
         return call_dm(fn, columns)
 
     def _stack_args(self, t, x, u):
@@ -616,7 +618,19 @@ def call_dm(fn: ca.Function, columns) -> list[np.ndarray]:
     return [np.asarray(o) for o in out]
 
 
-def call_buffered(fn: ca.Function, columns) -> list[np.ndarray]:
+class BufferLayout:
+    """What :func:`call_buffered` needs to know of a Function: nonzeros of each
+    input, shape of each output, whether all outputs are dense (asked once
+    per Function: each query is a SWIG call)."""
+
+    def __init__(self, fn: ca.Function):
+        self.nnz_in = tuple(fn.nnz_in(i) for i in range(fn.n_in()))
+        self.size_out = tuple(tuple(fn.size_out(i)) for i in range(fn.n_out()))
+        self.dense_out = all(fn.sparsity_out(i).is_dense() for i in range(fn.n_out()))
+
+
+def call_buffered(fn: ca.Function, columns, layout: BufferLayout | None = None
+                  ) -> list[np.ndarray]:
     """:func:`call_dm` for a Function with dense outputs, without DMs.
 
     CasADi's copy-free buffer interface reads and writes column-major
@@ -626,20 +640,23 @@ def call_buffered(fn: ca.Function, columns) -> list[np.ndarray]:
     can change the order of a BLAS or pairwise reduction, hence its last
     bits).  Measured: 0.4 ms less per call on the 320-sample dynamics check
     of a forward solve on Table 2.1's systems (0.46 against 0.07 ms on the
-    unicycle).
+    unicycle).  ``layout``: ``BufferLayout(fn)``, if the caller keeps one.
     """
+    layout = BufferLayout(fn) if layout is None else layout
+    if not layout.dense_out:
+        raise ValueError(f"{fn.name()} has sparse outputs; use call_dm")
     buf, evaluate = fn.buffer()
     inputs = []
     for i, col in enumerate(columns):
         a = np.ravel(np.asarray(col, dtype=float), order="F")
-        if a.shape[0] != fn.nnz_in(i):
+        if a.shape[0] != layout.nnz_in[i]:
             raise ValueError(f"input {i} of {fn.name()} has {a.shape[0]} values, "
-                             f"expected {fn.nnz_in(i)}")
+                             f"expected {layout.nnz_in[i]}")
         inputs.append(a)          # kept alive until the call returns
         buf.set_arg(i, memoryview(a))
     outputs = []
-    for i in range(fn.n_out()):
-        res = np.empty(fn.size_out(i)[::-1])          # (cols, rows): column-major memory
+    for i, (rows, cols) in enumerate(layout.size_out):
+        res = np.empty((cols, rows))          # column-major memory of (rows, cols)
         outputs.append(res)
         buf.set_res(i, memoryview(res.reshape(-1)))
     evaluate()

@@ -25,6 +25,7 @@ ratio).
 from __future__ import annotations
 
 import dataclasses
+from functools import lru_cache
 
 import numpy as np
 
@@ -48,6 +49,16 @@ DYNAMICS_TOL = 6e-2
 _POINTS = 4
 
 
+@lru_cache(maxsize=32)
+def _nodes_between(t_bytes: bytes, points: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`gauss_legendre_nodes` of the float64 times in ``t_bytes`` (read-only):
+    the trajectories of a solver's repeated solves share their times."""
+    nodes, weights = gauss_legendre_nodes(np.frombuffer(t_bytes, dtype=np.float64), points)
+    nodes.setflags(write=False)
+    weights.setflags(write=False)
+    return nodes, weights
+
+
 def dynamics_defect(problem, traj) -> tuple[float, float]:
     """Relative dynamics defect of ``traj`` and the time where it is largest.
 
@@ -68,7 +79,7 @@ def dynamics_defect(problem, traj) -> tuple[float, float]:
         The midpoint of the piece with the largest defect.
     """
     t = traj.t
-    nodes, weights = gauss_legendre_nodes(t, _POINTS)
+    nodes, weights = _nodes_between(t.tobytes(), _POINTS)
     f = problem.eval_dynamics(nodes, traj.state_at(nodes), traj.input_at(nodes))
     with np.errstate(invalid="ignore", over="ignore"):
         integral = (weights[:, None] * f).reshape(t.shape[0] - 1, _POINTS, -1).sum(axis=1)

@@ -109,18 +109,25 @@ class Mesh:
         Mesh
         """
         if isinstance(intervals, (int, np.integer)) and not isinstance(intervals, bool):
-            fr = np.linspace(0.0, 1.0, check_int(intervals, "intervals", 1) + 1)
-        else:
-            fr = np.asarray(intervals, dtype=float)
-            if (fr.ndim != 1 or fr.shape[0] < 2 or fr[0] != 0.0 or fr[-1] != 1.0
-                    or np.any(np.diff(fr) <= 0)):
-                raise ValueError("intervals must be an int or increasing fractions from 0 to 1")
+            return _uniform_mesh(check_int(intervals, "intervals", 1),
+                                 check_int(degree, "degree", 1, 9))
+        fr = np.asarray(intervals, dtype=float)
+        if (fr.ndim != 1 or fr.shape[0] < 2 or fr[0] != 0.0 or fr[-1] != 1.0
+                or np.any(np.diff(fr) <= 0)):
+            raise ValueError("intervals must be an int or increasing fractions from 0 to 1")
         # CasADi tabulates Radau points up to degree 9.
         return cls(tuple(float(v) for v in fr), check_int(degree, "degree", 1, 9))
 
     @property
     def n_intervals(self) -> int:
         return len(self.fractions) - 1
+
+
+@lru_cache(maxsize=64)
+def _uniform_mesh(intervals: int, degree: int) -> Mesh:
+    # Every forward solve names its mesh (``intervals=10``): made once.
+    fr = np.linspace(0.0, 1.0, intervals + 1)
+    return Mesh(tuple(float(v) for v in fr), degree)
 
 
 @lru_cache(maxsize=None)
