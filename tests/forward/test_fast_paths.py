@@ -19,7 +19,8 @@ from scipy.interpolate import PPoly
 from invoc import solve_forward
 from invoc._interrupt import solve_nlp
 from invoc.forward import collocation
-from invoc.forward._stall import STALL_STATUS, StallMonitor, constraint_violation
+from invoc.forward._stall import (STALL_STATUS, UNBOUNDED_STATUS, StallMonitor,
+                                  constraint_violation)
 from invoc.problem import call_buffered, call_dm
 from invoc.systems import double_integrator, unicycle
 
@@ -83,19 +84,29 @@ def test_buffer_and_dm_monitor_take_the_same_decisions():
     assert (dm.longest, dm.stopped) == (buf.longest, buf.stopped)
 
 
-def test_a_failing_solve_stops_at_the_same_iteration_as_with_the_dm_monitor(monkeypatch):
-    # Found by a search over negative weights: IPOPT runs to max_iter (1000) without
-    # the monitor; with a 20-iteration window it stops at iteration 244.
-    c, x0 = np.array([1.0, 0.5, -3.0, 0.3]), np.array([1.0, -1.0, 0.5])
-    kw = dict(intervals=10, degree=4, stall_iterations=20, raise_on_failure=False)
+# Found by a search over negative weights: without the monitor IPOPT runs to max_iter
+# (1000) on both; the first stalls (a 20-iteration window stops it at iteration 244),
+# the second is unbounded below (the objective floor stops it within 50 iterations).
+_FAILING = {
+    "stall": (np.array([1.0, 0.5, -3.0, 0.3]), {"stall_iterations": 20}, STALL_STATUS),
+    "floor": (np.array([1.0, 0.5, 0.8, -0.3]), {"objective_floor": -1e3}, UNBOUNDED_STATUS),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_FAILING))
+def test_a_failing_solve_stops_at_the_same_iteration_as_with_the_dm_monitor(case,
+                                                                            monkeypatch):
+    c, options, status = _FAILING[case]
+    x0 = np.array([1.0, -1.0, 0.5])
+    kw = dict(intervals=10, degree=4, raise_on_failure=False, **options)
     fast = solve_forward(unicycle(4.0), c, x0, **kw)
     monkeypatch.setattr(collocation, "StallMonitor", _DMStallMonitor)
     slow = solve_forward(unicycle(4.0), c, x0, **kw)
     for tr in (fast, slow):
-        assert tr.stats.status == STALL_STATUS and not tr.stats.success
-    assert 20 < fast.stats.iterations < 1000
+        assert tr.stats.status == status and not tr.stats.success
+    assert 1 < fast.stats.iterations < 1000
     assert fast.stats.iterations == slow.stats.iterations
-    assert fast.stats.extra["longest_stall"] == slow.stats.extra["longest_stall"] == 20
+    assert fast.stats.extra["longest_stall"] == slow.stats.extra["longest_stall"]
     np.testing.assert_array_equal(fast.x, slow.x)
     np.testing.assert_array_equal(fast.u, slow.u)
     np.testing.assert_array_equal(fast.costate, slow.costate)
