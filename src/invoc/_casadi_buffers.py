@@ -29,6 +29,10 @@ class BufferedFunction:
 
     def __init__(self, fn: ca.Function):
         self.fn = fn
+        #: ``(rows, cols)`` of each output, and whether all are dense (asked
+        #: once: each query is a call through SWIG).
+        self.shapes_out = tuple(tuple(fn.size_out(i)) for i in range(fn.n_out()))
+        self.dense_out = all(fn.sparsity_out(i).is_dense() for i in range(fn.n_out()))
         self._buf, self._eval = fn.buffer()
         self.args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
         self.res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
@@ -46,3 +50,7 @@ class BufferedFunction:
             a.reshape(-1, v.size)[:] = v
         self._eval()
         return self.res
+
+    def stats(self) -> dict:
+        """The Function's ``stats()`` of the last call (e.g. an nlpsol's IPOPT status)."""
+        return self._buf.stats()

@@ -23,6 +23,7 @@ Shape notation used throughout: ``t: (N,)``, ``x: (N, n)``, ``u: (N, m)``,
 
 from __future__ import annotations
 
+import threading
 import warnings
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from types import MappingProxyType
@@ -32,6 +33,7 @@ import casadi as ca
 import numpy as np
 
 from ._cache import LRUCache
+from ._casadi_buffers import BufferedFunction
 from ._validate import (as_float_array, check_channel_names, check_input_bounds, check_int,
                         check_names, same_time)
 
@@ -558,10 +560,12 @@ class OptimalControlProblem:
         """``mapped(name, n)`` at ``columns`` (each ``(dim, n)``): ``(rows, n)`` arrays."""
         n = int(columns[0].shape[1])
         fn = self.mapped(name, n)
-        layout = self.cache(("mapped_layout", name, n), lambda: BufferLayout(fn))
-        if layout.dense_out:
-            return call_buffered(fn, columns, layout)
-        return call_dm(fn, columns)
+        # The buffers hold a call's arguments and results: one per thread.
+        buffered = self.cache(("mapped_buffered", name, n, threading.get_ident()),
+                              lambda: BufferedFunction(fn))
+        if not buffered.dense_out:
+            return call_dm(fn, columns)
+        return call_buffered(buffered, columns)
 
     def _stack_args(self, t, x, u):
         t = np.atleast_1d(np.asarray(t, dtype=float))
@@ -618,51 +622,20 @@ def call_dm(fn: ca.Function, columns) -> list[np.ndarray]:
     return [np.asarray(o) for o in out]
 
 
-class BufferLayout:
-    """What :func:`call_buffered` needs to know of a Function: nonzeros of each
-    input, shape of each output, whether all outputs are dense (asked once
-    per Function: each query is a SWIG call)."""
+def call_buffered(buffered: BufferedFunction, columns) -> list[np.ndarray]:
+    """:func:`call_dm` through CasADi's buffer interface (no DM conversions).
 
-    def __init__(self, fn: ca.Function):
-        self.nnz_in = tuple(fn.nnz_in(i) for i in range(fn.n_in()))
-        self.size_out = tuple(tuple(fn.size_out(i)) for i in range(fn.n_out()))
-        self.dense_out = all(fn.sparsity_out(i).is_dense() for i in range(fn.n_out()))
-
-
-def call_buffered(fn: ca.Function, columns, layout: BufferLayout | None = None
-                  ) -> list[np.ndarray]:
-    """:func:`call_dm` for a Function with dense outputs, without DMs.
-
-    CasADi's copy-free buffer interface reads and writes column-major
-    nonzeros, which is the memory of a Fortran-ordered array.  The results
-    are copied into the C-ordered layout :func:`call_dm` returns, so that
-    every computation downstream sees the same arrays (a different layout
-    can change the order of a BLAS or pairwise reduction, hence its last
-    bits).  Measured: 0.4 ms less per call on the 320-sample dynamics check
-    of a forward solve on Table 2.1's systems (0.46 against 0.07 ms on the
-    unicycle).  ``layout``: ``BufferLayout(fn)``, if the caller keeps one.
+    The buffers are column-major, the memory of the transposed arrays.  The
+    results are copied into the C-ordered layout :func:`call_dm` returns, so
+    that every computation downstream sees the same arrays (a different
+    layout can change the order of a BLAS or pairwise reduction, hence its
+    last bits).  Measured: 0.4 ms less per call on the 320-sample dynamics
+    check of a forward solve on Table 2.1's systems (0.46 against 0.07 ms on
+    the unicycle).
     """
-    layout = BufferLayout(fn) if layout is None else layout
-    if not layout.dense_out:
-        raise ValueError(f"{fn.name()} has sparse outputs; use call_dm")
-    buf, evaluate = fn.buffer()
-    inputs = []
-    for i, col in enumerate(columns):
-        a = np.ravel(np.asarray(col, dtype=float), order="F")
-        if a.shape[0] != layout.nnz_in[i]:
-            raise ValueError(f"input {i} of {fn.name()} has {a.shape[0]} values, "
-                             f"expected {layout.nnz_in[i]}")
-        inputs.append(a)          # kept alive until the call returns
-        buf.set_arg(i, memoryview(a))
-    outputs = []
-    for i, (rows, cols) in enumerate(layout.size_out):
-        res = np.empty((cols, rows))          # column-major memory of (rows, cols)
-        outputs.append(res)
-        buf.set_res(i, memoryview(res.reshape(-1)))
-    evaluate()
-    if buf.ret() != 0:
-        raise RuntimeError(f"evaluating {fn.name()} failed (return code {buf.ret()})")
-    return [np.ascontiguousarray(res.T) for res in outputs]
+    out = buffered(*(np.asarray(col, dtype=float).T for col in columns))
+    return [np.ascontiguousarray(res.reshape(cols, rows).T)
+            for res, (rows, cols) in zip(out, buffered.shapes_out)]
 
 
 class _TracedCallable:

@@ -21,6 +21,7 @@ from invoc._interrupt import solve_nlp
 from invoc.forward import collocation
 from invoc.forward._stall import (STALL_STATUS, UNBOUNDED_STATUS, StallMonitor,
                                   constraint_violation)
+from invoc._casadi_buffers import BufferedFunction
 from invoc.problem import call_buffered, call_dm
 from invoc.systems import double_integrator, unicycle
 
@@ -158,7 +159,7 @@ def test_buffered_mapped_call_is_the_dm_call(system, samples):
                 continue
         else:
             args = cols
-        for fast, slow in zip(call_buffered(fn, args), call_dm(fn, args)):
+        for fast, slow in zip(call_buffered(BufferedFunction(fn), args), call_dm(fn, args)):
             assert fast.shape == slow.shape and fast.flags.c_contiguous
             np.testing.assert_array_equal(fast, slow)
 

@@ -39,6 +39,7 @@ methods and sparse nonlinear programming", ACM TOMS 41(1), 2014.
 
 from __future__ import annotations
 
+import threading
 import time
 from dataclasses import dataclass
 from functools import lru_cache
@@ -48,6 +49,7 @@ import casadi as ca
 import numpy as np
 from scipy.interpolate import PPoly
 
+from .._casadi_buffers import BufferedFunction
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
 from .._blas import apply_solver_threads
@@ -342,6 +344,7 @@ class _Transcription:
         # What the solver takes for an input a solve does not give.
         self.default_in = {name: self.solver.default_in(i)
                            for i, name in enumerate(ca.nlpsol_in())}
+        self._buffered: dict[int, BufferedFunction] = {}
         self.build_time = time.perf_counter() - start
 
     def solve(self, args: dict) -> tuple[dict, dict]:
@@ -349,27 +352,22 @@ class _Transcription:
         defaults); ``(solution, stats)``, each output a flat array of its
         nonzeros.
 
-        Through CasADi's copy-free buffer interface: the same call as
+        Through CasADi's buffer interface: the same call as
         ``solver(**args)`` (the same doubles in and out), without the
         conversion of each argument and result to and from a DM (measured
         0.3 to 0.4 ms of a 6 ms LQR and a 9 ms elastica solve).
         """
-        solver = self.solver
-        buf, evaluate = solver.buffer()
-        inputs = []
-        for i, name in enumerate(ca.nlpsol_in()):
-            value = args.get(name, self.default_in[name])
-            a = np.ascontiguousarray(np.broadcast_to(np.asarray(value, dtype=float),
-                                                     (solver.nnz_in(i),)))
-            inputs.append(a)        # kept alive until the call returns
-            buf.set_arg(i, memoryview(a))
-        sol = {name: np.empty(solver.nnz_out(i)) for i, name in enumerate(ca.nlpsol_out())}
-        for i, name in enumerate(ca.nlpsol_out()):
-            buf.set_res(i, memoryview(sol[name]))
+        # The buffers hold a call's arguments and results: one per thread.
+        buffered = self._buffered.get(threading.get_ident())
+        if buffered is None:
+            buffered = self._buffered.setdefault(threading.get_ident(),
+                                                 BufferedFunction(self.solver))
+        inputs = [args.get(name, self.default_in[name]) for name in ca.nlpsol_in()]
         with interruptible():
-            evaluate()
-            stats = buf.stats()
-        return sol, stats
+            out = buffered(*inputs)
+            stats = buffered.stats()
+        # The result buffers are overwritten by the next solve.
+        return {name: res.copy() for name, res in zip(ca.nlpsol_out(), out)}, stats
 
     def unpack(self, w: np.ndarray):
         """``(X (Nc+1, n), U (Nc, m), tf)`` from the NLP variables."""
