@@ -8,7 +8,7 @@ import pytest
 
 from invoc import solve_forward
 from invoc.errors import ForwardSolveError
-from invoc.forward._stall import STALL_STATUS, UNBOUNDED_STATUS, StallMonitor
+from invoc.forward._stall import FLOOR_ITERATIONS, STALL_STATUS, UNBOUNDED_STATUS, StallMonitor
 from invoc.systems import unicycle
 
 
@@ -34,15 +34,19 @@ def test_monitor_stops_after_window_iterations_without_progress():
     assert _feed(m, pairs) == [0] * len(pairs) and not m.stopped and m.longest == 4
 
 
-def test_monitor_stops_at_the_first_objective_below_its_floor():
+def test_monitor_stops_after_a_run_of_objectives_below_its_floor():
     m = StallMonitor(2)
     m.reset(None, floor=-100.0)
-    # Steady decrease is progress for the window, but it crosses the floor.
-    pairs = [(10.0, 1.0), (-50.0, 0.5), (-99.0, 0.2), (-100.5, 0.1), (-500.0, 0.05)]
-    assert _feed(m, pairs) == [0, 0, 0, 1, 1]
+    # A dip below the floor that comes back (a solve with a minimum), then a steady
+    # fall (every step progress for the window): stopped at the FLOOR_ITERATIONS-th
+    # consecutive iterate below the floor, not before.
+    dip = [(10.0, 1.0), (-500.0, 0.5)] + [(-200.0, 0.4)] * (FLOOR_ITERATIONS - 2) + [(-90.0, 0.3)]
+    fall = [(-101.0 - i, 0.2) for i in range(FLOOR_ITERATIONS + 1)]
+    flags = _feed(m, dip + fall)
+    assert flags == [0] * (len(dip) + FLOOR_ITERATIONS - 1) + [1, 1]
     assert m.stopped and m.status == UNBOUNDED_STATUS
     m.reset(None)                                   # no floor: never stops
-    assert _feed(m, pairs) == [0] * len(pairs) and not m.stopped and m.status is None
+    assert not any(_feed(m, dip + fall)) and not m.stopped and m.status is None
 
 
 def test_monitor_counts_a_small_objective_decrease_as_no_progress():
@@ -91,7 +95,7 @@ def test_an_unbounded_problem_stops_at_the_floor_and_a_bounded_one_is_untouched(
     assert plain.stats.iterations == 300 and plain.stats.objective < -1e6
     floored = solve_forward(problem, bad, x0, objective_floor=-1e3, **opts)
     assert floored.stats.status == UNBOUNDED_STATUS and not floored.stats.success
-    assert floored.stats.iterations < 50 and floored.stats.objective < -1e3
+    assert floored.stats.iterations < 100 and floored.stats.objective < -1e3
     with pytest.raises(ForwardSolveError, match="unbounded below"):
         solve_forward(problem, bad, x0, intervals=10, degree=4, objective_floor=-1e3)
     # A negative weight with a finite minimum (objective about -39), and a floor below it:

@@ -239,8 +239,8 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
             it to give up early on a forward solve that cycles.
         objective_floor : float, optional
             Stop IPOPT, and fail with status ``"Objective below floor
-            (unbounded below)"``, at the first iterate whose objective is
-            below this value.  Default: no floor.  The bi-level IOC methods
+            (unbounded below)"``, after 50 consecutive iterates whose
+            objective is below this value.  Default: no floor.  The bi-level IOC methods
             use it to give up early on candidate weights whose forward
             problem is unbounded below.
 

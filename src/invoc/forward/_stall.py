@@ -28,8 +28,13 @@ falls steadily (every step "progress") with the states growing, until
 43): 164 of its 567 forward solves ran IPOPT's 1000 iterations that way,
 with the objective below -1e3 within 19-51 iterations and -3e6 at the end,
 and took 335 of the unit's 358 CPU seconds.  A ``floor`` on the objective
-catches them: the solve stops (status :data:`UNBOUNDED_STATUS`) at the
-first iterate whose objective is below it.
+catches them: the solve stops (status :data:`UNBOUNDED_STATUS`) once
+:data:`FLOOR_ITERATIONS` consecutive iterates had an objective below it.
+Not at the first: a solve with a minimum can pass far below it on the way
+(measured: Table 2.1's elastica trial 2, Abbeel and Ng's first candidate
+under the dissertation protocol, objective -778 at iteration 17 of 23 and
+-87.2 at the solution, 4 consecutive iterates below -100), while an
+unbounded one stays below and keeps falling.
 """
 
 from __future__ import annotations
@@ -37,12 +42,15 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-__all__ = ["StallMonitor", "STALL_STATUS", "UNBOUNDED_STATUS", "constraint_violation"]
+__all__ = ["StallMonitor", "STALL_STATUS", "UNBOUNDED_STATUS", "FLOOR_ITERATIONS",
+           "constraint_violation"]
 
 #: The status a solve stopped by the monitor for lack of progress reports.
 STALL_STATUS = "Stalled (no progress)"
-#: The status of a solve stopped because its objective fell below the floor.
+#: The status of a solve stopped because its objective stayed below the floor.
 UNBOUNDED_STATUS = "Objective below floor (unbounded below)"
+#: Consecutive iterates below the objective floor after which a solve stops.
+FLOOR_ITERATIONS = 50
 
 
 class StallMonitor(ca.Callback):
@@ -62,8 +70,9 @@ class StallMonitor(ca.Callback):
         Iterations without progress after which the solve stops; None:
         never stop.  Set before each solve (:meth:`reset`).
     floor : float or None
-        Objective value below which the solve stops; None: no floor.  Set
-        before each solve (:meth:`reset`).
+        The solve stops after :data:`FLOOR_ITERATIONS` consecutive iterates
+        with an objective below it; None: no floor.  Set before each solve
+        (:meth:`reset`).
     stopped : bool
         Whether the last solve was stopped by the monitor.
     status : str or None
@@ -88,6 +97,7 @@ class StallMonitor(ca.Callback):
         self.status: str | None = None
         self.longest = 0
         self._run = 0
+        self._below = 0
         self._best_viol = np.inf
         self._best_f = np.inf
 
@@ -135,9 +145,11 @@ class StallMonitor(ca.Callback):
 
     def step(self, f: float, viol: float) -> bool:
         """Record one iterate (objective ``f``, violation ``max |g|``); True: stop."""
-        if self.floor is not None and f < self.floor:
-            self.stopped, self.status = True, UNBOUNDED_STATUS
-            return True
+        if self.floor is not None:
+            self._below = self._below + 1 if f < self.floor else 0
+            if self._below >= FLOOR_ITERATIONS:
+                self.stopped, self.status = True, UNBOUNDED_STATUS
+                return True
         progress = False
         if viol < 0.5 * self._best_viol:
             self._best_viol = viol

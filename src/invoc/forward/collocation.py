@@ -470,7 +470,7 @@ def solve_collocation(problem: "OptimalControlProblem", weights: np.ndarray, x0:
     """Solve the forward problem by LGR collocation; see :func:`invoc.solve_forward`.
 
     ``stall_iterations``: stop IPOPT after that many consecutive iterations
-    without progress, ``objective_floor``: at the first iterate whose
+    without progress, ``objective_floor``: after 50 consecutive iterates whose
     objective is below it (:class:`~invoc.forward._stall.StallMonitor`); the
     solve then fails with status :data:`~invoc.forward._stall.STALL_STATUS`
     or :data:`~invoc.forward._stall.UNBOUNDED_STATUS`.

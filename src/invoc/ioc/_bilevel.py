@@ -49,15 +49,18 @@ STALL_FLOOR = 200
 STALL_FACTOR = 2.0
 
 #: ``forward_stall_iterations="adaptive"`` also gives up on a forward problem
-#: that is unbounded below: a solve stops at the first iterate whose
-#: objective is below ``-UNBOUNDED_FACTOR * (1 + F)``, ``F`` the largest
-#: ``|objective|`` of the same fit's successful solves so far (no floor
-#: before the first success).  Measured (Table 2.1, dissertation protocol,
-#: unicycle trial 43, all 404 successful and 6 of the 164 failing solves
-#: replayed with every iterate recorded): the successful solves' iterates
-#: never went below ``-0.35 (1 + F)``, ``F = 67.6``; the failing ones, whose
-#: weights make ``c^T phi`` unbounded below, passed ``-1e4`` after 34-80 of
-#: IPOPT's 1000 iterations.
+#: that is unbounded below: a solve stops once 50 consecutive iterates
+#: (:data:`invoc.forward._stall.FLOOR_ITERATIONS`) had an objective below
+#: ``-UNBOUNDED_FACTOR * (1 + F)``, ``F`` the largest ``|objective|`` of the
+#: same fit's successful solves so far (no floor before the first success).
+#: Measured (Table 2.1, dissertation protocol, unicycle trial 43, all 404
+#: successful and 6 of the 164 failing solves replayed with every iterate
+#: recorded): the successful solves' iterates never went below
+#: ``-0.35 (1 + F)``, ``F = 67.6``; the failing ones, whose weights make
+#: ``c^T phi`` unbounded below, passed ``-1e4`` after 34-80 of IPOPT's 1000
+#: iterations and kept falling.  A solve that converges can still dip below
+#: the floor for a few iterates (elastica trial 2: four, down to -778, with
+#: ``F`` about 0.01), hence the 50.
 UNBOUNDED_FACTOR = 100.0
 
 
@@ -151,9 +154,9 @@ class ForwardSolves:
         it): never (None), after that many iterations without progress, or
         (``"adaptive"``) after ``max(STALL_FLOOR, STALL_FACTOR * s)`` of them,
         ``s`` the longest run without progress of the successful solves so
-        far, or as soon as its objective falls below ``-UNBOUNDED_FACTOR *
-        (1 + F)``, ``F`` the largest ``|objective|`` of the successful solves
-        so far (a forward problem unbounded below).  A solve stopped this way
+        far, or once 50 consecutive iterates had an objective below
+        ``-UNBOUNDED_FACTOR * (1 + F)``, ``F`` the largest ``|objective|`` of
+        the successful solves so far (a forward problem unbounded below).  A solve stopped this way
         counts as failed (status ``"Stalled (no progress)"`` or ``"Objective
         below floor (unbounded below)"``) and is retried like any other.
 

@@ -143,10 +143,10 @@ def fit_mombaur(problem: "OptimalControlProblem", observations, *,
         as failed, status ``"Stalled (no progress)"``): ``"adaptive"``
         (default) after ``max(200, 2 s)`` consecutive IPOPT iterations
         without progress, ``s`` the longest such run of this fit's successful
-        solves so far, or as soon as the objective falls below ``-100 (1 +
-        F)``, ``F`` the largest ``|objective|`` of those solves (a forward
-        problem unbounded below; status ``"Objective below floor (unbounded
-        below)"``); an int: after that many iterations without progress;
+        solves so far, or once 50 consecutive iterates had an objective
+        below ``-100 (1 + F)``, ``F`` the largest ``|objective|`` of those
+        solves (a forward problem unbounded below; status ``"Objective below
+        floor (unbounded below)"``); an int: after that many iterations without progress;
         None: only at IPOPT's ``max_iter``.  Collocation and indirect forward solves only.
     forward_options : dict, optional
         Passed to :func:`invoc.solve_forward` (``method``, ``intervals``,
