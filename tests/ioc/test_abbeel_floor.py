@@ -15,7 +15,7 @@ from _bilevel_helpers import lqr_observation, random_lqr
 
 from invoc import fit
 from invoc.experiments.common import draw_trial
-from invoc.experiments.protocols import DISSERTATION, IMPROVED
+from invoc.experiments.protocols import DISSERTATION, IMPROVED, INNER_LOOP_FORWARD
 from invoc.ioc.abbeel import WEIGHT_FLOOR, max_margin
 from invoc.systems import linear_quadratic
 
@@ -41,11 +41,15 @@ def stopped_trial():
 
     Without a floor its first max-margin weights put zero weight on the
     third input; that forward solve fails the dynamics check on the
-    protocol's 10-interval inner mesh and the method stops after 3 forward
-    solves (the committed 50-trial run of e5f4904 did so on 33 of 50 trials).
+    10-interval collocation mesh and the method stops after 3 forward solves
+    (the committed 50-trial run of e5f4904 did so on 33 of 50 trials).  The
+    inner solves are pinned to that mesh: the protocols now solve the LQR's
+    exactly (``EXACT_LQ_FORWARD``), but the floor is for every forward
+    solver that discretizes.
     """
     trial, obs = draw_trial("lqr", 0, 1)
-    opts = {"seed": 1, **IMPROVED.options("abbeel", trial.problem)}
+    opts = {"seed": 1, **IMPROVED.options("abbeel", trial.problem),
+            "forward_options": dict(INNER_LOOP_FORWARD)}
     old = fit(trial.problem, obs, method="abbeel", weight_floor=0.0, **opts)
     new = fit(trial.problem, obs, method="abbeel", **opts)
     return trial, old, new
