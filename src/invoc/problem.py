@@ -23,6 +23,7 @@ Shape notation used throughout: ``t: (N,)``, ``x: (N, n)``, ``u: (N, m)``,
 
 from __future__ import annotations
 
+import threading
 import warnings
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from types import MappingProxyType
@@ -32,6 +33,7 @@ import casadi as ca
 import numpy as np
 
 from ._cache import LRUCache
+from ._casadi_buffers import BufferedFunction
 from ._validate import (as_float_array, check_channel_names, check_input_bounds, check_int,
                         check_names, same_time)
 
@@ -555,11 +557,15 @@ class OptimalControlProblem:
 
     # ------------------------------------------------------ vectorized evaluation
     def _call_mapped(self, name: str, *columns: np.ndarray) -> list[np.ndarray]:
-        n = columns[0].shape[1]
-        # C-contiguous input takes CasADi's fast conversion path (a transposed
-        # view was 5-10 times slower: most of the time of a 1000-sample call).
-        out = self.mapped(name, n).call([ca.DM(np.ascontiguousarray(col)) for col in columns])
-        return [np.asarray(o) for o in out]
+        """``mapped(name, n)`` at ``columns`` (each ``(dim, n)``): ``(rows, n)`` arrays."""
+        n = int(columns[0].shape[1])
+        fn = self.mapped(name, n)
+        # The buffers hold a call's arguments and results: one per thread.
+        buffered = self.cache(("mapped_buffered", name, n, threading.get_ident()),
+                              lambda: BufferedFunction(fn))
+        if not buffered.dense_out:
+            return call_dm(fn, columns)
+        return call_buffered(buffered, columns)
 
     def _stack_args(self, t, x, u):
         t = np.atleast_1d(np.asarray(t, dtype=float))
@@ -606,6 +612,30 @@ class OptimalControlProblem:
         for name, o in zip(names, outs):
             res[name] = o.T if name in ("xdot", "pdot", "Hu") else _unstack(o, N)
         return res
+
+
+def call_dm(fn: ca.Function, columns) -> list[np.ndarray]:
+    """``fn`` at dense ``columns`` through CasADi DMs; dense ``(rows, cols)`` results."""
+    # C-contiguous input takes CasADi's fast conversion path (a transposed
+    # view was 5-10 times slower: most of the time of a 1000-sample call).
+    out = fn.call([ca.DM(np.ascontiguousarray(col, dtype=float)) for col in columns])
+    return [np.asarray(o) for o in out]
+
+
+def call_buffered(buffered: BufferedFunction, columns) -> list[np.ndarray]:
+    """:func:`call_dm` through CasADi's buffer interface (no DM conversions).
+
+    The buffers are column-major, the memory of the transposed arrays.  The
+    results are copied into the C-ordered layout :func:`call_dm` returns, so
+    that every computation downstream sees the same arrays (a different
+    layout can change the order of a BLAS or pairwise reduction, hence its
+    last bits).  Measured: 0.4 ms less per call on the 320-sample dynamics
+    check of a forward solve on Table 2.1's systems (0.46 against 0.07 ms on
+    the unicycle).
+    """
+    out = buffered(*(np.asarray(col, dtype=float).T for col in columns))
+    return [np.ascontiguousarray(res.reshape(cols, rows).T)
+            for res, (rows, cols) in zip(out, buffered.shapes_out)]
 
 
 class _TracedCallable:

@@ -28,8 +28,13 @@ falls steadily (every step "progress") with the states growing, until
 43): 164 of its 567 forward solves ran IPOPT's 1000 iterations that way,
 with the objective below -1e3 within 19-51 iterations and -3e6 at the end,
 and took 335 of the unit's 358 CPU seconds.  A ``floor`` on the objective
-catches them: the solve stops (status :data:`UNBOUNDED_STATUS`) at the
-first iterate whose objective is below it.
+catches them: the solve stops (status :data:`UNBOUNDED_STATUS`) once
+:data:`FLOOR_ITERATIONS` consecutive iterates had an objective below it.
+Not at the first: a solve with a minimum can pass far below it on the way
+(measured: Table 2.1's elastica trial 2, Abbeel and Ng's first candidate
+under the dissertation protocol, objective -778 at iteration 17 of 23 and
+-87.2 at the solution, 4 consecutive iterates below -100), while an
+unbounded one stays below and keeps falling.
 """
 
 from __future__ import annotations
@@ -37,12 +42,15 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-__all__ = ["StallMonitor", "STALL_STATUS", "UNBOUNDED_STATUS"]
+__all__ = ["StallMonitor", "STALL_STATUS", "UNBOUNDED_STATUS", "FLOOR_ITERATIONS",
+           "constraint_violation"]
 
 #: The status a solve stopped by the monitor for lack of progress reports.
 STALL_STATUS = "Stalled (no progress)"
-#: The status of a solve stopped because its objective fell below the floor.
+#: The status of a solve stopped because its objective stayed below the floor.
 UNBOUNDED_STATUS = "Objective below floor (unbounded below)"
+#: Consecutive iterates below the objective floor after which a solve stops.
+FLOOR_ITERATIONS = 50
 
 
 class StallMonitor(ca.Callback):
@@ -62,8 +70,9 @@ class StallMonitor(ca.Callback):
         Iterations without progress after which the solve stops; None:
         never stop.  Set before each solve (:meth:`reset`).
     floor : float or None
-        Objective value below which the solve stops; None: no floor.  Set
-        before each solve (:meth:`reset`).
+        The solve stops after :data:`FLOOR_ITERATIONS` consecutive iterates
+        with an objective below it; None: no floor.  Set before each solve
+        (:meth:`reset`).
     stopped : bool
         Whether the last solve was stopped by the monitor.
     status : str or None
@@ -88,6 +97,7 @@ class StallMonitor(ca.Callback):
         self.status: str | None = None
         self.longest = 0
         self._run = 0
+        self._below = 0
         self._best_viol = np.inf
         self._best_f = np.inf
 
@@ -114,12 +124,32 @@ class StallMonitor(ca.Callback):
             return ca.Sparsity.dense(self.ng)
         return ca.Sparsity(0, 0)
 
+    # IPOPT calls the monitor once per iteration through the copy-free buffer
+    # interface: the DM interface (eval) costs about 0.15 ms per call (a DM per
+    # input, and CasADi's norm_inf builds a DM per nonzero), some 10% of an
+    # iteration on the chapter-2 problems.
+    def has_eval_buffer(self):
+        return True
+
+    def eval_buffer(self, arg, res):
+        f = np.frombuffer(arg[1], dtype=np.float64)[0]
+        g = np.frombuffer(arg[2], dtype=np.float64)
+        res_view = np.frombuffer(res[0], dtype=np.float64)
+        res_view[0] = 1.0 if self.step(float(f), constraint_violation(g)) else 0.0
+        return 0
+
     def eval(self, arg):
-        f = float(arg[1])
-        if self.floor is not None and f < self.floor:
-            self.stopped, self.status = True, UNBOUNDED_STATUS
-            return [1]
+        """The DM interface (the same decision as :meth:`eval_buffer`)."""
         viol = float(ca.norm_inf(arg[2])) if self.ng else 0.0
+        return [1 if self.step(float(arg[1]), viol) else 0]
+
+    def step(self, f: float, viol: float) -> bool:
+        """Record one iterate (objective ``f``, violation ``max |g|``); True: stop."""
+        if self.floor is not None:
+            self._below = self._below + 1 if f < self.floor else 0
+            if self._below >= FLOOR_ITERATIONS:
+                self.stopped, self.status = True, UNBOUNDED_STATUS
+                return True
         progress = False
         if viol < 0.5 * self._best_viol:
             self._best_viol = viol
@@ -132,5 +162,11 @@ class StallMonitor(ca.Callback):
         self.longest = max(self.longest, self._run)
         if self.window is not None and self._run >= self.window:
             self.stopped, self.status = True, STALL_STATUS
-            return [1]
-        return [0]
+            return True
+        return False
+
+
+def constraint_violation(g: np.ndarray) -> float:
+    """``max |g|`` as CasADi's ``norm_inf`` computes it: NaNs are skipped (``fmax``),
+    and 0 for an empty or all-NaN ``g``."""
+    return float(np.fmax.reduce(np.abs(g), initial=0.0))
