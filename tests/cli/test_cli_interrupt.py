@@ -50,8 +50,10 @@ def _interrupt_when(cmd, ready, timeout=300):
 
 
 def test_ctrl_c_in_an_experiment_exits_130_and_resumes_to_the_same_table(tmp_path):
+    # Ratliff: its loss-augmented forward problems are solved by IPOPT (about 1.2 s per
+    # quick LQR unit); Abbeel-Ng's LQR units solve exactly and end in a fraction of that.
     cmd = [sys.executable, "-m", "invoc", "experiment", "table-2.1", "--quick", "--trials",
-           "2", "--systems", "lqr", "--methods", "abbeel", "--no-progress", "--out"]
+           "2", "--systems", "lqr", "--methods", "ratliff", "--no-progress", "--out"]
     ref, out = str(tmp_path / "ref"), str(tmp_path / "run")
     subprocess.run(cmd + [ref], check=True, capture_output=True, timeout=600, env=_env())
     store = os.path.join(out, "results.sqlite")
