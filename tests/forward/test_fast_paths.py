@@ -197,3 +197,25 @@ def test_piecewise_with_grid_tables_is_the_per_call_construction(degree):
             if kind == "state":
                 # And the polynomials interpolate: the values at the nodes.
                 np.testing.assert_allclose(fast(grid.t_nodes), values, rtol=0, atol=1e-9)
+
+
+def test_buffered_calls_of_threads_sharing_a_problem_do_not_mix():
+    # The buffers hold a call's arguments and results: each thread has its own
+    # (a Dask worker with threads shares one problem between them).
+    from concurrent.futures import ThreadPoolExecutor
+
+    problem = unicycle(4.0)
+    rng = np.random.default_rng(11)
+    t = np.linspace(0.0, 4.0, 50)
+    n, m = problem.n_states, problem.n_inputs
+    cases = [(rng.standard_normal((50, n)), rng.standard_normal((50, m))) for _ in range(8)]
+    expected = [problem.eval_dynamics(t, x, u) for x, u in cases]
+
+    def work(i):
+        x, u = cases[i % len(cases)]
+        return i, [problem.eval_dynamics(t, x, u) for _ in range(20)]
+
+    with ThreadPoolExecutor(4) as pool:
+        for i, outs in pool.map(work, range(32)):
+            for out in outs:
+                np.testing.assert_array_equal(out, expected[i % len(cases)])
