@@ -87,7 +87,7 @@ def test_buffer_and_dm_monitor_take_the_same_decisions():
 
 # Found by a search over negative weights: without the monitor IPOPT runs to max_iter
 # (1000) on both; the first stalls (a 20-iteration window stops it at iteration 244),
-# the second is unbounded below (the objective floor stops it within 50 iterations).
+# the second is unbounded below (the objective floor stops it at iteration 65).
 _FAILING = {
     "stall": (np.array([1.0, 0.5, -3.0, 0.3]), {"stall_iterations": 20}, STALL_STATUS),
     "floor": (np.array([1.0, 0.5, 0.8, -0.3]), {"objective_floor": -1e3}, UNBOUNDED_STATUS),
