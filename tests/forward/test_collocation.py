@@ -180,3 +180,17 @@ def test_forced_failure_raises_with_status_and_iterations():
                          raise_on_failure=False)
     assert traj.stats.success is False
     assert traj.stats.status == "Maximum_Iterations_Exceeded" and traj.stats.iterations == 1
+
+
+def test_a_collocation_trajectory_pickles_without_its_warm_start():
+    # The warm start restarts this process's solver object only; a trajectory
+    # sent to a worker process (n_jobs, Dask) must pickle, and arrives without it.
+    import pickle
+
+    from invoc.systems import unicycle
+    traj = solve_forward(unicycle(4.0), [1.0, 0.5, 0.8, 0.3], [1.0, -1.0, 0.5], intervals=10)
+    assert traj.stats.warm_start is not None
+    back = pickle.loads(pickle.dumps(traj))
+    assert back.stats.warm_start is None and back.stats.iterations == traj.stats.iterations
+    np.testing.assert_array_equal(back.x, traj.x)
+    np.testing.assert_array_equal(back.costate, traj.costate)

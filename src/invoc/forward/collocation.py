@@ -442,6 +442,16 @@ class CollocationWarmStart:
     bound_multipliers: np.ndarray
     constraint_multipliers: np.ndarray
 
+    def __reduce__(self):
+        # It restarts only this process's solver object (solve_collocation
+        # checks the identity), which holds buffers that do not pickle: a
+        # trajectory sent to another process carries no warm start.
+        return (_no_warm_start, ())
+
+
+def _no_warm_start() -> None:
+    return None
+
 
 def get_transcription(problem, mesh: Mesh, ipopt_options: dict,
                       monitored: bool = False) -> tuple["_Transcription", bool]:
