@@ -178,6 +178,25 @@ def test_long_horizon_with_fast_modes_stays_exact():
     assert traj.cost(problem, c) == pytest.approx(traj.stats.objective, rel=1e-10)
 
 
+@pytest.mark.parametrize("eps", [1e-6, 1e-12])
+def test_nearly_free_input_boundary_layer(eps):
+    """Cost x^2 + eps u^2 for xdot = u: a layer of width sqrt(eps) at t0 (e.g. 1e-6, where
+    cond(V) ~ 1e6 and the Riccati ODE is hopelessly stiff), against the closed form
+    x = x0 (exp(-t/se) + exp(-(2T - t)/se)) / (1 + exp(-2T/se)), se = sqrt(eps)."""
+    T, x0, se = 5.0, 1.3, np.sqrt(eps)
+    problem = linear_quadratic([[0.0]], [[1.0]], T)
+    traj = solve_forward(problem, [1.0, eps], [x0], method="riccati", n_samples=41)
+    assert traj.stats.extra["riccati_method"] == "eigen"
+    assert traj.t.size > 41 and traj.t[1] < 10 * se        # graded samples in the layer
+    t = np.concatenate([np.geomspace(se / 100, 40 * se, 400), np.linspace(0.0, T, 401)])
+    x = x0 * (np.exp(-t / se) + np.exp(-(2 * T - t) / se)) / (1 + np.exp(-2 * T / se))
+    _close(traj.state_at(t)[:, 0], x, 1e-10)
+    u = -np.tanh((T - t) / se) * x / se
+    _close(traj.input_at(t)[:, 0], u, 1e-10)
+    assert traj.stats.objective == pytest.approx(x0 ** 2 * se * np.tanh(T / se), rel=1e-10)
+    assert traj.cost(problem, [1.0, eps]) == pytest.approx(traj.stats.objective, rel=1e-9)
+
+
 def test_mixed_terminal_conditions_against_collocation():
     rng = np.random.default_rng(21)
     problem, c, _ = _problem(rng, 3, 1, 4.0, ("fixed", "free", "fixed"))

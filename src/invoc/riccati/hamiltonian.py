@@ -81,15 +81,21 @@ import scipy.linalg
 from .._blas import single_blas_thread
 
 __all__ = ["HamiltonianSolution", "ClosedFormSignal", "ClosedFormUnavailable", "solve_lti_lq",
-           "conjugate_point", "sample_times", "phi1", "phi2", "convexity_margin", "MAX_EIGENVECTOR_CONDITION"]
+           "conjugate_point", "sample_times", "phi1", "phi2", "convexity_margin",
+           "MAX_EIGENVECTOR_CONDITION", "MAX_RESIDUAL"]
 
 #: Largest condition number of the Hamiltonian's eigenvector matrix ``V`` for
-#: which the closed form is used.  Rounding in ``V^{-1}`` grows like
-#: ``cond(V) * eps``, so 1e6 keeps it near 1e-10 of the solution's size; a
-#: defective (or nearly defective) Hamiltonian, e.g. an undamped double
-#: integrator with no weight on its position, has ``cond(V) = inf`` (or huge)
-#: and goes to the Riccati ODE instead.
-MAX_EIGENVECTOR_CONDITION = 1e6
+#: which the closed form is tried.  A defective Hamiltonian, e.g. the double
+#: integrator with no weight on its position, has ``cond(V) = inf``; a nearly
+#: free input makes ``V`` ill-conditioned without harm (Table 2.1's LQR with
+#: an input weight of 1e-12: ``cond(V) = 2e6``, residuals 2e-16), so the
+#: closed form's own residual decides (:data:`MAX_RESIDUAL`).
+MAX_EIGENVECTOR_CONDITION = 1e12
+
+#: Largest relative residual of the closed form (the linear ODE ``zdot = M z
+#: + g`` at 33 times and the boundary conditions) that is accepted; an
+#: inaccurate ``V^{-1}`` (a nearly defective Hamiltonian) shows here.
+MAX_RESIDUAL = 1e-10
 
 
 class ClosedFormUnavailable(Exception):
@@ -144,7 +150,7 @@ class HamiltonianSolution:
     eigenvalues : ndarray (2n,) complex
         Of the Hamiltonian matrix ``M``.
     eigenvector_condition : float
-        2-norm condition number of ``V``.
+        2-norm condition number of the eigenvector matrix (costate balanced).
     boundary_condition : float
         Condition number of the ``2n x 2n`` boundary system.
     objective : float
@@ -164,6 +170,7 @@ class HamiltonianSolution:
     h: np.ndarray = field(repr=False, default=None)
     tau: np.ndarray = field(repr=False, default=None)
     input_map: tuple = field(repr=False, default=())
+    V_balanced: np.ndarray = field(repr=False, default=None)
     _outputs: tuple | None = field(repr=False, default=None, compare=False)
 
     def modes(self, t: np.ndarray, nu: int = 0) -> np.ndarray:
@@ -273,7 +280,10 @@ def conjugate_point(sol: HamiltonianSolution, spacing: float = 0.25,
     ClosedFormUnavailable
         ``W_s`` is singular, or rounding makes the sign unreadable.
     """
-    lam, V, n = sol.eigenvalues, sol.V, sol.n_states
+    lam, n = sol.eigenvalues, sol.n_states
+    # V^{-1} [I; 0] and the x rows are the same for the balanced eigenvectors
+    # (only the lam rows are scaled), which are the better conditioned.
+    V = sol.V if sol.V_balanced is None else sol.V_balanced
     # The n modes of smallest real part (Re <= 0; a nonconvex cost can put pairs
     # on the imaginary axis, where either side keeps the exponentials bounded).
     stable = np.zeros(2 * n, dtype=bool)
@@ -305,6 +315,27 @@ def conjugate_point(sol: HamiltonianSolution, spacing: float = 0.25,
     if not bad.any():
         return None
     return float(sol.tf - back[int(np.argmax(bad))])
+
+
+def _check_residual(lam, Vb, Mb, gb, a, h, tau, t0, tf, K, rhs, cond) -> None:
+    """ClosedFormUnavailable unless the closed form solves its ODE and boundary
+    conditions to :data:`MAX_RESIDUAL` (relative): ``zdot - M z - g = (V Lam - M V) y
+    + (V h - g)``, which rounding in an ill-conditioned ``V`` inflates."""
+    t = np.linspace(t0, tf, 33)
+    s = t[:, None] - tau[None, :]
+    e = np.exp(lam[None, :] * s)
+    y = e * a[None, :] + h[None, :] * s * phi1(lam[None, :] * s)
+    dy = e * (lam[None, :] * a[None, :] + h[None, :])
+    z, dz = y @ Vb.T, dy @ Vb.T
+    ode = np.abs(dz - z @ Mb.T - gb[None, :]).max() / (
+        np.abs(Mb).max() * np.abs(z).max() + np.abs(gb).max() + 1e-300)
+    bc = np.abs(K @ a - rhs).max() / (np.abs(K).max() * np.abs(a).max() + np.abs(rhs).max()
+                                        + 1e-300)
+    worst = max(ode, bc)
+    if not worst <= MAX_RESIDUAL:
+        raise ClosedFormUnavailable(
+            f"the closed form's relative residual {worst:.3g} exceeds {MAX_RESIDUAL:g} "
+            f"(eigenvector matrix condition number {cond:.3g}: nearly defective Hamiltonian)")
 
 
 def solve_lti_lq(A, B, Q, R, S, q, r, w, c0: float, t0: float, tf: float, x0: np.ndarray,
@@ -344,15 +375,23 @@ def solve_lti_lq(A, B, Q, R, S, q, r, w, c0: float, t0: float, tf: float, x0: np
         scipy.linalg.cho_solve(cho, np.column_stack([B.T, S.T, r])), [n, 2 * n], axis=1)
     Rinv_r = Rinv_r[:, 0]
     At = A - B @ Rinv_ST
-    M = np.block([[At, -B @ Rinv_BT], [-(Q - S @ Rinv_ST), -At.T]])
+    G, Qt = B @ Rinv_BT, Q - S @ Rinv_ST
     g = np.concatenate([w - B @ Rinv_r, -(q - S @ Rinv_r)])
-    lam, V = np.linalg.eig(M)
-    cond = float(np.linalg.cond(V))
+    # Balance the costate's scale, lam_b = s lam with s = sqrt(|G| / |Q~|): a nearly free
+    # input (R -> 0) makes G huge against Q~, and the eigenvectors' x and lam parts
+    # sizes apart by the same factor (measured on Table 2.1's LQR: an input weight of
+    # 1e-12 gave cond(V) = 1.3e6 unbalanced; the ODE it fell back to did not finish).
+    gn, qn = np.abs(G).max(), np.abs(Qt).max()
+    scale = float(np.sqrt(gn / qn)) if gn > 0 and qn > 0 else 1.0
+    Mb = np.block([[At, -G / scale], [-scale * Qt, -At.T]])
+    lam, Vb = np.linalg.eig(Mb)
+    cond = float(np.linalg.cond(Vb))
     if not cond <= max_condition:
         raise ClosedFormUnavailable(
             f"the Hamiltonian matrix's eigenvector matrix has condition number {cond:.3g} "
             f"> {max_condition:g} (defective or nearly defective Hamiltonian)")
-    h = np.linalg.solve(V, g.astype(complex))
+    h = np.linalg.solve(Vb, np.concatenate([g[:n], scale * g[n:]]).astype(complex))
+    V = np.vstack([Vb[:n], Vb[n:] / scale])                 # of z = [x; lam]
     T = tf - t0
     unstable = lam.real > 0
     tau = np.where(unstable, tf, t0)
@@ -365,7 +404,8 @@ def solve_lti_lq(A, B, Q, R, S, q, r, w, c0: float, t0: float, tf: float, x0: np
     fixed = np.asarray(fixed, dtype=bool)
     rows_f = np.where(fixed, np.arange(n), n + np.arange(n))
     target_f = np.where(fixed, np.nan_to_num(xf) if xf is not None else 0.0, 0.0)
-    Vx, Vf = V[:n], V[rows_f]
+    # (lam_i(tf) = 0 read on the balanced rows: the same condition, better scaled)
+    Vx, Vf = V[:n], np.where(fixed[:, None], V[rows_f], Vb[rows_f])
     K = np.vstack([Vx * e0[None, :], Vf * e1[None, :]])
     rhs = np.concatenate([x0 - Vx @ (h * p0), target_f - Vf @ (h * p1)])
     kcond = float(np.linalg.cond(K))
@@ -374,9 +414,11 @@ def solve_lti_lq(A, B, Q, R, S, q, r, w, c0: float, t0: float, tf: float, x0: np
                                     f"(condition number {kcond:.3g})")
     a = np.linalg.solve(K, rhs)
     input_map = (-Rinv_ST, -Rinv_BT, -Rinv_r)
+    _check_residual(lam, Vb, Mb, np.concatenate([g[:n], scale * g[n:]]), a, h, tau, t0, tf,
+                    K, rhs, cond)
     sol = HamiltonianSolution(t0=t0, tf=tf, n_states=n, n_inputs=m, eigenvalues=lam,
                               eigenvector_condition=cond, boundary_condition=kcond, V=V, a=a,
-                              h=h, tau=tau, input_map=input_map)
+                              h=h, tau=tau, input_map=input_map, V_balanced=Vb)
     # The cost: J = lam(t0)^T x0 - lam(tf)^T x(tf) + int (ell^T z + ell0) dt.
     z0, z1 = sol.z(np.array([t0, tf]))
     ell = np.concatenate([q - S @ Rinv_r, w - B @ Rinv_r])
