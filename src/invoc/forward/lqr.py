@@ -345,14 +345,18 @@ def solve_lq_problem(problem: "OptimalControlProblem", weights, x0, *,
         (time-varying too), free final state only.
     ``"auto"`` (default)
         ``"eigen"`` when it applies, else ``"ode"``: the closed form is used
-        when every coefficient is constant, the running cost is jointly
-        convex (``[[Q, S], [S^T, R]]`` positive semidefinite; then the
-        extremal is the minimizer) and the Hamiltonian's eigenvector matrix
-        has a condition number at most
+        when every coefficient is constant, the Hamiltonian's eigenvector
+        matrix has a condition number at most
         :data:`~invoc.riccati.hamiltonian.MAX_EIGENVECTOR_CONDITION` (it is
-        not, nearly, defective).  Otherwise the Riccati ODE runs, which
-        follows time-varying coefficients and detects a conjugate point of a
-        nonconvex problem (its integration fails); for a final state fixed
+        not defective) and the closed form's relative residual is at most
+        :data:`~invoc.riccati.hamiltonian.MAX_RESIDUAL`, and the extremal is
+        the minimizer: the running cost is jointly convex (``[[Q, S], [S^T,
+        R]]`` positive semidefinite), or the final state is free and no
+        conjugate point lies in ``[t0, tf]``
+        (:func:`~invoc.riccati.hamiltonian.conjugate_point`; one is a
+        failed solve, :class:`~invoc.errors.ForwardSolveError`, as the
+        ODE's escape is).  Otherwise the Riccati ODE runs, which follows
+        time-varying coefficients; for a final state fixed
         in some component, which the ODE cannot impose, the solve fails
         instead.  ``stats.extra["riccati_method"]`` says which ran
         (``"eigen"``, or the ODE integrator's name) and, after a fallback,
@@ -407,7 +411,8 @@ def solve_lq_problem(problem: "OptimalControlProblem", weights, x0, *,
         coefficients, or a bad argument.
     ForwardSolveError
         ``R`` (the input Hessian of ``c^T phi / 2``) is not positive
-        definite, so the weights have no minimizer; an integration failed;
+        definite, so the weights have no minimizer; a nonconvex cost has a
+        conjugate point (unbounded below); an integration failed;
         the closed form is not available and no fallback applies.
 
     Notes
