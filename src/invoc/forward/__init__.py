@@ -240,9 +240,9 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
         objective_floor : float, optional
             Stop IPOPT, and fail with status ``"Objective below floor
             (unbounded below)"``, after 50 consecutive iterates whose
-            objective is below this value.  Default: no floor.  The bi-level IOC methods
-            use it to give up early on candidate weights whose forward
-            problem is unbounded below.
+            objective is below this value.  Default: no floor.  The bi-level
+            IOC methods use it to give up early on candidate weights whose
+            forward problem is unbounded below.
 
         ``"indirect"``: every collocation option (for the collocation solve
         that seeds the boundary value problem), and

@@ -156,9 +156,10 @@ class ForwardSolves:
         ``s`` the longest run without progress of the successful solves so
         far, or once 50 consecutive iterates had an objective below
         ``-UNBOUNDED_FACTOR * (1 + F)``, ``F`` the largest ``|objective|`` of
-        the successful solves so far (a forward problem unbounded below).  A solve stopped this way
-        counts as failed (status ``"Stalled (no progress)"`` or ``"Objective
-        below floor (unbounded below)"``) and is retried like any other.
+        the successful solves so far (a forward problem unbounded below).  A
+        solve stopped this way counts as failed (status ``"Stalled (no
+        progress)"`` or ``"Objective below floor (unbounded below)"``) and is
+        retried like any other.
 
     Attributes
     ----------
@@ -186,7 +187,7 @@ class ForwardSolves:
         self.stall = check_stall(stall) if "stall_iterations" in FORWARD_OPTIONS[method] \
             else None
         self.longest_stall = 0          # over the successful solves
-        self.largest_objective: float | None = None   # |objective|, the same
+        self.largest_objective: float | None = None   # largest |objective|, the same
         #: What each attempt was given: the initial guess (None: the solver's
         #: neutral default), the stall window and the objective floor, in order.
         self.given: list[dict] = []
@@ -236,13 +237,13 @@ class ForwardSolves:
         longest = (traj.stats.extra or {}).get("longest_stall") if traj.stats else None
         if longest is not None:
             self.longest_stall = max(self.longest_stall, int(longest))
-        objective = traj.stats.objective if traj.stats else None
-        if objective is not None and np.isfinite(objective):
-            self.largest_objective = max(self.largest_objective or 0.0, abs(float(objective)))
         if not (np.all(np.isfinite(traj.x)) and np.all(np.isfinite(traj.u))):
             self.failures.append(ForwardFailure(iteration, i, np.array(weights, float),
                                                 "non-finite solution"))
             return None
+        objective = traj.stats.objective if traj.stats else None
+        if objective is not None and np.isfinite(objective):
+            self.largest_objective = max(self.largest_objective or 0.0, abs(float(objective)))
         return traj
 
     def _objective_floor(self) -> float | None:
