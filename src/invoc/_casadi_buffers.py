@@ -9,10 +9,13 @@ into, NumPy memory directly: the same evaluation, the same numbers.
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable, Hashable
+
 import casadi as ca
 import numpy as np
 
-__all__ = ["BufferedFunction"]
+__all__ = ["BufferedFunction", "buffered_per_thread"]
 
 
 class BufferedFunction:
@@ -54,3 +57,13 @@ class BufferedFunction:
     def stats(self) -> dict:
         """The Function's ``stats()`` of the last call (e.g. an nlpsol's IPOPT status)."""
         return self._buf.stats()
+
+
+def buffered_per_thread(cache: Callable, key: tuple, fn: ca.Function) -> BufferedFunction:
+    """This thread's :class:`BufferedFunction` of ``fn``, kept in ``cache`` under ``key``.
+
+    ``cache(key, build)`` is a problem's :meth:`~invoc.OptimalControlProblem.cache`.
+    The buffers hold a call's arguments and results, so threads sharing a
+    problem (a Dask worker with ``processes=False``) each get their own.
+    """
+    return cache((*key, threading.get_ident()), lambda: BufferedFunction(fn))

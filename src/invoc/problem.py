@@ -23,7 +23,6 @@ Shape notation used throughout: ``t: (N,)``, ``x: (N, n)``, ``u: (N, m)``,
 
 from __future__ import annotations
 
-import threading
 import warnings
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from types import MappingProxyType
@@ -33,7 +32,7 @@ import casadi as ca
 import numpy as np
 
 from ._cache import LRUCache
-from ._casadi_buffers import BufferedFunction
+from ._casadi_buffers import BufferedFunction, buffered_per_thread
 from ._validate import (as_float_array, check_channel_names, check_input_bounds, check_int,
                         check_names, same_time)
 
@@ -560,9 +559,7 @@ class OptimalControlProblem:
         """``mapped(name, n)`` at ``columns`` (each ``(dim, n)``): ``(rows, n)`` arrays."""
         n = int(columns[0].shape[1])
         fn = self.mapped(name, n)
-        # The buffers hold a call's arguments and results: one per thread.
-        buffered = self.cache(("mapped_buffered", name, n, threading.get_ident()),
-                              lambda: BufferedFunction(fn))
+        buffered = buffered_per_thread(self.cache, ("mapped_buffered", name, n), fn)
         if not buffered.dense_out:
             return call_dm(fn, columns)
         return call_buffered(buffered, columns)

@@ -57,7 +57,6 @@ MATLAB PSE", ACM TOMS 27(3), 2001 (the algorithm of ``solve_bvp``).
 
 from __future__ import annotations
 
-import threading
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -69,7 +68,7 @@ from scipy.interpolate import CubicHermiteSpline, PPoly
 
 from .._validate import (SOLVE_IVP_RESERVED, check_horizon, check_int, check_options,
                          renamed_option)
-from .._casadi_buffers import BufferedFunction
+from .._casadi_buffers import BufferedFunction, buffered_per_thread
 from ..errors import ForwardSolveError
 from ..trajectory import SolverStats, Trajectory
 from .collocation import DEFAULT_IPOPT_OPTIONS, Mesh, solve_collocation
@@ -171,14 +170,9 @@ def _cached_function(problem: "OptimalControlProblem", name: str, build, N: int)
 
 def _buffered_function(problem: "OptimalControlProblem", name: str, build,
                        N: int) -> BufferedFunction:
-    """:func:`_cached_function` called through NumPy buffers, one per thread.
-
-    The buffers hold the arguments and results of the last call, so threads
-    sharing a problem (a Dask worker with ``processes=False``) get their own.
-    """
+    """:func:`_cached_function` called through NumPy buffers, one per thread."""
     fn = _cached_function(problem, name, build, N)
-    return problem.cache(("indirect-buffered", name, int(N), threading.get_ident()),
-                         lambda: BufferedFunction(fn))
+    return buffered_per_thread(problem.cache, ("indirect-buffered", name, int(N)), fn)
 
 
 def eliminate_input(problem: "OptimalControlProblem", c: np.ndarray, t: np.ndarray,
