@@ -462,12 +462,18 @@ def _residual_rows(quad: _Quadrature, abar, bbar, phi, f, n: int, m: int, k: int
         eta = float(hamiltonian_weight)
         np.multiply(f.reshape(Ni, q, n).transpose(0, 2, 1), eta * sw[:, None, :],
                     out=BT[..., -1])
-    Lrep = quad.tables.get(("Lrep", rows))
+    Lrep = quad.tables.get(("Lrep", n, rows))
     if Lrep is None:
-        Lrep = np.repeat(quad.L.T, rows, axis=1)[None, :, None, :]  # (1, d+1, 1, q rows)
+        # L_a(xi_j) repeated over the rows r and the components y: (1, d+1,
+        # n q rows), so that the product's inner loop runs over a whole
+        # interval's n q rows entries (broadcasting over y as well leaves
+        # loops of q rows, about 20% slower on the unicycle).
+        Lrep = np.repeat(quad.L.T, rows, axis=1)[:, None, :]
+        Lrep = np.ascontiguousarray(np.broadcast_to(Lrep, (d1, n, q * rows)))
+        Lrep = Lrep.reshape(1, d1, n * q * rows)
         Lrep.setflags(write=False)
-        quad.tables[("Lrep", rows)] = Lrep
-    At = np.multiply(BT.reshape(Ni, 1, n, q * rows), Lrep)  # (Ni, d+1, n, q rows)
+        quad.tables[("Lrep", n, rows)] = Lrep
+    At = np.multiply(BT.reshape(Ni, 1, n * q * rows), Lrep).reshape(Ni, d1, n, q * rows)
     # p-dot enters row y (the costate equation) of component y only: the
     # entries (a, y, j, r = y) of A^T take sqrt(w_j) D_a(xi_j) / h_i.  One
     # pass per (y, j) over all intervals and nodes a: a single strided view
