@@ -108,3 +108,83 @@ def test_an_unbounded_problem_stops_at_the_floor_and_a_bounded_one_is_untouched(
     np.testing.assert_array_equal(a.u, b.u)
     with pytest.raises(ValueError, match="objective_floor"):
         solve_forward(problem, c, x0, objective_floor=float("nan"))
+
+
+def test_each_thread_keeps_its_own_record():
+    # Thread a sets a window of 3, then thread b resets the same monitor to watching
+    # only; a's next iterates must still stop at its own window (one record shared by
+    # both would have taken b's settings).
+    import threading
+    m = StallMonitor(1)
+    a_set, b_set = threading.Event(), threading.Event()
+    flags = {}
+    same = [(1.0, 1.0)] * 6                          # no progress after the first
+
+    def a():
+        m.reset(3)
+        a_set.set()
+        b_set.wait(10)
+        flags["a"] = _feed(m, same)
+        flags["a_state"] = (m.window, m.stopped, m.status, m.longest)
+
+    def b():
+        a_set.wait(10)
+        m.reset(None, floor=-1.0)
+        b_set.set()
+        flags["b"] = _feed(m, same)
+        flags["b_state"] = (m.window, m.floor, m.stopped, m.longest)
+
+    threads = [threading.Thread(target=a), threading.Thread(target=b)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert flags["a"] == [0, 0, 0, 1, 1, 1]
+    assert flags["a_state"] == (3, True, STALL_STATUS, 5)
+    assert flags["b"] == [0] * 6 and flags["b_state"] == (None, -1.0, False, 5)
+    # The main thread has a record of its own, untouched by both.
+    assert m.window is None and not m.stopped and m.longest == 0
+
+
+def test_threads_solving_one_problem_at_once_keep_their_own_floor(case, monkeypatch):
+    # Two threads share the cached, monitored NLP of one problem on one mesh: one
+    # solves an unbounded problem with an objective floor, the other a bounded one,
+    # only watched.  The floor's thread resets the monitor first and the other second,
+    # both before either solve starts (the order of two threads that call solve_forward
+    # at the same moment); each must still get its own outcome, as when run alone.
+    import threading
+    problem, c, x0 = case
+    bad = np.array([1.0, 0.5, 0.8, -0.3])
+    opts = dict(intervals=10, degree=4, ipopt_options={"max_iter": 300}, raise_on_failure=False)
+    alone_bad = solve_forward(problem, bad, x0, objective_floor=-1e3, **opts)
+    alone_good = solve_forward(problem, c, x0, stall_iterations=10**6, **opts)
+    assert alone_bad.stats.status == UNBOUNDED_STATUS and alone_good.stats.success
+
+    original = StallMonitor.reset
+    first_done, both_done = threading.Event(), threading.Barrier(2, timeout=30)
+
+    def ordered_reset(self, window, floor=None):
+        if threading.current_thread().name == "second":
+            first_done.wait(30)
+        original(self, window, floor)
+        if threading.current_thread().name == "first":
+            first_done.set()
+        if threading.current_thread().name in ("first", "second"):
+            both_done.wait()
+    monkeypatch.setattr(StallMonitor, "reset", ordered_reset)
+    out = {}
+    threads = [
+        threading.Thread(name="first", target=lambda: out.__setitem__(
+            "bad", solve_forward(problem, bad, x0, objective_floor=-1e3, **opts))),
+        threading.Thread(name="second", target=lambda: out.__setitem__(
+            "good", solve_forward(problem, c, x0, stall_iterations=10**6, **opts)))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(120)
+    for key, alone in (("bad", alone_bad), ("good", alone_good)):
+        got = out[key]
+        assert got.stats.status == alone.stats.status
+        assert got.stats.iterations == alone.stats.iterations
+        assert got.stats.extra["longest_stall"] == alone.stats.extra["longest_stall"]
+        np.testing.assert_array_equal(got.x, alone.x)

@@ -39,6 +39,9 @@ unbounded one stays below and keeps falling.
 
 from __future__ import annotations
 
+import threading
+from dataclasses import dataclass
+
 import casadi as ca
 import numpy as np
 
@@ -51,6 +54,21 @@ STALL_STATUS = "Stalled (no progress)"
 UNBOUNDED_STATUS = "Objective below floor (unbounded below)"
 #: Consecutive iterates below the objective floor after which a solve stops.
 FLOOR_ITERATIONS = 50
+
+
+@dataclass
+class _Record:
+    """One solve's settings and what the monitor has seen of it."""
+
+    window: int | None = None
+    floor: float | None = None
+    stopped: bool = False
+    status: str | None = None
+    longest: int = 0
+    run: int = 0                # iterations since the last progress
+    below: int = 0              # consecutive iterates below the floor
+    best_viol: float = np.inf
+    best_f: float = np.inf
 
 
 class StallMonitor(ca.Callback):
@@ -80,26 +98,40 @@ class StallMonitor(ca.Callback):
         not stopped).
     longest : int
         The longest run of iterations without progress in the last solve.
+
+    Notes
+    -----
+    Every attribute above belongs to the calling thread: the monitor lives
+    in a cached NLP (:func:`~invoc.forward.collocation.get_transcription`),
+    which threads solving the same problem on the same mesh share (a Dask
+    worker with ``processes=False``, a user's thread pool), and IPOPT calls
+    its iteration callback in the thread that runs the solve.  One record
+    for all threads would let one thread's :meth:`reset` change another's
+    window or floor in the middle of its solve.
     """
 
     def __init__(self, ng: int, rtol: float = 1e-9):
         ca.Callback.__init__(self)
         self.ng, self.rtol = int(ng), float(rtol)
-        self.window: int | None = None
-        self.floor: float | None = None
-        self.reset(None)
+        self._local = threading.local()
         self.construct("stall_monitor", {})
 
+    def _record(self) -> _Record:
+        record = getattr(self._local, "record", None)
+        if record is None:
+            record = self._local.record = _Record()
+        return record
+
     def reset(self, window: int | None, floor: float | None = None) -> None:
-        self.window = window
-        self.floor = None if floor is None else float(floor)
-        self.stopped = False
-        self.status: str | None = None
-        self.longest = 0
-        self._run = 0
-        self._below = 0
-        self._best_viol = np.inf
-        self._best_f = np.inf
+        """Start the calling thread's next solve with these settings."""
+        self._local.record = _Record(window=window,
+                                     floor=None if floor is None else float(floor))
+
+    window = property(lambda self: self._record().window)
+    floor = property(lambda self: self._record().floor)
+    stopped = property(lambda self: self._record().stopped)
+    status = property(lambda self: self._record().status)
+    longest = property(lambda self: self._record().longest)
 
     # CasADi's Callback interface: the inputs are nlpsol's outputs.
     def get_n_in(self):
@@ -145,23 +177,24 @@ class StallMonitor(ca.Callback):
 
     def step(self, f: float, viol: float) -> bool:
         """Record one iterate (objective ``f``, violation ``max |g|``); True: stop."""
-        if self.floor is not None:
-            self._below = self._below + 1 if f < self.floor else 0
-            if self._below >= FLOOR_ITERATIONS:
-                self.stopped, self.status = True, UNBOUNDED_STATUS
+        rec = self._record()
+        if rec.floor is not None:
+            rec.below = rec.below + 1 if f < rec.floor else 0
+            if rec.below >= FLOOR_ITERATIONS:
+                rec.stopped, rec.status = True, UNBOUNDED_STATUS
                 return True
         progress = False
-        if viol < 0.5 * self._best_viol:
-            self._best_viol = viol
+        if viol < 0.5 * rec.best_viol:
+            rec.best_viol = viol
             progress = True
-        if not np.isfinite(self._best_f) or \
-                f < self._best_f - self.rtol * (1.0 + abs(self._best_f)):
-            self._best_f = f
+        if not np.isfinite(rec.best_f) or \
+                f < rec.best_f - self.rtol * (1.0 + abs(rec.best_f)):
+            rec.best_f = f
             progress = True
-        self._run = 0 if progress else self._run + 1
-        self.longest = max(self.longest, self._run)
-        if self.window is not None and self._run >= self.window:
-            self.stopped, self.status = True, STALL_STATUS
+        rec.run = 0 if progress else rec.run + 1
+        rec.longest = max(rec.longest, rec.run)
+        if rec.window is not None and rec.run >= rec.window:
+            rec.stopped, rec.status = True, STALL_STATUS
             return True
         return False
 
