@@ -18,7 +18,8 @@ Prints four tables:
    per lane (what the fit itself uses: eight since the fourth session,
    sixteen since the fifth), measured in interleaved rounds in wall time and
    in this thread's CPU time, and the ratios (target, issue 16: <= 5); 3b.
-   the same ratios on the LQR 5x3 and the elastica;
+   the same ratios on the LQR 5x3 and the elastica; 3c. the floor of the
+   algorithm: its batched products, LAPACK calls and Jacobians alone;
 4. import and first fit in a fresh interpreter (target < 100 ms for the fit,
    its CasADi Functions built inside it).
 
@@ -182,6 +183,26 @@ while the OpenBLAS small-matrix kernels behind NumPy's batched products
 reach 10-14 (``K = A^T A``).  A kernel that beats this code needs
 size-specialized vectorized code, i.e. a build step (see
 dev-notes/issue-16.md).
+
+Sixth session (issue 16, 2026-12-15, the lead; this script, load average
+0.5 on 2 cores).  New table 3c: the floor of this algorithm in NumPy, each
+batched product, LAPACK call and the Jacobian evaluation of one unicycle
+reduction timed alone on the reduction's own arrays.  Floor 2.27 ms
+(batched products 0.89, ``dpbtrf``, ``dpbtrs`` and ``dgeqrf`` 0.85, the
+Jacobians and the state at the nodes 0.50); the reduction 5.15 ms, so 2.88
+ms (56 %) of it are elementwise passes, copies, checks and Python; the fit
+6.04 ms against 0.87 ms for the baseline, 6.9x, while the floor alone is
+2.6x and the floor plus the fit around the reduction (pooling,
+normalization, costate trajectories: 0.9 ms in sequence) 3.6x.  5x needs
+1.6 ms (55 %) of that elementwise work gone: its largest blocks are the
+residual rows (0.6 ms), the entry-by-entry 6 x 6 inverses (0.35), the
+solves' assembly and copies (0.3) and 0.4-0.6 ms more in sequence than
+alone, all on arrays whose last axes hold 3 to 24 entries.  The refinement
+(0.8 ms) is not optional: without it the costate map is off by 4e-10 (LQR)
+to 2e-6 (elastica, relative) and the elastica's weights by 8.5e-12.  Changed
+this session: ``A^T``'s product runs its inner loops over whole intervals
+(0.25 -> 0.21 ms alone; bit-identical).  **The 5x target is not met** (7.0
+in this run's table 3, CPU).
 
 Observations.  Forward solves are the slow part of making data, so the
 pooled unicycle set is built from ``--distinct`` (default 200) collocation
@@ -418,6 +439,71 @@ def table_other_systems(repeats):
               f"{full / jac:9.1f} {full / jac_g:9.1f}")
 
 
+def table_floor(repeats):
+    """What the direct solver's algorithm cannot go below in NumPy (issue 16, sixth session).
+
+    Each batched product, LAPACK call and Jacobian evaluation of one unicycle
+    reduction, timed alone on the reduction's own arrays: the work that no
+    rearrangement of the NumPy code around them removes.  Their sum is the
+    reduction's floor; the rest of the reduction is elementwise passes,
+    copies, checks and Python.
+    """
+    from scipy.linalg.lapack import dgeqrf, dpbtrf, dpbtrs
+    from invoc.ioc import _residual_direct as D
+    from invoc.ioc._residual_blocks import BlockEvaluator
+    from invoc.ioc.residual import _evaluator
+    print("\n3c. The floor of the direct solver's algorithm in NumPy (one unicycle fit, "
+          "1000 samples; CPU time of the thread, each call alone, best of rounds)")
+    _, problem, obs, _ = single_cases()[1]
+    ev, ev_node = _evaluator(problem), BlockEvaluator(problem, group=1)
+    fit(problem, obs, method="residual")
+    n, k, d = ev.n, ev.k, 3
+    quad = D._quadrature(np.asarray(obs.t, float), d, 3)
+    xq, uq = D._samples_at(obs, quad)
+    abar, bbar, phi, f = D._blocks_at(ev, obs, quad, None)
+    At, A, b = D._residual_rows(quad, abar, bbar, phi, f, n, ev.m, k, None)
+    K, G = At @ A, At @ b
+    factor = D._CondensedCholesky(K, d, n, True)
+    e = 2 * n
+    Kinv = D._spd_inverse(np.ascontiguousarray(K[:, e:, e:]), 1.0)
+    local = factor.solve_local(G)
+    r = A @ local + b
+    pairs = np.ascontiguousarray(local[:, :e])
+    S = K[:, :e, :e] - K[:, :e, e:] @ factor.Z
+    ab = D._assemble_banded(S, n, (quad.Ni + 1) * n)[:, :factor.nfree]
+    rhs = np.ones((factor.nfree, k))
+    # (label, call, calls per fit)
+    parts = [
+        ("K = A^T A", lambda: At @ A, 1), ("G = A^T b", lambda: At @ b, 1),
+        ("K_ii^-1 from its triangular inverse", lambda: Kinv @ Kinv, 1),
+        ("Z, V and the Schur complement", lambda: K[:, e:, :e] @ Kinv, 3),
+        ("condensed right-hand sides", lambda: factor.V @ G[:, e:], 2),
+        ("interior nodes", lambda: factor.Z @ pairs, 2),
+        ("residuals A P", lambda: A @ local, 2), ("A^T r", lambda: At @ r, 1),
+        ("dpbtrf", lambda: dpbtrf(ab), 1), ("dpbtrs", lambda: dpbtrs(factor.cb, rhs), 2),
+        ("dgeqrf", lambda: dgeqrf(r.reshape(-1, k)), 1),
+        ("Jacobians (the fit's evaluation)", lambda: ev(quad.tq, xq, uq), 1),
+        ("state and input at the nodes", lambda: D._samples_at(obs, quad), 1)]
+    whole = [lambda: ev_node(quad.tq, xq, uq),
+             lambda: D.reduce_direct(ev, obs, quad.breaks, d, 3, True, None),
+             lambda: fit(problem, obs, method="residual")]
+    calls = [fn for _, fn, _ in parts] + whole
+    with single_blas_thread():
+        best = np.min([[timed(fn, 5, time.thread_time)[0] for fn in calls]
+                       for _ in range(max(repeats, 5))], axis=0)
+    floor = 0.0
+    for (label, _, count), t in zip(parts, best):
+        floor += count * t
+        print(f"   {label:44} {count} x {1e3 * t:6.3f} ms")
+    base, reduction, full = best[len(parts):]
+    print(f"   floor of the reduction: {1e3 * floor:.3f} ms; the reduction {1e3 * reduction:.3f} "
+          f"ms ({1e3 * (reduction - floor):.3f} ms elementwise passes, copies, checks and "
+          f"Python); the fit {1e3 * full:.3f} ms")
+    print(f"   baseline (Jacobians, one node per lane) {1e3 * base:.3f} ms: fit / baseline "
+          f"{full / base:.1f}; floor / baseline {floor / base:.1f}; floor plus the fit around "
+          f"the reduction {(floor + full - reduction) / base:.1f} (target <= 5)")
+
+
 def first_fit_fresh_process():
     """Import, data and first fit in a new interpreter: the fit's own time includes
     building and compiling its CasADi Functions."""
@@ -466,6 +552,7 @@ def main(argv=None):
                  [1, 10, 100] if args.quick else [1, 10, 100, 1000])
     table_breakdown(args.repeats)
     table_other_systems(args.repeats)
+    table_floor(args.repeats)
     first_fit_fresh_process()
     print(f"\nload average at the end: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
 
