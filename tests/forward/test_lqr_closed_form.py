@@ -220,13 +220,22 @@ def test_fallbacks_are_taken_and_recorded():
         traj.stats.extra["convexity_margin"] < 0
     t = np.linspace(0, 1, 51)
     _close(traj.state_at(t)[:, 0], np.cos(1 - t) / np.cos(1.0))
-    # ... and with a fixed final state, which the ODE cannot impose, no solve.
+    # ... and with a fixed final state, x = sin(1 - t) / sin 1, after the same test
+    # (Jacobi's condition with x(tf) fixed); over 4 > pi the extremal is not a
+    # minimizer, which algorithm="eigen" returns on request.
     fixed = linear_quadratic([[0.0]], [[1.0]], 1.0, terminal="fixed")
-    with pytest.raises(ForwardSolveError, match="not convex"):
-        solve_forward(fixed, [-1.0, 1.0], [1.0], [0.0], method="riccati")
-    forced = solve_forward(fixed, [-1.0, 1.0], [1.0], [0.0], method="riccati",
+    traj = solve_forward(fixed, [-1.0, 1.0], [1.0], [0.0], method="riccati")
+    assert traj.stats.extra["riccati_method"] == "eigen"
+    assert traj.stats.extra["conjugate_point_checked"]
+    _close(traj.state_at(t)[:, 0], np.sin(1 - t) / np.sin(1.0))
+    long_fixed = linear_quadratic([[0.0]], [[1.0]], 4.0, terminal="fixed")
+    with pytest.raises(ForwardSolveError, match="conjugate point"):
+        solve_forward(long_fixed, [-1.0, 1.0], [1.0], [0.0], method="riccati")
+    t4 = np.linspace(0, 4, 51)
+    forced = solve_forward(long_fixed, [-1.0, 1.0], [1.0], [0.0], method="riccati",
                            algorithm="eigen")           # the extremal, on request
-    _close(forced.state_at(t)[:, 0], np.sin(1 - t) / np.sin(1.0))
+    assert not forced.stats.extra["conjugate_point_checked"]
+    _close(forced.state_at(t4)[:, 0], np.sin(4 - t4) / np.sin(4.0))
     # Time-varying coefficients: the ODE; the closed form refuses.
     varying = OptimalControlProblem(lambda t, x, u: [(1 + t) * u[0]],
                                     lambda t, x, u: [x[0] ** 2, u[0] ** 2], 1, 1, 2.0)
@@ -275,6 +284,107 @@ def test_conjugate_point_test_decides_as_the_riccati_ode():
             _close(fast.input_at(t), ode.input_at(t))
             assert fast.stats.objective == pytest.approx(ode.stats.objective, rel=1e-9)
             outcomes["both solved"] += 1
+    assert min(outcomes.values()) >= 5, outcomes
+
+
+
+def _scalar_pairs(T, terminal, a, x0, xf):
+    """``xdot = u`` per component, cost ``sum u_i^2 - a_i^2 x_i^2``: the closed-form
+    solve, or None where it reports a conjugate point."""
+    n = len(a)
+    problem = linear_quadratic(np.zeros((n, n)), np.eye(n), T, terminal=terminal)
+    weights = np.concatenate([-np.asarray(a, float) ** 2, np.ones(n)])
+    try:
+        traj = solve_forward(problem, weights, x0, xf, method="riccati")
+    except ForwardSolveError as exc:
+        assert "conjugate point" in str(exc)
+        return None
+    assert traj.stats.extra["riccati_method"] == "eigen"
+    assert traj.stats.extra["conjugate_point_checked"]
+    return traj
+
+
+@pytest.mark.parametrize("a1, a2", [(1.0, 0.6), (1.0, 0.4), (2.5, 0.3)])
+def test_conjugate_points_of_fixed_and_mixed_final_states_in_closed_form(a1, a2):
+    """Jacobi's equation of ``xdot = u``, cost ``u^2 - a^2 x^2`` is ``xddot = -a^2
+    x``: the last point conjugate to ``tf`` is at ``tf - pi / a`` for a fixed final
+    state and at ``tf - pi / (2 a)`` for a free one, so the extremal is the
+    minimizer exactly on shorter horizons.  Each component alone, fixed and free,
+    and the decoupled pair with the first fixed and the second free (limit: the
+    shorter of its two), just inside (solved) and just outside (conjugate point)."""
+    limits = [(("fixed",), [a1], np.pi / a1), (("free",), [a2], np.pi / (2 * a2)),
+              (("fixed", "free"), [a1, a2], min(np.pi / a1, np.pi / (2 * a2)))]
+    for terminal, a, limit in limits:
+        n = len(a)
+        x0 = np.array([1.0, -0.5][:n])
+        xf = np.array([0.3, np.nan][:n]) if terminal[0] == "fixed" else None
+        term = terminal if n > 1 else terminal[0]
+        assert _scalar_pairs(1.05 * limit, term, a, x0, xf) is None, (terminal, a)
+        T = 0.95 * limit
+        traj = _scalar_pairs(T, term, a, x0, xf)
+        assert traj is not None, (terminal, a)
+        t = np.linspace(0.0, T, 41)
+        # The extremals in closed form: x = (x0 sin a(T - t) + xf sin a t) / sin aT
+        # (fixed), x = x0 cos a(T - t) / cos aT (free).
+        for i, (kind, ai) in enumerate(zip(terminal, a)):
+            if kind == "fixed":
+                ref = (x0[i] * np.sin(ai * (T - t)) + xf[i] * np.sin(ai * t)) / np.sin(ai * T)
+            else:
+                ref = x0[i] * np.cos(ai * (T - t)) / np.cos(ai * T)
+            _close(traj.state_at(t)[:, i], ref, 1e-9)
+
+
+def _second_variation_minimum(A, B, Qd, Rd, T, fixed, N):
+    """Smallest eigenvalue of the cost's second variation ``int dx^T Q dx + du^T R du``
+    (per unit ``h``) over piecewise-constant ``du`` on N steps (explicit Euler), with
+    ``dx(0) = 0`` and ``dx_i(T) = 0`` where ``fixed``: positive exactly when the
+    discretized problem has a unique minimizer.  A reference that shares nothing
+    with the closed form."""
+    n, m = B.shape
+    h = T / N
+    Phi, hB = np.eye(n) + h * A, h * B
+    L = np.zeros((N + 1, n, N * m))                 # dx_k = L[k] du
+    for k in range(N):
+        L[k + 1] = Phi @ L[k]
+        L[k + 1, :, k * m:(k + 1) * m] += hB
+    LQ = (L[:N] * np.asarray(Qd, float)[None, :, None]).reshape(N * n, N * m)
+    H = LQ.T @ L[:N].reshape(N * n, N * m) + np.kron(np.eye(N), np.diag(Rd))
+    C = L[N][np.asarray(fixed, bool)]
+    if C.shape[0]:
+        Z = np.linalg.svd(C)[2][C.shape[0]:].T      # feasible directions
+        H = Z.T @ H @ Z
+    return float(np.linalg.eigvalsh(0.5 * (H + H.T))[0])
+
+
+def test_conjugate_point_test_with_fixed_final_states_against_the_second_variation():
+    """Random coupled nonconvex LQRs (3 states, 2 inputs, state weights of either
+    sign) with fixed and mixed final states on three horizons: the closed form
+    solves exactly those whose discretized second variation is positive definite
+    (decided where Euler with 150 and 300 steps agree in sign by a clear margin)."""
+    outcomes = {"minimizer": 0, "conjugate point": 0}
+    for seed in range(10):
+        rng = np.random.default_rng(100 + seed)
+        A, B = random_stable_lqr(rng, 3, 2)
+        c = np.concatenate([rng.uniform(-1.5, 0.5, 3), rng.uniform(0.2, 1.0, 2)])
+        terminal = ("fixed", "fixed", "fixed") if seed % 2 else ("fixed", "free", "fixed")
+        fixed = np.array([s == "fixed" for s in terminal])
+        for T in (0.5, 2.0, 6.0):
+            coarse, fine = (_second_variation_minimum(A, B, c[:3], c[3:], T, fixed, N)
+                            for N in (150, 300))
+            if np.sign(coarse) != np.sign(fine) or abs(fine) < 5 * abs(fine - coarse):
+                continue                            # too close to call at this resolution
+            problem = linear_quadratic(A, B, T, terminal=terminal)
+            x0, xf = rng.normal(size=3), np.where(fixed, rng.normal(size=3), np.nan)
+            if fine > 0:
+                traj = solve_forward(problem, c, x0, xf, method="riccati")
+                assert traj.stats.extra["conjugate_point_checked"] or \
+                    traj.stats.extra["convexity_margin"] >= 0
+                np.testing.assert_allclose(traj.x[-1, fixed], xf[fixed], atol=1e-9)
+                outcomes["minimizer"] += 1
+            else:
+                with pytest.raises(ForwardSolveError, match="conjugate point"):
+                    solve_forward(problem, c, x0, xf, method="riccati")
+                outcomes["conjugate point"] += 1
     assert min(outcomes.values()) >= 5, outcomes
 
 

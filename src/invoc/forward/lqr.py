@@ -351,11 +351,12 @@ def solve_lq_problem(problem: "OptimalControlProblem", weights, x0, *,
         not defective) and the closed form's relative residual is at most
         :data:`~invoc.riccati.hamiltonian.MAX_RESIDUAL`, and the extremal is
         the minimizer: the running cost is jointly convex (``[[Q, S], [S^T,
-        R]]`` positive semidefinite), or the final state is free and no
-        conjugate point lies in ``[t0, tf]``
-        (:func:`~invoc.riccati.hamiltonian.conjugate_point`; one is a
-        failed solve, :class:`~invoc.errors.ForwardSolveError`, as the
-        ODE's escape is).  Otherwise the Riccati ODE runs, which follows
+        R]]`` positive semidefinite), or no point of ``[t0, tf)`` is
+        conjugate to ``tf`` under the terminal conditions (free, fixed or
+        mixed final state; :func:`~invoc.riccati.hamiltonian.conjugate_point`;
+        a conjugate point is a failed solve,
+        :class:`~invoc.errors.ForwardSolveError`, as the ODE's escape is).
+        Otherwise the Riccati ODE runs, which follows
         time-varying coefficients; for a final state fixed
         in some component, which the ODE cannot impose, the solve fails
         instead.  ``stats.extra["riccati_method"]`` says which ran
@@ -505,10 +506,6 @@ def _solve_eigen(problem, lq: LinearQuadraticForm, x0, xf, n_samples: int, *,
         raise ClosedFormUnavailable("time-varying coefficient(s) " + ", ".join(lq.time_varying))
     margin = convexity_margin(lq.Q, lq.R, lq.S)
     convex = margin >= -1e-12
-    if not convex and problem.terminal_fixed.any() and not forced:
-        raise ClosedFormUnavailable(f"the running cost is not convex in (x, u) (smallest "
-                                    f"eigenvalue of [[Q, S], [S^T, R]]: {margin:.3g} of "
-                                    "the largest) and the final state is fixed")
     start = time.perf_counter()
     with single_blas_thread():
         # Small dense products (N x 2n): a second BLAS thread only synchronises
@@ -524,13 +521,14 @@ def _eigen_trajectory(problem, lq: LinearQuadraticForm, x0, xf, n_samples: int,
                        x0, problem.terminal_fixed, xf)
     conjugate = None
     if check_conjugate:
-        # Not convex, free final state: the extremal is the minimizer exactly when
-        # the Riccati solution exists on the whole horizon (Jacobi's condition).
-        conjugate = conjugate_point(sol)
+        # Not convex: the extremal is the minimizer exactly when no point of
+        # [t0, tf) is conjugate to tf (Jacobi's condition; with a free final state,
+        # when the Riccati solution exists on the whole horizon).
+        conjugate = conjugate_point(sol, problem.terminal_fixed)
         if conjugate is not None:
             raise ForwardSolveError(
                 f"riccati: the cost is not convex and has a conjugate point at t = "
-                f"{conjugate:.6g} (the Riccati solution P(t) escapes): unbounded below",
+                f"{conjugate:.6g} (Jacobi's condition fails): unbounded below",
                 status=f"conjugate point at t = {conjugate:.6g} (unbounded below)",
                 method="riccati")
     t = sample_times(sol.eigenvalues, t0, tf, n_samples, EIGEN_PIECE_SPACING,

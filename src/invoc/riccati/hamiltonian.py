@@ -257,23 +257,39 @@ class ClosedFormSignal:
         return [ClosedFormSignal(solution, w, shared) for w in ("state", "input", "costate")]
 
 
-def conjugate_point(sol: HamiltonianSolution, spacing: float = 0.25,
-                    max_points: int = 100_000) -> float | None:
-    """The last time in ``[t0, tf]`` where the free-final-state Riccati solution
-    ``P(t)`` (``P(tf) = 0``) ceases to exist, or None if it exists throughout.
+def conjugate_point(sol: HamiltonianSolution, fixed: np.ndarray | None = None,
+                    spacing: float = 0.25, max_points: int = 100_000) -> float | None:
+    """The last conjugate point of the extremal in ``[t0, tf)``, or None if it has none.
 
-    With a free final state and ``R`` positive definite the extremal is the
-    minimizer exactly when ``P`` exists on the whole horizon (no conjugate
-    point: the Jacobi condition); otherwise the cost is unbounded below.
-    ``P = Lam X^{-1}`` with ``[X; Lam](t) = e^{M (t - tf)} [I; 0]``, and ``X``
-    is singular at a conjugate point.  Written with Vaughan's normalization,
-    ``X(t) M(t) = V_sx + V_ux e^{Lam_u (t - tf)} T e^{Lam_s (tf - t)}``,
-    ``T = W_u W_s^{-1}`` (``W = V^{-1} [I; 0]`` split into the stable and
-    unstable modes; on the imaginary axis, as many as make n each), with
-    bounded exponentials and ``det M(t)`` of known
-    phase, so the sign of ``det X(t)`` (1 at ``tf``) is read on a grid of
+    With ``R`` positive definite the extremal is the minimizer exactly when
+    no point of ``[t0, tf)`` is conjugate to ``tf`` (Jacobi's condition);
+    otherwise the cost is unbounded below.  The solutions of the Jacobi
+    (Hamiltonian) system that meet the terminal conditions, ``dx_i(tf) = 0``
+    where the final state is fixed and ``dlam_i(tf) = 0`` where it is free,
+    are ``[X; Lam](t) = e^{M (t - tf)} [D_free; D_fixed]`` (``D`` the 0/1
+    diagonal matrices of the two sets), and ``t`` is conjugate where ``X(t)``
+    is singular.  With every component free this is where the Riccati
+    solution ``P = Lam X^{-1}`` (``P(tf) = 0``) ceases to exist.  Written
+    with Vaughan's normalization, ``X(t) M(t) = V_sx + V_ux e^{Lam_u (t -
+    tf)} T e^{Lam_s (tf - t)}``, ``T = W_u W_s^{-1}`` (``W = V^{-1} [D_free;
+    D_fixed]`` split into the stable and unstable modes; on the imaginary
+    axis, as many as make n each), with bounded exponentials and ``det
+    M(t)`` of known phase, so the sign of ``det X(t)`` is read on a grid of
     spacing ``spacing / max |lambda|`` (at most ``max_points``), from ``tf``
-    backwards, at any horizon.
+    backwards, at any horizon.  ``det X`` is positive just before ``tf``: 1
+    at ``tf`` when every component is free; when some are fixed, ``X(tf)``
+    is singular and ``det X(tf - s)`` grows from zero like ``s^k`` (``X``'s
+    fixed columns are ``s`` times the input's reach ``B R^{-1} B^T`` to first
+    order, the controllability Gramian of ``[tf - s, tf]`` in general), so
+    the grid's first two spacings before ``tf`` are not read.
+
+    Parameters
+    ----------
+    sol : HamiltonianSolution
+    fixed : (n,) bool, optional
+        Components of ``x(tf)`` that are imposed (default: none).
+    spacing, max_points : float, int
+        The grid, as above.
 
     Raises
     ------
@@ -281,14 +297,20 @@ def conjugate_point(sol: HamiltonianSolution, spacing: float = 0.25,
         ``W_s`` is singular, or rounding makes the sign unreadable.
     """
     lam, n = sol.eigenvalues, sol.n_states
-    # V^{-1} [I; 0] and the x rows are the same for the balanced eigenvectors
-    # (only the lam rows are scaled), which are the better conditioned.
+    fixed = np.zeros(n, dtype=bool) if fixed is None else np.asarray(fixed, bool).reshape(n)
+    # The balanced eigenvectors are the better conditioned.  Their lam rows are
+    # scaled by a positive factor, which scales X's fixed columns by its inverse:
+    # the same sign of det X.
     V = sol.V if sol.V_balanced is None else sol.V_balanced
     # The n modes of smallest real part (Re <= 0; a nonconvex cost can put pairs
     # on the imaginary axis, where either side keeps the exponentials bounded).
+    # Of a pair +-i w on the axis, +i w first: taking both modes of one pair
+    # leaves W_s singular when the pairs belong to decoupled components.
+    axis = np.abs(lam.real) <= 1e-9 * np.abs(lam).max()
     stable = np.zeros(2 * n, dtype=bool)
-    stable[np.argsort(lam.real, kind="stable")[:n]] = True
-    W = np.linalg.solve(V, np.vstack([np.eye(n), np.zeros((n, n))]))
+    stable[np.lexsort((-lam.imag, np.where(axis, 0.0, lam.real)))[:n]] = True
+    W = np.linalg.solve(V, np.vstack([np.diag((~fixed).astype(float)),
+                                      np.diag(fixed.astype(float))]))
     Ws, Wu = W[stable], W[~stable]
     try:
         Tm = np.linalg.solve(Ws.T, Wu.T).T                  # Wu Ws^{-1}
@@ -299,6 +321,11 @@ def conjugate_point(sol: HamiltonianSolution, spacing: float = 0.25,
     T = sol.tf - sol.t0
     count = int(min(max_points, max(2, np.ceil(T * np.abs(lam).max() / spacing) + 1)))
     back = np.linspace(0.0, T, count)                       # tf - t
+    if fixed.any():
+        # det X(tf) = 0 with a fixed component: the two spacings before tf are not read.
+        back = back[back > 2.0 * spacing / max(float(np.abs(lam).max()), np.finfo(float).tiny)]
+        if back.size == 0:
+            return None
     Es, Eu = np.exp(ls[None, :] * back[:, None]), np.exp(-lu[None, :] * back[:, None])
     Y = Vsx[None] + Vux[None] @ (Eu[:, :, None] * Tm[None] * Es[:, None, :])
     with single_blas_thread():
