@@ -51,6 +51,12 @@ class BufferedFunction:
                 continue
             v = np.asarray(v, dtype=float).ravel()
             a.reshape(-1, v.size)[:] = v
+        return self.evaluate()
+
+    def evaluate(self) -> list[np.ndarray]:
+        """Evaluate on :attr:`args` as they are: for callers that write the
+        inputs in place (an ODE right-hand side called thousands of times
+        saves the copies of :meth:`__call__`)."""
         self._eval()
         return self.res
 

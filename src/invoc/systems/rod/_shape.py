@@ -44,6 +44,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from ..._casadi_buffers import BufferedFunction
 from ...errors import ForwardSolveError
 from ._se3 import GAUSS3, ad, exp_se3, hat3, log_se3, magnus6_steps, prefix_product
 
@@ -160,19 +161,13 @@ def buffered_call(fn: ca.Function):
     overhead per call than ``fn.call([...])`` (no DM conversions), which is
     what dominates an ODE right-hand side called thousands of times.
     """
-    buf, trigger = fn.buffer()
-    args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
-    out = np.zeros(fn.nnz_out(0))
-    for i, arr in enumerate(args):
-        buf.set_arg(i, memoryview(arr))
-    buf.set_res(0, memoryview(out))
+    buffered = BufferedFunction(fn)
+    out = buffered.res[0]
 
     def call() -> np.ndarray:
-        trigger()
+        buffered.evaluate()
         return out.copy()
-    # The buffers must outlive the CasADi buffer object: keep them on the closure.
-    call.keep = (buf, args, out)
-    return call, args
+    return call, buffered.args
 
 
 def _integrate(c, y0, want, u_offset, rtol, scale, max_nfev=MAX_NFEV):
