@@ -388,6 +388,37 @@ def test_conjugate_point_test_with_fixed_final_states_against_the_second_variati
     assert min(outcomes.values()) >= 5, outcomes
 
 
+
+@pytest.mark.parametrize("terminal", ["fixed", ("fixed", "free"), ("free", "fixed")])
+def test_conjugate_points_of_the_double_integrator_against_the_second_variation(terminal):
+    """The double integrator's position is reached by the input only through the
+    velocity (``B R^{-1} B^T`` is zero on it), so with the position fixed ``det X``
+    leaves zero at ``tf`` like ``(tf - t)^3`` rather than linearly: nonconvex weights
+    of three kinds on five horizons, decided as the discretized second variation
+    (Euler, 200 and 400 steps) decides them."""
+    A, B = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
+    fixed = np.array([terminal == "fixed" or terminal[0] == "fixed",
+                      terminal == "fixed" or terminal[1] == "fixed"])
+    decided = {True: 0, False: 0}
+    for w in ([-1.0, 0.5, 1.0], [-0.2, -0.3, 1.0], [0.5, -1.0, 0.3]):
+        for T in (0.5, 1.5, 3.0, 5.0, 8.0):
+            coarse, fine = (_second_variation_minimum(A, B, w[:2], w[2:], T, fixed, N)
+                            for N in (200, 400))
+            if np.sign(coarse) != np.sign(fine) or abs(fine) < 5 * abs(fine - coarse):
+                continue                            # too close to call at this resolution
+            problem = linear_quadratic(A, B, T, terminal=terminal)
+            xf = np.where(fixed, 0.3, np.nan)
+            if fine > 0:
+                traj = solve_forward(problem, w, [1.0, -0.5], xf, method="riccati")
+                assert traj.stats.extra["conjugate_point_checked"]
+                np.testing.assert_allclose(traj.x[-1, fixed], 0.3, atol=1e-9)
+            else:
+                with pytest.raises(ForwardSolveError, match="conjugate point"):
+                    solve_forward(problem, w, [1.0, -0.5], xf, method="riccati")
+            decided[bool(fine > 0)] += 1
+    assert min(decided.values()) >= 3, decided
+
+
 def test_input_weight_without_minimizer_is_a_failed_forward_solve():
     problem = linear_quadratic(*random_stable_lqr(np.random.default_rng(0), 3, 2), 5.0)
     good = np.ones(5)
