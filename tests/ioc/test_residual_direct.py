@@ -274,3 +274,47 @@ def test_bspline_tables_per_mesh_are_bounded(unicycle_short):
             np.testing.assert_allclose(xq, xs(quad.tq), rtol=1e-13, atol=1e-13)
             np.testing.assert_allclose(uq, us(quad.tq), rtol=1e-13, atol=1e-13)
         assert sum(key[0] == "bspline" for key in quad.tables) <= rd.BSPLINE_TABLES
+
+
+def test_threads_sharing_an_evaluator_get_their_own_blocks(monkeypatch):
+    # An evaluator is cached on its problem and threads may share it.  Two threads
+    # evaluate different observations, each held just before its mapped call until
+    # the other has written its inputs (where one set of buffers for both would
+    # have evaluated one thread's samples into the other's outputs); each must get
+    # exactly what it gets alone.  Likewise for the single-sample call (``at``,
+    # the Riccati solver's right-hand side).
+    import threading
+    from invoc.ioc import _residual_blocks
+    problem = unicycle()
+    ev = BlockEvaluator(problem)
+    rng = np.random.default_rng(3)
+    data = [(np.sort(rng.uniform(0, 10, 300)), rng.normal(size=(300, 3)),
+             rng.normal(size=(300, 1))) for _ in range(2)]
+    alone = [ev(*d) for d in data]
+    single = [(1.5, np.array([0.3, -1.0, 2.0]), np.array([0.7])),
+              (4.0, np.array([-2.0, 0.5, 0.1]), np.array([-1.2]))]
+    single_alone = [tuple(a.copy() for a in ev.at(*s)) for s in single]
+
+    barrier = threading.Barrier(2, timeout=30)
+    original = _residual_blocks._Call.__call__
+
+    def held(self):
+        if threading.current_thread().name.startswith("worker"):
+            barrier.wait()
+        original(self)
+    monkeypatch.setattr(_residual_blocks._Call, "__call__", held)
+    out = {}
+
+    def work(i):
+        out[i] = ev(*data[i])
+        out[("at", i)] = tuple(a.copy() for a in ev.at(*single[i]))
+    threads = [threading.Thread(target=work, args=(i,), name=f"worker{i}") for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    for i in range(2):
+        for got, ref in zip(out[i][:2], alone[i][:2]):
+            np.testing.assert_array_equal(got, ref)
+        for got, ref in zip(out[("at", i)], single_alone[i]):
+            np.testing.assert_array_equal(got, ref)

@@ -39,6 +39,7 @@ problem's symbolic expressions), so that joblib worker processes can use it.
 
 from __future__ import annotations
 
+import threading
 from typing import TYPE_CHECKING
 
 import casadi as ca
@@ -101,9 +102,17 @@ class BlockEvaluator:
         self._reset()
 
     def _reset(self):
-        self._buffers = {}
-        self._single = None
+        # The buffers hold one call's inputs and outputs, so each thread has
+        # its own: an evaluator is cached on its problem, which threads may
+        # share (a user's thread pool fitting observations of one problem).
+        self._local = threading.local()
         self._constants = None
+
+    def _thread_buffers(self) -> dict:
+        buffers = getattr(self._local, "buffers", None)
+        if buffers is None:
+            buffers = self._local.buffers = {}
+        return buffers
 
     def __getstate__(self):
         return {"n": self.n, "m": self.m, "k": self.k, "group": self.group,
@@ -126,9 +135,10 @@ class BlockEvaluator:
         The arrays returned are overwritten by the next call (the Riccati
         right-hand side copies what it keeps).
         """
-        if self._single is None:
-            self._single = self._make_buffers(self.functions["all"], 1)
-        evaluate, args, res = self._single
+        buffers = self._thread_buffers()
+        if "single" not in buffers:
+            buffers["single"] = self._make_buffers(self.functions["all"], 1)
+        evaluate, args, res = buffers["single"]
         args[0][0] = t
         args[1][:] = x
         args[2][:] = u
@@ -179,9 +189,10 @@ class BlockEvaluator:
 
     def _buffers_for(self, hamiltonian: bool, size: int):
         key = (hamiltonian, size)
-        if key not in self._buffers:
-            self._buffers[key] = self._make_buffers(self.functions[hamiltonian], size)
-        return self._buffers[key]
+        buffers = self._thread_buffers()
+        if key not in buffers:
+            buffers[key] = self._make_buffers(self.functions[hamiltonian], size)
+        return buffers[key]
 
     def _constant_blocks(self):
         if self._constants is None:
