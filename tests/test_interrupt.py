@@ -114,3 +114,32 @@ def test_ctrl_c_stops_a_fit():
     with pytest.raises(KeyboardInterrupt), _sigint_after(1.0):
         invoc.fit(problem, exact, method="mombaur", max_evaluations=3, forward_options=options)
     assert time.perf_counter() - start < 30
+
+
+def test_one_solver_called_from_two_threads_at_once():
+    # solve_nlp makes calls of one nlpsol take turns: two threads calling it at once
+    # through CasADi's call interface crashed the interpreter.  Each thread's
+    # solution and statistics are those of its solve alone.
+    import casadi as ca
+    from invoc._interrupt import solve_nlp
+    x, p = ca.SX.sym("x", 40), ca.SX.sym("p")
+    f = ca.sumsqr(x - p) + p * ca.sum1(ca.sin(x) ** 2) ** 2
+    solver = ca.nlpsol("s", "ipopt", {"x": x, "p": p, "f": f},
+                       {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0})
+
+    def solve(pv):
+        sol, st = solve_nlp(solver, x0=np.zeros(40), p=pv)
+        return st["iter_count"], st["return_status"], np.asarray(sol["x"]).ravel()
+    alone = {pv: solve(pv) for pv in (0.1, 30.0)}
+    assert alone[0.1][0] != alone[30.0][0]              # distinguishable statistics
+    for _ in range(20):
+        out = {}
+        threads = [threading.Thread(target=lambda pv=pv: out.__setitem__(pv, solve(pv)))
+                   for pv in alone]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(60)
+        for pv, (iters, status, xs) in alone.items():
+            assert out[pv][:2] == (iters, status)
+            np.testing.assert_array_equal(out[pv][2], xs)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import signal
 import threading
+import weakref
 
 __all__ = ["interruptible", "caused_by_interrupt"]
 
@@ -77,13 +78,32 @@ def caused_by_interrupt(exc: BaseException) -> bool:
     return False
 
 
+#: One lock per solver object (kept while the solver lives).
+_SOLVER_LOCKS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_LOCKS_LOCK = threading.Lock()
+
+
+def _lock_of(solver) -> threading.Lock:
+    with _LOCKS_LOCK:
+        lock = _SOLVER_LOCKS.get(solver)
+        if lock is None:
+            lock = _SOLVER_LOCKS[solver] = threading.Lock()
+    return lock
+
+
 def solve_nlp(solver, **args):
     """Call a CasADi ``nlpsol`` solver and return ``(solution, stats)``.
 
     Ctrl-C during the solve raises ``KeyboardInterrupt`` here instead of
-    coming back as a failed solve (see the module docstring).
+    coming back as a failed solve (see the module docstring).  Calls of one
+    solver object take turns: the solvers are cached on their problem, which
+    threads may share (a user's thread pool, a Dask worker with
+    ``processes=False``), and two threads calling one ``nlpsol`` through
+    CasADi's call interface at once crashed the interpreter (measured;
+    ``stats()`` would report the other call's anyway).  Different solvers
+    still run at the same time.
     """
-    with interruptible():
+    with _lock_of(solver), interruptible():
         sol = solver(**args)
         stats = solver.stats()
     return sol, stats
