@@ -318,3 +318,33 @@ def test_threads_sharing_an_evaluator_get_their_own_blocks(monkeypatch):
             np.testing.assert_array_equal(got, ref)
         for got, ref in zip(out[("at", i)], single_alone[i]):
             np.testing.assert_array_equal(got, ref)
+
+
+def test_threads_fitting_observations_of_one_problem_get_their_own_fits():
+    # Whole residual fits from two threads at once, on one problem (its cached
+    # evaluator) and one sample grid (the cached mesh tables), ten times each: every
+    # fit equals the same fit alone (weights, H and the costate).
+    import threading
+    from invoc import fit
+    problem = unicycle()
+    t = np.linspace(0.0, 10.0, 400)
+    obs = [solve_forward(problem, w, x0, method="indirect") for w, x0 in (
+        ([1.0, 0.6, 0.3, 0.8], [1.5, -2.0, 0.7]), ([1.0, 0.2, 0.9, 0.4], [-1.0, 1.0, 0.3]))]
+    obs = [Trajectory(t, o.state_at(t), o.input_at(t)) for o in obs]
+    alone = [fit(problem, o, method="residual") for o in obs]
+    out = {i: [] for i in range(2)}
+
+    def work(i):
+        for _ in range(10):
+            out[i].append(fit(problem, obs[i], method="residual"))
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(120)
+    for i in range(2):
+        assert len(out[i]) == 10
+        for r in out[i]:
+            np.testing.assert_array_equal(r.weights, alone[i].weights)
+            np.testing.assert_array_equal(r.extra["H"], alone[i].extra["H"])
+            np.testing.assert_array_equal(r.costates[0].costate, alone[i].costates[0].costate)
