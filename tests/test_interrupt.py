@@ -116,7 +116,7 @@ def test_ctrl_c_stops_a_fit():
     assert time.perf_counter() - start < 30
 
 
-def test_one_solver_called_from_two_threads_at_once():
+def test_one_solver_called_from_two_threads_at_once(run_in_threads):
     # solve_nlp makes calls of one nlpsol take turns: two threads calling it at once
     # through CasADi's call interface crashed the interpreter.  Each thread's
     # solution and statistics are those of its solve alone.
@@ -132,14 +132,9 @@ def test_one_solver_called_from_two_threads_at_once():
         return st["iter_count"], st["return_status"], np.asarray(sol["x"]).ravel()
     alone = {pv: solve(pv) for pv in (0.1, 30.0)}
     assert alone[0.1][0] != alone[30.0][0]              # distinguishable statistics
+    values = list(alone)
     for _ in range(20):
-        out = {}
-        threads = [threading.Thread(target=lambda pv=pv: out.__setitem__(pv, solve(pv)))
-                   for pv in alone]
-        for t in threads:
-            t.start()
-        for t in threads:
-            t.join(60)
+        out = dict(zip(values, run_in_threads(lambda i: solve(values[i]), 2)))
         for pv, (iters, status, xs) in alone.items():
             assert out[pv][:2] == (iters, status)
             np.testing.assert_array_equal(out[pv][2], xs)

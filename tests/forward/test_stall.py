@@ -110,7 +110,7 @@ def test_an_unbounded_problem_stops_at_the_floor_and_a_bounded_one_is_untouched(
         solve_forward(problem, c, x0, objective_floor=float("nan"))
 
 
-def test_each_thread_keeps_its_own_record():
+def test_each_thread_keeps_its_own_record(run_in_threads):
     # Thread a sets a window of 3, then thread b resets the same monitor to watching
     # only; a's next iterates must still stop at its own window (one record shared by
     # both would have taken b's settings).
@@ -134,11 +134,7 @@ def test_each_thread_keeps_its_own_record():
         flags["b"] = _feed(m, same)
         flags["b_state"] = (m.window, m.floor, m.stopped, m.longest)
 
-    threads = [threading.Thread(target=a), threading.Thread(target=b)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(30)
+    run_in_threads(lambda i: (a, b)[i](), 2)
     assert flags["a"] == [0, 0, 0, 1, 1, 1]
     assert flags["a_state"] == (3, True, STALL_STATUS, 5)
     assert flags["b"] == [0] * 6 and flags["b_state"] == (None, -1.0, False, 5)
@@ -146,7 +142,8 @@ def test_each_thread_keeps_its_own_record():
     assert m.window is None and not m.stopped and m.longest == 0
 
 
-def test_threads_solving_one_problem_at_once_keep_their_own_floor(case, monkeypatch):
+def test_threads_solving_one_problem_at_once_keep_their_own_floor(case, monkeypatch,
+                                                                  run_in_threads):
     # Two threads share the cached, monitored NLP of one problem on one mesh: one
     # solves an unbounded problem with an objective floor, the other a bounded one,
     # only watched.  The floor's thread resets the monitor first and the other second,
@@ -172,18 +169,10 @@ def test_threads_solving_one_problem_at_once_keep_their_own_floor(case, monkeypa
         if threading.current_thread().name in ("first", "second"):
             both_done.wait()
     monkeypatch.setattr(StallMonitor, "reset", ordered_reset)
-    out = {}
-    threads = [
-        threading.Thread(name="first", target=lambda: out.__setitem__(
-            "bad", solve_forward(problem, bad, x0, objective_floor=-1e3, **opts))),
-        threading.Thread(name="second", target=lambda: out.__setitem__(
-            "good", solve_forward(problem, c, x0, stall_iterations=10**6, **opts)))]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(120)
-    for key, alone in (("bad", alone_bad), ("good", alone_good)):
-        got = out[key]
+    calls = [lambda: solve_forward(problem, bad, x0, objective_floor=-1e3, **opts),
+             lambda: solve_forward(problem, c, x0, stall_iterations=10**6, **opts)]
+    out = run_in_threads(lambda i: calls[i](), 2, names=["first", "second"])
+    for got, alone in zip(out, (alone_bad, alone_good)):
         assert got.stats.status == alone.stats.status
         assert got.stats.iterations == alone.stats.iterations
         assert got.stats.extra["longest_stall"] == alone.stats.extra["longest_stall"]

@@ -46,26 +46,17 @@ def test_repeated_fit_reuses_the_solver_and_matches_a_fresh_build(exact):
     assert not fit(problem, pos, method="eiv").extra["solver_cached"]
 
 
-def test_threads_fitting_with_one_cached_solver_get_their_own_fits(exact):
+def test_threads_fitting_with_one_cached_solver_get_their_own_fits(exact, run_in_threads):
     # Two threads fit new samples of one problem at once, both through its cached NLP
     # (the same sample times and channels): each fit must equal the same fit run alone.
     # Calls of one nlpsol from two threads at once crashed the interpreter before
     # invoc._interrupt.solve_nlp made them take turns.
-    import threading
     problem, obs = exact
     ranges = np.ptp(np.hstack([obs.x, obs.u]), axis=0)
     data = [sample_trajectory(obs, 0.2, noise_std=1e-2 * ranges, seed=s) for s in (11, 12)]
     alone = [fit(problem, d, method="eiv") for d in data]
     assert alone[1].extra["solver_cached"]
-    out = {}
-
-    def work(i):
-        out[i] = fit(problem, data[i], method="eiv")
-    threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(300)
+    out = run_in_threads(lambda i: fit(problem, data[i], method="eiv"), 2)
     for i in range(2):
         assert out[i].extra["solver_cached"]
         np.testing.assert_array_equal(out[i].weights, alone[i].weights)

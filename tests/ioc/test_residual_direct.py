@@ -276,7 +276,7 @@ def test_bspline_tables_per_mesh_are_bounded(unicycle_short):
         assert sum(key[0] == "bspline" for key in quad.tables) <= rd.BSPLINE_TABLES
 
 
-def test_threads_sharing_an_evaluator_get_their_own_blocks(monkeypatch):
+def test_threads_sharing_an_evaluator_get_their_own_blocks(monkeypatch, run_in_threads):
     # An evaluator is cached on its problem and threads may share it.  Two threads
     # evaluate different observations, each held just before its mapped call until
     # the other has written its inputs (where one set of buffers for both would
@@ -303,28 +303,19 @@ def test_threads_sharing_an_evaluator_get_their_own_blocks(monkeypatch):
             barrier.wait()
         original(self)
     monkeypatch.setattr(_residual_blocks._Call, "__call__", held)
-    out = {}
-
-    def work(i):
-        out[i] = ev(*data[i])
-        out[("at", i)] = tuple(a.copy() for a in ev.at(*single[i]))
-    threads = [threading.Thread(target=work, args=(i,), name=f"worker{i}") for i in range(2)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join(60)
+    out = run_in_threads(lambda i: (ev(*data[i]), tuple(a.copy() for a in ev.at(*single[i]))),
+                         2, names=["worker0", "worker1"])
     for i in range(2):
-        for got, ref in zip(out[i][:2], alone[i][:2]):
+        for got, ref in zip(out[i][0][:2], alone[i][:2]):
             np.testing.assert_array_equal(got, ref)
-        for got, ref in zip(out[("at", i)], single_alone[i]):
+        for got, ref in zip(out[i][1], single_alone[i]):
             np.testing.assert_array_equal(got, ref)
 
 
-def test_threads_fitting_observations_of_one_problem_get_their_own_fits():
+def test_threads_fitting_observations_of_one_problem_get_their_own_fits(run_in_threads):
     # Whole residual fits from two threads at once, on one problem (its cached
     # evaluator) and one sample grid (the cached mesh tables), ten times each: every
     # fit equals the same fit alone (weights, H and the costate).
-    import threading
     from invoc import fit
     problem = unicycle()
     t = np.linspace(0.0, 10.0, 400)
@@ -332,16 +323,8 @@ def test_threads_fitting_observations_of_one_problem_get_their_own_fits():
         ([1.0, 0.6, 0.3, 0.8], [1.5, -2.0, 0.7]), ([1.0, 0.2, 0.9, 0.4], [-1.0, 1.0, 0.3]))]
     obs = [Trajectory(t, o.state_at(t), o.input_at(t)) for o in obs]
     alone = [fit(problem, o, method="residual") for o in obs]
-    out = {i: [] for i in range(2)}
-
-    def work(i):
-        for _ in range(10):
-            out[i].append(fit(problem, obs[i], method="residual"))
-    threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
-    for th in threads:
-        th.start()
-    for th in threads:
-        th.join(120)
+    out = run_in_threads(lambda i: [fit(problem, obs[i], method="residual")
+                                    for _ in range(10)], 2)
     for i in range(2):
         assert len(out[i]) == 10
         for r in out[i]:
