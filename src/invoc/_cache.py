@@ -48,7 +48,11 @@ class LRUCache:
         except KeyError:
             pass
         value = build()
-        group[key] = value
+        # Threads that built the same key at once all use the first entry
+        # stored (a solver's warm start recognises the NLP it came from by
+        # identity), the others' builds are dropped; no lock is held while
+        # building, since builds may nest.
+        value = group.setdefault(key, value)
         while len(group) > (self.size if size is None else min(int(size), self.size)):
             group.popitem(last=False)
         return value
