@@ -197,7 +197,9 @@ normalization, costate trajectories: 0.9 ms in sequence) 3.6x.  5x needs
 1.6 ms (55 %) of that elementwise work gone: its largest blocks are the
 residual rows (0.6 ms), the entry-by-entry 6 x 6 inverses (0.35), the
 solves' assembly and copies (0.3) and 0.4-0.6 ms more in sequence than
-alone, all on arrays whose last axes hold 3 to 24 entries.  The refinement
+alone, all on arrays whose last axes hold 3 to 24 entries (a second run at
+the session's end, the machine faster: floor 1.88 ms, 2.5x; fit 4.65 ms,
+6.3x; 45 % to remove).  The refinement
 (0.8 ms) is not optional: without it the costate map is off by 4e-10 (LQR)
 to 2e-6 (elastica, relative) and the elastica's weights by 8.5e-12.  Changed
 this session: ``A^T``'s product runs its inner loops over whole intervals
