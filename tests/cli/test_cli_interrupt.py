@@ -50,10 +50,11 @@ def _interrupt_when(cmd, ready, timeout=300):
 
 
 def test_ctrl_c_in_an_experiment_exits_130_and_resumes_to_the_same_table(tmp_path):
-    # Ratliff: its loss-augmented forward problems are solved by IPOPT (about 1.2 s per
-    # quick LQR unit); Abbeel-Ng's LQR units solve exactly and end in a fraction of that.
+    # Ratliff on the unicycle: its loss-augmented forward problems are solved by IPOPT,
+    # 1.8-2.2 s per quick unit (measured); the quick LQR units took 0.5-0.8 s on a fast
+    # machine, so the interrupt below could land after the run had finished.
     cmd = [sys.executable, "-m", "invoc", "experiment", "table-2.1", "--quick", "--trials",
-           "2", "--systems", "lqr", "--methods", "ratliff", "--no-progress", "--out"]
+           "2", "--systems", "unicycle", "--methods", "ratliff", "--no-progress", "--out"]
     ref, out = str(tmp_path / "ref"), str(tmp_path / "run")
     subprocess.run(cmd + [ref], check=True, capture_output=True, timeout=600, env=_env())
     store = os.path.join(out, "results.sqlite")
@@ -63,7 +64,7 @@ def test_ctrl_c_in_an_experiment_exits_130_and_resumes_to_the_same_table(tmp_pat
     def second_unit_running():
         if not stored_at and _rows(store) >= 1:
             stored_at.append(time.time())
-        return bool(stored_at) and time.time() - stored_at[0] > 0.5
+        return bool(stored_at) and time.time() - stored_at[0] > 0.3
 
     rc, _, err = _interrupt_when(cmd + [out], second_unit_running)
     assert rc == 130, err
@@ -84,13 +85,15 @@ def test_ctrl_c_stops_a_fit_and_writes_nothing(tmp_path):
     cmd = [sys.executable, "-m", "invoc", "fit", DATA, "--problem", PROBLEM, "--method",
            "mombaur", "--out", str(result)]
     # Interrupt once the fit is under way: after the time the imports take
-    # (measured here, the machine may be loaded) and a little more.
+    # (measured here, the machine may be loaded) and a little more, well before the
+    # fit's end (the whole command took 4.3 s with 0.74 s of imports on a fast machine:
+    # 3 s after the imports left half a second).
     t = time.time()
     subprocess.run([sys.executable, "-m", "invoc", "--version"], check=True,
                    capture_output=True, env=_env())
     imports = time.time() - t
     start = time.time()
-    rc, out, err = _interrupt_when(cmd, lambda: time.time() - start > imports + 3.0)
+    rc, out, err = _interrupt_when(cmd, lambda: time.time() - start > imports + 1.5)
     assert rc == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert "method mombaur" not in out                    # no report of a finished fit
