@@ -103,9 +103,6 @@ def _indirect(problem, c, x0, xf, *, bvp_tol: float = 1e-10, max_nodes: int = 10
 def _riccati(problem, c, x0, xf, *, solve_ivp_kwargs: dict | None = None,
              n_samples: int = 2001, algorithm: str = "auto",
              raise_on_failure: bool = True) -> Trajectory:
-    if problem.free_final_time:
-        raise ValueError("method='riccati' needs a fixed final time; use 'collocation' or "
-                         "'indirect'")
     return solve_lq_problem(problem, c, x0, xf=xf, solve_ivp_kwargs=solve_ivp_kwargs,
                             n_samples=n_samples, algorithm=algorithm,
                             raise_on_failure=raise_on_failure)
