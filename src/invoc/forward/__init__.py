@@ -256,8 +256,9 @@ def solve_forward(problem: "OptimalControlProblem", weights, x0, xf=None, *,
             terminal condition, exact on any horizon); ``"ode"``: the
             Riccati differential equation (time-varying coefficients, free
             final state); ``"auto"`` (default): the closed form where it
-            applies (constant coefficients, convex cost, a well-conditioned
-            eigenbasis), else the ODE (see
+            applies (constant coefficients, a well-conditioned eigenbasis;
+            a nonconvex cost after the conjugate-point test, a conjugate
+            point failing the solve), else the ODE (see
             :func:`~invoc.forward.lqr.solve_lq_problem`).
         solve_ivp_kwargs : dict, optional
             Options of the Riccati integration (``rtol``, ``atol``,
