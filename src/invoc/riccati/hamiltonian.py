@@ -55,8 +55,10 @@ and ``int z dt`` is again exact per mode (through
 ``phi_2(z) = (e^z - 1 - z) / z^2``).
 
 The stationary trajectory is the minimizer when the cost is jointly convex in
-``(x, u)``; the caller (:func:`invoc.forward.lqr.solve_lq_problem`) checks that
-and the conditioning of ``V`` before it uses this form.
+``(x, u)``, or else when no point of ``[t0, tf)`` is conjugate to ``tf``
+(:func:`conjugate_point`, for a free, fixed or mixed final state); the caller
+(:func:`invoc.forward.lqr.solve_lq_problem`) checks that and the conditioning
+of ``V`` before it uses this form.
 
 References
 ----------
@@ -306,7 +308,8 @@ def conjugate_point(sol: HamiltonianSolution, fixed: np.ndarray | None = None,
     # on the imaginary axis, where either side keeps the exponentials bounded).
     # Of a pair +-i w on the axis, +i w first: taking both modes of one pair
     # leaves W_s singular when the pairs belong to decoupled components.
-    axis = np.abs(lam.real) <= 1e-9 * np.abs(lam).max()
+    lmax = float(np.abs(lam).max())
+    axis = np.abs(lam.real) <= 1e-9 * lmax
     stable = np.zeros(2 * n, dtype=bool)
     stable[np.lexsort((-lam.imag, np.where(axis, 0.0, lam.real)))[:n]] = True
     W = np.linalg.solve(V, np.vstack([np.diag((~fixed).astype(float)),
@@ -319,11 +322,11 @@ def conjugate_point(sol: HamiltonianSolution, fixed: np.ndarray | None = None,
     ls, lu = lam[stable], lam[~stable]
     Vsx, Vux = V[:n, stable], V[:n, ~stable]
     T = sol.tf - sol.t0
-    count = int(min(max_points, max(2, np.ceil(T * np.abs(lam).max() / spacing) + 1)))
+    count = int(min(max_points, max(2, np.ceil(T * lmax / spacing) + 1)))
     back = np.linspace(0.0, T, count)                       # tf - t
     if fixed.any():
         # det X(tf) = 0 with a fixed component: the two spacings before tf are not read.
-        back = back[back > 2.0 * spacing / max(float(np.abs(lam).max()), np.finfo(float).tiny)]
+        back = back[back > 2.0 * spacing / max(lmax, np.finfo(float).tiny)]
         if back.size == 0:
             return None
     Es, Eu = np.exp(ls[None, :] * back[:, None]), np.exp(-lu[None, :] * back[:, None])
